@@ -17,7 +17,7 @@ $(VENV)/.installed: pyproject.toml
 	touch $@
 
 test: $(VENV)/.installed
-	$(PY) -m ruff check src tests benchmarks
+	$(PY) -m ruff check src tests benchmarks tools
 	$(PY) -m pytest
 
 demo: $(VENV)/.installed
@@ -26,7 +26,7 @@ demo: $(VENV)/.installed
 	$(VENV)/bin/facemime demo -o demo/demo.mp4 --still demo/demo.png
 
 lint: $(VENV)/.installed
-	$(PY) -m ruff check src tests benchmarks
+	$(PY) -m ruff check src tests benchmarks tools
 
 bench: $(VENV)/.installed
 	$(PY) benchmarks/bench_track.py

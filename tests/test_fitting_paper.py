@@ -86,8 +86,8 @@ PAPER_SHAPE_UNITS = ("SU1", "SU2", "SU3", "SU4", "SU5", "SU8", "SU9", "SU11")
 # it moves none of the 24 points.
 CUSTOM_UNITS = ("AUV11", "AUV6", "FAP4", "FAP53")
 EXACT = 1e-8
-CSV_HEADER = ["frame", "timestamp", "success", "residual", "scale", "yaw", "pitch", "roll",
-              "tx", "ty"]
+CSV_HEADER = ["frame", "timestamp", "success", "confidence", "residual", "scale", "yaw",
+              "pitch", "roll", "tx", "ty"]
 
 
 @pytest.fixture(scope="module")
@@ -217,7 +217,7 @@ def test_fit_track_matches_truth_and_picks_neutral(candide, table, su_keep):
     track = Track(landmarks=landmarks, success=success, blendshapes=blend,
                   blendshape_names=names, transform=transform, time=np.arange(n) / 25.0,
                   fps=25.0, width=640, height=480, source="synthetic.mp4")
-    perf = fit(track, candide)
+    perf = fit(track, candide, method="paper")
     assert perf.neutral_frame == 2 and perf.neutral_frame_chosen == "auto"
     np.testing.assert_array_equal(perf.success, success)
     # float32 landmarks: about 1e-5 px of rounding
@@ -226,7 +226,7 @@ def test_fit_track_matches_truth_and_picks_neutral(candide, table, su_keep):
     np.testing.assert_allclose(perf.time, track.time)
     assert perf.source == {"path": "synthetic.mp4", "frames": n, "fps": 25.0, "width": 640,
                            "height": 480}
-    given = fit(track, candide, neutral_frame=2)
+    given = fit(track, candide, method="paper", neutral_frame=2)
     assert given.neutral_frame_chosen == "given"
     np.testing.assert_allclose(given.shape_units, perf.shape_units, atol=1e-12)
 
@@ -534,7 +534,8 @@ def test_performance_csv(performance, tmp_path):
     body = rows[1:]
     assert len(body) == performance.n_frames
     p = performance
-    expected = np.column_stack([p.residual, p.scale, p.rotation, p.translation, p.actions])
+    expected = np.column_stack([p.confidence, p.residual, p.scale, p.rotation, p.translation,
+                                p.actions])
     for i, row in enumerate(body):
         assert len(row) == len(rows[0])
         assert int(row[0]) == i
@@ -543,8 +544,8 @@ def test_performance_csv(performance, tmp_path):
         if p.success[i]:
             values = np.array([float(v) for v in row[3:]])
             np.testing.assert_allclose(values, expected[i], rtol=1e-5, atol=1e-12)
-        else:
-            assert row[3:] == [""] * (len(row) - 3)
+        else:  # no fit: confidence 0, every fitted value empty
+            assert row[3] == "0" and row[4:] == [""] * (len(row) - 4)
     assert [r[2] for r in body] == ["1", "1", "0", "1", "1", "0", "1"]
 
 
@@ -615,8 +616,9 @@ def test_fit_errors(candide):
 # -- 7. correspondence tables -------------------------------------------------------------
 def test_shipped_tables(candide):
     """Both tables load with the documented sizes, ranges and left/right labels."""
-    assert TABLES == ("mediapipe_candide_paper", "dlib68_candide")
-    mp, dlib = (load_correspondences(name) for name in TABLES)
+    assert TABLES == ("mediapipe_candide_paper", "mediapipe_candide_dense", "dlib68_candide")
+    mp, dlib = (load_correspondences(name) for name in ("mediapipe_candide_paper",
+                                                        "dlib68_candide"))
     for tab, rows, landmarks in ((mp, 24, 478), (dlib, 20, 68)):
         assert len(tab) == rows and tab.name in TABLES
         assert len(set(tab.vertices.tolist())) == rows

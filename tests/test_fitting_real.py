@@ -461,7 +461,7 @@ def test_cli_fit_track_file(grid_npz, models, tmp_path, capsys):
     """fit on a track .npz: exit 0, PERF.json, the CSV, and the vertices with --vertices."""
     out, table = tmp_path / "PERF.json", tmp_path / "perf.csv"
     code = main(["fit", str(grid_npz), "-o", str(out), "--csv", str(table), "--vertices",
-                 *models])
+                 "--method", "paper", *models])
     captured = capsys.readouterr()
     assert code == 0, captured.err
     summary = captured.out.strip().splitlines()
@@ -488,7 +488,7 @@ def test_cli_fit_video_with_options(grid_clip, grid_track, candide, models, tmp_
     """
     out = tmp_path / "PERF.json"
     code = main(["fit", str(grid_clip), "-o", str(out), "--neutral-frame", "5",
-                 "--actions", "AUV11,AUV0", *models])
+                 "--method", "paper", "--actions", "AUV11,AUV0", *models])
     captured = capsys.readouterr()
     assert code == 0, captured.err
     doc = json.loads(out.read_text(encoding="utf-8"))
@@ -499,7 +499,8 @@ def test_cli_fit_video_with_options(grid_clip, grid_track, candide, models, tmp_
     assert doc["source"]["frames"] == 75
     perf = Performance.load(out)
     assert perf.actions.shape == (75, 2)
-    expected = fit(grid_track, candide, neutral_frame=5, action_units=("AUV11", "AUV0"))
+    expected = fit(grid_track, candide, method="paper", neutral_frame=5,
+                   action_units=("AUV11", "AUV0"))
     np.testing.assert_allclose(perf.actions, expected.actions, atol=1e-6)
 
 

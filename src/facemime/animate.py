@@ -113,7 +113,7 @@ def _head_pose(performance: Performance, target: Target, i: int
         return target.scale, target.roll, target.translation
     ratio = performance.scale[i] / performance.scale[k]
     roll = target.roll + performance.rotation[i, 2] - performance.rotation[k, 2]
-    shift = (performance.translation[i] - performance.translation[k]) * (
+    shift = (performance.translation[i, :2] - performance.translation[k, :2]) * (
         target.scale / performance.scale[k])
     return target.scale * ratio, roll, target.translation + shift
 

@@ -37,7 +37,8 @@ import numpy as np
 
 from ._arrays import readonly
 
-__all__ = ["CandideModel", "deform", "pose_vertices", "rotation_matrix", "oriented_triangles"]
+__all__ = ["CandideModel", "deform", "pose_vertices", "rotation_matrix", "oriented_triangles",
+           "vertex_normals"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -372,3 +373,29 @@ def oriented_triangles(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarra
     out = tri.copy()
     out[~outward] = out[~outward][:, [0, 2, 1]]
     return out
+
+
+def vertex_normals(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """(..., V, 3) unit normals, the area-weighted mean of the adjacent triangles' normals.
+
+    Parameters
+    ----------
+    vertices : (..., V, 3) array_like
+    triangles : (T, 3) array_like of int
+        Wound consistently (see :func:`oriented_triangles`): the normals then point out.
+
+    Returns
+    -------
+    (..., V, 3) ndarray
+        Zero for a vertex in no triangle.
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    tri = np.asarray(triangles, dtype=np.int64)
+    a, b, c = v[..., tri[:, 0], :], v[..., tri[:, 1], :], v[..., tri[:, 2], :]
+    face = np.cross(b - a, c - a)
+    normals = np.zeros_like(v)
+    for corner in range(3):
+        np.add.at(normals, (..., tri[:, corner], slice(None)), face)
+    length = np.linalg.norm(normals, axis=-1, keepdims=True)
+    return np.divide(normals, length, out=np.zeros_like(normals), where=length > 0)
+

@@ -200,14 +200,21 @@ def build_parser() -> argparse.ArgumentParser:
                                    "pose and action units on every frame. Writes PERF.json.")
     p.add_argument("input", help="video, image, folder, glob, or a track .npz from 'track'")
     p.add_argument("-o", "--output", required=True, metavar="PERF.json")
-    p.add_argument("--method", choices=("paper",), default="paper",
-                   help="paper: the report's frontal 2D least-squares method (default)")
+    p.add_argument("--method", choices=("pose", "paper"), default="pose",
+                   help="pose: full 3D head pose and every action unit, smoothed (default); "
+                        "paper: the report's frontal 2D least-squares method")
     p.add_argument("--neutral-frame", default="auto", metavar="N|auto",
-                   help="frame for the shape units (default auto: the frontal frame with the "
-                        "least expression)")
+                   help="frame for the shape units (default auto: for pose, up to "
+                        "--neutral-count frontal frames with the least expression; for paper, "
+                        "the best one)")
+    p.add_argument("--neutral-count", type=int, default=5, metavar="N",
+                   help="pose method: most neutral frames to fit the shape units on (default 5)")
     p.add_argument("--actions", metavar="IDS",
-                   help="comma-separated action unit ids (default AUV0,AUV11,AUV2,AUV3,AUV14,"
-                        "AUV5: the report's six)")
+                   help="comma-separated action unit ids (default: pose, the 21 units of "
+                        "docs/performance.md; paper, AUV0,AUV11,AUV2,AUV3,AUV14,AUV5)")
+    p.add_argument("--smooth", choices=("offline", "causal", "none"), default=None,
+                   help="pose method: offline zero-lag smoothing (default for video), causal "
+                        "One-Euro (as live), or none (default for a photo)")
     p.add_argument("--csv", metavar="PERF.csv", help="also write one row a frame as CSV")
     p.add_argument("--vertices", action="store_true",
                    help="also store every fitted vertex in the image (large)")
@@ -523,8 +530,13 @@ def _cmd_fit(args: argparse.Namespace) -> int:
     model = load_candide(args.candide)
     start = time.perf_counter()
     result = _track_or_load(args)
+    if args.method == "paper" and args.smooth is not None:
+        raise UsageError("--smooth is for the pose method; the paper method has no smoothing")
+    if args.neutral_count < 1:
+        raise UsageError(f"--neutral-count must be >= 1, got {args.neutral_count}")
     performance = fit(result, model, method=args.method, neutral_frame=neutral,
-                      action_units=actions, vertices=args.vertices)
+                      action_units=actions, vertices=args.vertices, smoothing=args.smooth,
+                      neutral_count=args.neutral_count)
     elapsed = time.perf_counter() - start
     performance.save(out)
     if csv_out is not None:
@@ -532,10 +544,23 @@ def _cmd_fit(args: argparse.Namespace) -> int:
     residual = float(np.nanmedian(performance.residual))
     relative = float(np.nanmedian(performance.normalised_residual()))
     extra = f" and {csv_out}" if csv_out is not None else ""
+    neutral_frames = ", ".join(str(f) for f in performance.neutral_frames)
+    plural = "s" if len(performance.neutral_frames) > 1 else ""
+    quality = ""
+    if performance.method == "pose":
+        low = int(performance.low_confidence.sum())
+        quality = f", {low} frame{'' if low == 1 else 's'} of low confidence"
+        jitter = performance.extra.get("smoothing", {}).get("jitter")
+        if jitter:
+            raw, smoothed = np.array(jitter["raw"]), np.array(jitter["smoothed"])
+            units = slice(7, None)  # the action units, after pose and position
+            quality += (f", action-unit jitter {np.nanmean(raw[units]):.4f} -> "
+                        f"{np.nanmean(smoothed[units]):.4f} per frame")
     print(f"{args.input}: fitted {performance.n_fitted} of {performance.n_frames} frames "
-          f"({performance.method} method), neutral frame {performance.neutral_frame} "
+          f"({performance.method} method), neutral frame{plural} {neutral_frames} "
           f"({performance.neutral_frame_chosen}), median residual {residual:.2f} px "
-          f"({100 * relative:.1f}% of the eye-corner distance), {elapsed:.1f} s -> {out}{extra}")
+          f"({100 * relative:.1f}% of the eye-corner distance){quality}, {elapsed:.1f} s "
+          f"-> {out}{extra}")
     return EXIT_OK
 
 

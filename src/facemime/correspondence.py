@@ -26,7 +26,7 @@ from ._arrays import readonly
 
 __all__ = ["Correspondences", "load_correspondences", "TABLES"]
 
-TABLES = ("mediapipe_candide_paper", "dlib68_candide")
+TABLES = ("mediapipe_candide_paper", "mediapipe_candide_dense", "dlib68_candide")
 _ROW_RE = re.compile(r"^\s*(\d+)\s*=\s*(\d+)\s*#\s*(\S.*?)\s*$")
 
 

@@ -11,7 +11,10 @@ Conventions
   in model axes (x to the subject's left, y up, z towards the camera); roll is
   positive counter-clockwise as the camera sees it. The paper method fits roll only.
 - ``translation``: ``[x, y]``, the image position in pixels (from the top-left corner,
-  y down) of the model's origin.
+  y down) of the model's origin; the pose method adds a third column, the head's
+  distance from the camera in millimetres (estimated: see ``docs/performance.md``).
+- ``confidence``: in [0, 1] per frame (the pose method's, from its residual and the
+  detector's view; 1 on every fitted frame of the paper method, which has none).
 - ``actions``: coefficients of the listed action units, in CANDIDE's units (1 is the
   full displacement the unit defines).
 - ``residual``: RMS distance in pixels between the fitted mask and the tracked points.
@@ -80,8 +83,8 @@ class Performance:
     scale : (n,) ndarray
     rotation : (n, 3) ndarray
         Degrees: yaw, pitch, roll.
-    translation : (n, 2) ndarray
-        Pixels.
+    translation : (n, 2) or (n, 3) ndarray
+        Pixels (x, y); the pose method adds the depth in mm.
     actions : (n, K) ndarray
     residual : (n,) ndarray
         Pixels.
@@ -89,6 +92,11 @@ class Performance:
         Distance between the tracked outer eye corners, pixels (for normalising).
     vertices_2d : (n, V, 2) ndarray or None
         The fitted mask's vertices in the image, pixels, when asked for.
+    confidence : (n,) ndarray
+        In [0, 1]; 0 on failed frames. Default: 1 on every fitted frame.
+    extra : dict
+        Other top-level keys of the document (the pose method's ``neutral_frames``,
+        ``camera``, ``smoothing``, ...), kept as they are.
     """
 
     source: dict
@@ -112,6 +120,7 @@ class Performance:
     eye_distance: np.ndarray
     vertices_2d: np.ndarray | None = None
     extra: dict = field(default_factory=dict)
+    confidence: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -125,8 +134,15 @@ class Performance:
         if self.vertices_2d is not None:
             set_(self, "vertices_2d", readonly(self.vertices_2d, np.float64))
         n, k = self.n_frames, len(self.action_unit_ids)
-        expected = {"time": (n,), "scale": (n,), "rotation": (n, 3), "translation": (n, 2),
-                    "actions": (n, k), "residual": (n,), "eye_distance": (n,)}
+        set_(self, "confidence", readonly(self.success.astype(np.float64)
+                                          if self.confidence is None else self.confidence,
+                                          np.float64))
+        set_(self, "extra", dict(self.extra))
+        columns = self.translation.shape[1] if self.translation.ndim == 2 else 0
+        expected = {"time": (n,), "scale": (n,), "rotation": (n, 3),
+                    "translation": (n, 3 if columns == 3 else 2),
+                    "actions": (n, k), "residual": (n,), "eye_distance": (n,),
+                    "confidence": (n,)}
         for name, shape in expected.items():
             if getattr(self, name).shape != shape:
                 raise ValueError(f"{name} must have shape {shape}, got {getattr(self, name).shape}")
@@ -142,6 +158,17 @@ class Performance:
     def n_fitted(self) -> int:
         """Number of frames with a fit."""
         return int(self.success.sum())
+
+    @property
+    def neutral_frames(self) -> tuple[int, ...]:
+        """The frames the shape units were fitted on (the pose method uses several)."""
+        return tuple(int(f) for f in self.extra.get("neutral_frames", (self.neutral_frame,)))
+
+    @property
+    def low_confidence(self) -> np.ndarray:
+        """(n,) bool: fitted frames whose confidence is below the method's threshold."""
+        threshold = float(self.extra.get("low_confidence_threshold", 0.0))
+        return self.success & (self.confidence < threshold)
 
     def normalised_residual(self) -> np.ndarray:
         """(n,) residual as a fraction of the outer-eye-corner distance."""
@@ -160,6 +187,7 @@ class Performance:
     def to_dict(self, *, vertices: bool = True) -> dict:
         """The JSON document as Python objects (NaN as None)."""
         frames = {name: _json_values(getattr(self, name)) for name in _FRAME_ARRAYS}
+        frames["confidence"] = _json_values(self.confidence)
         if vertices and self.vertices_2d is not None:
             frames["vertices_2d"] = _json_values(self.vertices_2d)
         doc = {
@@ -204,6 +232,9 @@ class Performance:
             arrays = {name: np.array(frames[name], dtype=float if name != "success" else bool)
                       for name in _FRAME_ARRAYS}
             arrays["actions"] = arrays["actions"].reshape(n, len(action_ids))
+            if arrays["translation"].size == 0:
+                arrays["translation"] = arrays["translation"].reshape(0, 2)
+            confidence = frames.get("confidence")
             vertices = frames.get("vertices_2d")
             known = {"format", "source", "model", "method", "neutral_frame",
                      "neutral_frame_chosen", "shape_units", "shape_unit_names",
@@ -222,6 +253,8 @@ class Performance:
                 action_unit_names=tuple(doc["action_unit_names"][u] for u in action_ids),
                 vertices_2d=None if vertices is None else np.array(vertices, dtype=float),
                 extra={k: v for k, v in doc.items() if k not in known},
+                confidence=None if confidence is None else np.array(
+                    [np.nan if c is None else c for c in confidence], dtype=float),
                 **arrays,
             )
         except (KeyError, TypeError, ValueError) as exc:
@@ -247,14 +280,16 @@ class Performance:
     def save_csv(self, path: str | os.PathLike[str]) -> Path:
         """Write one row a frame: frame, time, success, pose, residual, then one column a unit.
 
-        Columns: ``frame, timestamp, success, residual, scale, yaw, pitch, roll, tx, ty``,
-        then the action unit ids. Failed frames leave the fitted values empty.
+        Columns: ``frame, timestamp, success, confidence, residual, scale, yaw, pitch,
+        roll, tx, ty`` (and ``depth_mm`` for the pose method), then the action unit ids.
+        Failed frames leave the fitted values empty.
         """
         path = Path(path)
-        header = ["frame", "timestamp", "success", "residual", "scale", "yaw", "pitch",
-                  "roll", "tx", "ty", *self.action_unit_ids]
-        table = np.column_stack([self.residual, self.scale, self.rotation, self.translation,
-                                 self.actions])
+        depth = ["depth_mm"] if self.translation.shape[1] == 3 else []
+        header = ["frame", "timestamp", "success", "confidence", "residual", "scale", "yaw",
+                  "pitch", "roll", "tx", "ty", *depth, *self.action_unit_ids]
+        table = np.column_stack([self.confidence, self.residual, self.scale, self.rotation,
+                                 self.translation, self.actions])
         with atomic_output(path) as tmp, open(tmp, "w", newline="", encoding="utf-8") as f:
             writer = csv.writer(f)
             writer.writerow(header)

@@ -157,7 +157,7 @@ class Target:
         if score > NON_NEUTRAL_SCORE:
             log.warning("%s does not look neutral (%s %.2f): the animation starts from its "
                         "expression", path.name, channel, score)
-        performance = fit(tracked, model, neutral_frame=0, vertices=True)
+        performance = fit(tracked, model, method="paper", neutral_frame=0, vertices=True)
         return cls.from_performance(performance, image, 0, path.name, model)
 
 

@@ -1,11 +1,20 @@
 """Fitting CANDIDE-3 to tracked landmarks: a :class:`~facemime.performance.Performance`.
 
-:func:`fit` takes a :class:`~facemime.landmarks.Track`; :func:`fit_points` takes the
-2D points at the correspondences directly (synthetic data, other detectors). Both
-follow the report's two steps (see :mod:`facemime.fitting.paper`):
+:func:`fit` takes a :class:`~facemime.landmarks.Track` and a method:
 
-1. on the neutral frame, the observable shape units with ``alpha = 0``;
-2. on every frame, with ``sigma`` fixed, scale, translation and the action units.
+``pose`` (the default, :func:`fit_pose_points`)
+    3D head pose, scale and translation with every action unit of
+    ``data/pose_units.txt`` (bounded, lightly penalised), by Gauss-Newton on the
+    reprojection error of the dense correspondence table (:mod:`.pose`); the shape units
+    jointly over several automatic neutral frames (:mod:`.identity`); a per-frame
+    confidence (:mod:`.confidence`) and zero-lag smoothing (:mod:`facemime.smoothing`).
+``paper`` (:func:`fit_points`)
+    The report's method, exactly: on the neutral frame the observable shape units with
+    ``alpha = 0``, then on every frame, with ``sigma`` fixed, scale, translation and the
+    report's six action units by linear least squares in 2D (:mod:`.paper`).
+
+:func:`fit_points` and :func:`fit_pose_points` take the points at the correspondences
+directly (synthetic data, other detectors).
 """
 
 from __future__ import annotations
@@ -19,6 +28,10 @@ from ..correspondence import Correspondences, load_correspondences
 from ..errors import NoFaceError, UsageError
 from ..landmarks import Track
 from ..performance import Performance
+from ..smoothing import MODES as SMOOTHING_MODES
+from ..smoothing import channel_parameters, jitter, smooth
+from .confidence import LOW_CONFIDENCE, frame_confidence, inside_fraction
+from .identity import choose_neutral_frames, fit_identity, visible_shape_units
 from .neutral import choose_neutral_frame
 from .paper import (
     LEFT_EYE_CORNERS,
@@ -30,10 +43,12 @@ from .paper import (
     rotate_points,
     solve_linear,
 )
+from .pose import PoseProblem, UnitSet, euler_degrees, load_unit_set, solve_pose
 
-__all__ = ["fit", "fit_points", "METHODS", "PAPER_ACTION_UNITS", "paper_shape_units"]
+__all__ = ["fit", "fit_points", "fit_pose_points", "METHODS", "PAPER_ACTION_UNITS",
+           "paper_shape_units", "pose_observations", "mediapipe_rotation"]
 
-METHODS = ("paper",)
+METHODS = ("pose", "paper")
 
 
 def _action_indices(model: CandideModel, units: Sequence[str]) -> list[int]:
@@ -202,14 +217,238 @@ def fit_points(
 
 
 
+#: Focal length of the assumed camera, as a multiple of the frame width (a 500 px lens
+#: for 640 px frames, the usual guess for an uncalibrated webcam).
+FOCAL_PER_WIDTH = 500.0 / 640.0
+#: Millimetres per CANDIDE-3 model unit: the mean shape's outer eye corners (0.94 units
+#: apart) taken as an adult's 90 mm.
+MM_PER_UNIT = 90.0 / 0.94
+_OUTER_EYE_CORNERS = (LEFT_EYE_CORNERS[0], RIGHT_EYE_CORNERS[0])
+
+
+def pose_observations(landmarks: np.ndarray, table: Correspondences) -> np.ndarray:
+    """(n, P, 3) points for the pose method from a track's (n, 478, 3) landmarks.
+
+    ``x, y`` pixels as tracked; depth ``-z`` (MediaPipe's z grows away from the camera).
+    """
+    points = np.asarray(landmarks, dtype=np.float64)[:, table.landmarks]
+    return points * np.array([1.0, 1.0, -1.0])
+
+
+def mediapipe_rotation(transform: np.ndarray) -> np.ndarray:
+    """(n, 3, 3) head rotations from MediaPipe's matrices, identity where missing.
+
+    The rotation part of each matrix, made orthonormal (nearest rotation by SVD).
+    MediaPipe's canonical face and CANDIDE-3's mean shape share their axes to within
+    about 2 degrees (:func:`~.dense.similarity_fit`), so this starts the pose method.
+    """
+    m = np.asarray(transform, dtype=np.float64)[..., :3, :3]
+    out = np.broadcast_to(np.eye(3), m.shape).copy()
+    good = np.isfinite(m).all(axis=(1, 2))
+    if good.any():
+        u, _, vt = np.linalg.svd(m[good])
+        d = np.sign(np.linalg.det(u @ vt))
+        u[:, :, 2] *= d[:, None]
+        out[good] = u @ vt
+    return out
+
+
+def _smooth_pose(rotation, translation, scale, actions, time, ok, unit_size, mode,
+                 channels):
+    """Smooth the fitted channels in comparable units (see :mod:`facemime.smoothing`)."""
+    face = float(np.median(scale[ok]))
+    table = np.column_stack([rotation, translation / face, scale / face,
+                             actions * unit_size])
+    table[~ok] = np.nan
+    params = channel_parameters(channels)
+    before = jitter(table, ok)
+    out = smooth(table, time, params, mode)
+    after = jitter(out, ok)
+    out[~ok] = np.nan
+    return (out[:, :3], out[:, 3:6] * face, out[:, 6] * face,
+            out[:, 7:] / np.where(unit_size > 0, unit_size, 1.0), before, after)
+
+
+def fit_pose_points(
+    observed: np.ndarray,
+    model: CandideModel,
+    *,
+    correspondences: Correspondences | None = None,
+    success: np.ndarray | None = None,
+    neutral_frames: Sequence[int] = (0,),
+    rotation: np.ndarray | None = None,
+    units: UnitSet | None = None,
+    smoothing: str = "offline",
+    time: np.ndarray | None = None,
+    frame_size: tuple[int, int] = (0, 0),
+    vertices: bool = False,
+    source: dict | None = None,
+    neutral_frame_chosen: str = "given",
+) -> Performance:
+    """Fit CANDIDE-3 with full head pose to 3D points at the correspondences.
+
+    Parameters
+    ----------
+    observed : (n, P, 3) array_like
+        ``x, y`` image pixels (y down) and depth towards the camera (pixels, any
+        offset) at each correspondence; NaN in frames without a face.
+    model : CandideModel
+    correspondences : Correspondences, optional
+        Default: the dense table ``mediapipe_candide_dense``.
+    success : (n,) array_like of bool, optional
+        Frames with a face (default: frames without NaN).
+    neutral_frames : sequence of int
+        Frames to fit the shape units on together (``alpha = 0`` there).
+    rotation : (n, 3, 3) array_like, optional
+        Starting head rotation of each frame (default: frontal).
+    units : UnitSet, optional
+        Action units with bounds and penalties (default: ``data/pose_units.txt``).
+    smoothing : {'offline', 'causal', 'none'}
+        Temporal smoothing of the fitted channels.
+    time : (n,) array_like, optional
+        Seconds (default: the frame index, as if at 1 frame a second).
+    frame_size : (int, int)
+        Width and height of the frames, for the camera's focal length and the
+        confidence (0: unknown).
+    vertices : bool, default False
+        Keep every fitted vertex in the image (``vertices_2d``).
+    source : dict, optional
+    neutral_frame_chosen : str
+
+    Returns
+    -------
+    Performance
+        ``method`` ``pose``; ``translation`` ``[x, y, depth]`` (pixels, pixels, mm).
+    """
+    table = (correspondences if correspondences is not None
+             else load_correspondences("mediapipe_candide_dense"))
+    obs = np.asarray(observed, dtype=np.float64)
+    if obs.ndim != 3 or obs.shape[1:] != (len(table), 3):
+        raise ValueError(f"observed must be (n, {len(table)}, 3), got {obs.shape}")
+    n = len(obs)
+    finite = np.isfinite(obs).all(axis=(1, 2))
+    ok = finite if success is None else np.asarray(success, bool) & finite
+    if smoothing not in SMOOTHING_MODES:
+        raise UsageError(f"unknown smoothing {smoothing!r}; expected one of "
+                         f"{', '.join(SMOOTHING_MODES)}")
+    neutral = [int(f) for f in neutral_frames]
+    for f in neutral:
+        if not 0 <= f < n:
+            raise UsageError(f"neutral frame {f} is out of range: there are {n} frames")
+        if not ok[f]:
+            raise UsageError(f"neutral frame {f} has no face")
+    if not neutral:
+        raise UsageError("no neutral frame to fit the shape units on")
+    units = load_unit_set() if units is None else units
+    for unit in units.ids:
+        if unit not in model.action_unit_ids:
+            raise UsageError(f"the model has no action unit {unit!r}")
+    rot0 = (np.broadcast_to(np.eye(3), (n, 3, 3)) if rotation is None
+            else np.asarray(rotation, dtype=np.float64))
+    t = np.arange(n, dtype=float) if time is None else np.asarray(time, dtype=float)
+
+    sigma, _ = fit_identity(obs[neutral], model, table.vertices, rot0[neutral])
+    problem = PoseProblem.build(model, table.vertices, sigma, units)
+    unseen = [u for u, moved in zip(units.ids, np.abs(problem.units).sum(axis=(1, 2)) > 0,
+                                    strict=True) if not moved]
+    if unseen:
+        raise UsageError(f"action units {', '.join(unseen)} move none of the "
+                         f"{len(table)} points of {table.name!r}")
+    result = solve_pose(obs[ok], problem, rot0[ok])
+
+    rotation_deg = np.full((n, 3), np.nan)
+    position = np.full((n, 3), np.nan)  # x, y pixels and the depth offset, pixels
+    scale = np.full(n, np.nan)
+    actions = np.full((n, len(units.ids)), np.nan)
+    residual = np.full(n, np.nan)
+    rotation_deg[ok] = euler_degrees(result.rotation)
+    position[ok] = result.translation
+    scale[ok] = result.scale
+    actions[ok] = result.actions
+    residual[ok] = result.residual
+    outer = table.rows_of(_OUTER_EYE_CORNERS)
+    eye_distance = np.linalg.norm(obs[:, outer[0], :2] - obs[:, outer[1], :2], axis=-1)
+    eye_distance[~ok] = np.nan
+    with np.errstate(invalid="ignore", divide="ignore"):
+        confidence = frame_confidence(residual / eye_distance,
+                                      inside_fraction(obs[..., :2], *frame_size))
+    confidence[~ok] = 0.0
+
+    jitter_info = {}
+    if smoothing != "none" and ok.sum() > 1:
+        channels = ("yaw", "pitch", "roll", "tx", "ty", "tz", "scale", *units.ids)
+        (rotation_deg, position, scale, actions, before, after) = _smooth_pose(
+            rotation_deg, position, scale, actions, t, ok, problem.size, smoothing, channels)
+        jitter_info = {"channels": list(channels),
+                       "raw": [float(x) for x in before], "smoothed": [float(x) for x in after]}
+
+    width = frame_size[0]
+    focal = FOCAL_PER_WIDTH * width if width > 0 else np.nan
+    translation = np.column_stack([position[:, :2], focal * MM_PER_UNIT / scale])
+
+    vertices_2d = None
+    if vertices:
+        vertices_2d = np.full((n, model.n_vertices, 2), np.nan)
+        g = model.deform(sigma=sigma, alpha=model.full_alpha(units.ids, actions[ok]))
+        r = rotation_matrix_deg(rotation_deg[ok])
+        posed = scale[ok, None, None] * (g @ r.transpose(0, 2, 1))
+        vertices_2d[ok] = posed[..., :2] * np.array([1.0, -1.0]) + position[ok, None, :2]
+
+    extra = {
+        "neutral_frames": neutral,
+        "low_confidence_threshold": LOW_CONFIDENCE,
+        "camera": {"model": "weak perspective", "focal_px": None if not np.isfinite(focal)
+                   else float(focal), "mm_per_model_unit": MM_PER_UNIT},
+        "smoothing": {"mode": smoothing, **({"jitter": jitter_info} if jitter_info else {})},
+    }
+    return Performance(
+        source=source or {"path": "", "frames": n, "fps": 0.0, "width": frame_size[0],
+                          "height": frame_size[1]},
+        model={"name": "CANDIDE-3", "version": model.version, "sha256": model.sha256},
+        method="pose",
+        neutral_frame=neutral[0],
+        neutral_frame_chosen=neutral_frame_chosen,
+        shape_unit_ids=model.shape_unit_ids,
+        shape_unit_names=model.shape_unit_names,
+        shape_units=sigma,
+        shape_units_fitted=tuple(u for u, k in zip(
+            model.shape_unit_ids, visible_shape_units(model, table.vertices), strict=True)
+            if k),
+        action_unit_ids=units.ids,
+        action_unit_names=tuple(model.action_unit_names[model.action_unit_index(u)]
+                                for u in units.ids),
+        time=t,
+        success=ok,
+        scale=scale,
+        rotation=rotation_deg,
+        translation=translation,
+        actions=actions,
+        residual=residual,
+        eye_distance=eye_distance,
+        vertices_2d=vertices_2d,
+        extra=extra,
+        confidence=confidence,
+    )
+
+
+def rotation_matrix_deg(angles: np.ndarray) -> np.ndarray:
+    """(n, 3, 3) rotations from (n, 3) ``[yaw, pitch, roll]`` degrees."""
+    from ..candide import rotation_matrix
+
+    a = np.radians(np.asarray(angles, dtype=np.float64))
+    return rotation_matrix(a[..., 0], a[..., 1], a[..., 2])
+
+
 def fit(
     track: Track,
     model: CandideModel,
     *,
-    method: str = "paper",
+    method: str = "pose",
     neutral_frame: int | str = "auto",
     action_units: Sequence[str] | None = None,
     vertices: bool = False,
+    smoothing: str | None = None,
+    neutral_count: int = 5,
 ) -> Performance:
     """Fit CANDIDE-3 to a track: shape units once, pose and action units every frame.
 
@@ -217,15 +456,23 @@ def fit(
     ----------
     track : Track
     model : CandideModel
-    method : {'paper'}
-        ``paper``: the report's frontal 2D linear method.
+    method : {'pose', 'paper'}
+        ``pose``: full 3D head pose and every unit of ``data/pose_units.txt`` (default);
+        ``paper``: the report's frontal 2D linear method, unchanged.
     neutral_frame : int or 'auto', default 'auto'
-        The frame for the shape units; ``auto`` picks the frontal frame with the least
-        expression by the blendshape scores (:func:`~.neutral.choose_neutral_frame`).
+        ``auto``: the pose method takes up to ``neutral_count`` frontal frames with the
+        least expression by the blendshape scores, at least half a second apart
+        (:func:`~.identity.choose_neutral_frames`); the paper method the best one
+        (:func:`~.neutral.choose_neutral_frame`). A number: that frame alone.
     action_units : sequence of str, optional
-        Action unit ids (default: the report's six, :data:`PAPER_ACTION_UNITS`).
+        Action unit ids (default: the method's set; for ``pose`` the listed units keep
+        their bounds from the default set, others get loose ones).
     vertices : bool, default False
         Keep every fitted vertex in the image (``Performance.vertices_2d``).
+    smoothing : {'offline', 'causal', 'none'}, optional
+        Pose method only. Default ``offline`` for videos, ``none`` for a still.
+    neutral_count : int, default 5
+        Most neutral frames for the pose method's shape units.
 
     Returns
     -------
@@ -243,26 +490,58 @@ def fit(
         raise UsageError(f"unknown fitting method {method!r}; expected one of {', '.join(METHODS)}")
     if not track.success.any():
         raise NoFaceError(f"no face in any of the {track.n_frames} frames of {track.source!r}")
-    table = load_correspondences("mediapipe_candide_paper")
+    if smoothing is not None and method != "pose":
+        raise UsageError("smoothing is part of the pose method; the paper method has none")
     if neutral_frame == "auto":
-        chosen = choose_neutral_frame(track.success, track.blendshapes, track.blendshape_names,
-                                      track.transform)
         how = "auto"
+        if method == "pose":
+            gap = max(1, int(round(0.5 * track.fps))) if track.fps > 0 else 1
+            chosen = choose_neutral_frames(track.success, track.blendshapes,
+                                           track.blendshape_names, track.transform,
+                                           count=neutral_count, min_gap=gap).tolist()
+        else:
+            chosen = [choose_neutral_frame(track.success, track.blendshapes,
+                                           track.blendshape_names, track.transform)]
     else:
         try:
-            chosen = int(neutral_frame)
+            chosen = [int(neutral_frame)]
         except (TypeError, ValueError):
             raise UsageError(f"neutral frame must be a frame number or 'auto', "
                              f"got {neutral_frame!r}") from None
         how = "given"
     source = {"path": track.source, "frames": track.n_frames, "fps": track.fps,
               "width": track.width, "height": track.height}
+    if method == "pose":
+        table = load_correspondences("mediapipe_candide_dense")
+        units = None
+        if action_units is not None:
+            for unit in action_units:
+                _action_indices(model, [unit])
+            units = load_unit_set().subset(
+                tuple(model.action_unit_ids[model.action_unit_index(u)] for u in action_units))
+        still = track.n_frames == 1 or track.fps <= 0
+        return fit_pose_points(
+            pose_observations(track.landmarks, table),
+            model,
+            correspondences=table,
+            success=track.success,
+            neutral_frames=chosen,
+            rotation=mediapipe_rotation(track.transform),
+            units=units,
+            smoothing=smoothing or ("none" if still else "offline"),
+            time=track.time,
+            frame_size=(track.width, track.height),
+            vertices=vertices,
+            source=source,
+            neutral_frame_chosen=how,
+        )
+    table = load_correspondences("mediapipe_candide_paper")
     return fit_points(
         track.landmarks[:, table.landmarks, :2],
         model,
         correspondences=table,
         success=track.success,
-        neutral_frame=chosen,
+        neutral_frame=chosen[0],
         action_units=PAPER_ACTION_UNITS if action_units is None else tuple(action_units),
         time=track.time,
         vertices=vertices,

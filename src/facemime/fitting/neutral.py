@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["head_angles", "expression_scores", "choose_neutral_frame"]
+__all__ = ["head_angles", "expression_scores", "choose_neutral_frame", "frontal_frames"]
 
 
 def head_angles(transform: np.ndarray) -> np.ndarray:
@@ -58,6 +58,38 @@ def expression_scores(blendshapes: np.ndarray, names: tuple[str, ...]) -> np.nda
     return b @ weight
 
 
+def frontal_frames(success: np.ndarray, transform: np.ndarray, max_angle_deg: float,
+                   at_least: int = 1) -> tuple[np.ndarray, np.ndarray]:
+    """Frames frontal enough to be neutral, and every frame's angle from frontal.
+
+    Frames with a face whose |yaw| and |pitch| (by MediaPipe's matrix) are within
+    ``max_angle_deg``; if fewer than ``at_least`` are, the most frontal third of the
+    frames with a matrix joins them; if none has a matrix, every frame with a face.
+
+    Returns
+    -------
+    frontal : (n,) ndarray of bool
+    angles : (n,) ndarray
+        Larger of |yaw| and |pitch| in degrees; inf without a face or matrix.
+
+    Raises
+    ------
+    ValueError
+        If no frame has a face.
+    """
+    ok = np.asarray(success, dtype=bool)
+    if not ok.any():
+        raise ValueError("no frame has a face to take as neutral")
+    angles = np.abs(head_angles(transform)[:, :2]).max(axis=1)
+    angles = np.where(ok & np.isfinite(angles), angles, np.inf)
+    known = np.isfinite(angles)  # frames with a face and a transformation matrix
+    frontal = angles <= max_angle_deg
+    if frontal.sum() < min(at_least, known.sum()) or not frontal.any():
+        frontal = frontal | (known & (angles <= np.quantile(angles[known], 1 / 3))
+                             if known.any() else ok)
+    return frontal, angles
+
+
 def choose_neutral_frame(
     success: np.ndarray,
     blendshapes: np.ndarray,
@@ -89,15 +121,7 @@ def choose_neutral_frame(
         If no frame has a face.
     """
     ok = np.asarray(success, dtype=bool)
-    if not ok.any():
-        raise ValueError("no frame has a face to take as neutral")
-    angles = np.abs(head_angles(transform)[:, :2]).max(axis=1)
-    angles = np.where(ok & np.isfinite(angles), angles, np.inf)
-    known = np.isfinite(angles)  # frames with a face and a transformation matrix
-    frontal = angles <= max_angle_deg
-    if not frontal.any():
-        frontal = (known & (angles <= np.quantile(angles[known], 1 / 3)) if known.any()
-                   else ok)
+    frontal, angles = frontal_frames(ok, transform, max_angle_deg)
     score = expression_scores(blendshapes, names)
     score = np.where(frontal & np.isfinite(score), score, np.inf)
     if not np.isfinite(score).any():  # no blendshapes: the most frontal frame with a face

@@ -1,0 +1,480 @@
+"""The pose method: CANDIDE-3 fitted in 3D with its full head pose, by Gauss-Newton.
+
+Camera
+------
+Scaled orthographic (weak perspective). A model point ``m`` (model units) of a frame
+with rotation ``R``, scale ``s`` (pixels per model unit) and translation ``t`` lands at
+
+    p = F R s m + t,     F = diag(1, -1, 1),
+
+``p = (x, y, z)``: ``x, y`` image pixels from the top-left corner (y down), ``z`` depth in
+pixels towards the camera, up to an offset. MediaPipe's landmarks are compared with
+``(x, y, -z_mediapipe)`` (its z grows away from the camera); their depth is relative and
+noisy, so its squared error weighs :data:`Z_WEIGHT` times that of x and y.
+
+Unknowns
+--------
+Each frame: a rotation, ``s``, ``t`` and the action units ``alpha``. With ``b = s alpha``
+the prediction ``F R (s m0 + A b) + t`` is linear in ``(s, b, t)`` for a fixed ``R``, so
+Gauss-Newton on ``(omega, s, b, t)`` (``omega`` a small rotation applied on the left,
+``R <- exp([omega]x) R``) converges in a few steps from MediaPipe's head pose.
+
+Cost
+----
+``sum_points w |p - observed|^2 + sum_k penalty_k (size_k b_k)^2``: ``w`` is the point's
+visibility (:func:`visibility_weights`: points on surfaces turning away from the camera
+count less as the head turns) times the z weight for depth, ``size_k`` the largest vertex
+displacement of unit k, so each penalty acts on the unit's largest motion in pixels,
+independent of the face's size. Bounds ``lower <= alpha <= upper`` are kept by
+projection, each step accepted only if it lowers the cost (Levenberg-Marquardt).
+All frames are solved at once, in chunks of arrays.
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from functools import cache
+from importlib import resources
+
+import numpy as np
+
+from .._arrays import readonly
+from ..candide import CandideModel, vertex_normals
+
+__all__ = [
+    "Z_WEIGHT",
+    "PoseFit",
+    "PoseProblem",
+    "UnitSet",
+    "euler_degrees",
+    "load_unit_set",
+    "rotate_small",
+    "solve_pose",
+    "visibility_weights",
+]
+
+#: Weight of the squared depth error against that of x and y.
+Z_WEIGHT = 0.1
+#: A point's visibility weight rises from :data:`MIN_VISIBILITY` to 1 as the z component
+#: of its surface normal, turned with the head, rises from 0 to this value.
+VISIBILITY_RAMP = 0.35
+MIN_VISIBILITY = 0.05
+_CHUNK = 64
+_FLIP = np.array([1.0, -1.0, 1.0])
+_UNIT_ROW = re.compile(r"^\s*(\S+)\s+(-?[\d.]+)\s+(-?[\d.]+)\s+([\d.]+)\s*#\s*(\S.*?)\s*$")
+
+
+@dataclass(frozen=True, eq=False)
+class UnitSet:
+    """Action units to fit, with bounds and penalties (``data/pose_units.txt``).
+
+    Attributes
+    ----------
+    ids : tuple of str, length K
+    lower, upper : (K,) ndarray
+        Bounds of each coefficient, CANDIDE's units.
+    penalty : (K,) ndarray
+        Weight of each unit's squared largest displacement in pixels.
+    reasons : tuple of str
+        Why each unit is in the set.
+    """
+
+    ids: tuple[str, ...]
+    lower: np.ndarray
+    upper: np.ndarray
+    penalty: np.ndarray
+    reasons: tuple[str, ...] = ()
+
+    def __post_init__(self) -> None:
+        for name in ("lower", "upper", "penalty"):
+            object.__setattr__(self, name, readonly(getattr(self, name), np.float64))
+        k = len(self.ids)
+        if not (self.lower.shape == self.upper.shape == self.penalty.shape == (k,)):
+            raise ValueError("lower, upper and penalty must have one value per unit")
+        if np.any(self.lower > self.upper) or np.any(self.penalty < 0):
+            raise ValueError("bounds must have lower <= upper and penalties must be >= 0")
+
+    def subset(self, ids: tuple[str, ...] | list[str]) -> UnitSet:
+        """The listed units; units not in this set get loose bounds and a small penalty."""
+        where = {u: i for i, u in enumerate(self.ids)}
+        rows = [where.get(u) for u in ids]
+        pick = lambda values, default: np.array(  # noqa: E731
+            [values[i] if i is not None else default for i in rows], dtype=np.float64)
+        return UnitSet(tuple(ids), pick(self.lower, -2.0), pick(self.upper, 2.0),
+                       pick(self.penalty, 0.05),
+                       tuple(self.reasons[i] if i is not None else "asked for" for i in rows))
+
+
+@cache
+def load_unit_set(name: str = "pose_units") -> UnitSet:
+    """Read a unit set shipped in ``facemime/data`` (default: the pose method's)."""
+    text = resources.files("facemime.data").joinpath(f"{name}.txt").read_text("utf-8")
+    ids, lower, upper, penalty, reasons = [], [], [], [], []
+    for number, line in enumerate(text.splitlines(), start=1):
+        if not line.strip() or line.lstrip().startswith("#"):
+            continue
+        m = _UNIT_ROW.match(line)
+        if not m:
+            raise ValueError(f"{name}.txt:{number}: expected 'id lower upper penalty  # why'")
+        ids.append(m.group(1))
+        lower.append(float(m.group(2)))
+        upper.append(float(m.group(3)))
+        penalty.append(float(m.group(4)))
+        reasons.append(m.group(5))
+    return UnitSet(tuple(ids), np.array(lower), np.array(upper), np.array(penalty),
+                   tuple(reasons))
+
+
+def visibility_weights(rotation: np.ndarray, normals: np.ndarray) -> np.ndarray:
+    """(n, P) weight of each point by how much its surface faces the camera.
+
+    Parameters
+    ----------
+    rotation : (n, 3, 3) array_like
+    normals : (P, 3) array_like
+        Model-space unit normals at the points.
+    """
+    nz = np.einsum("nj,pj->np", np.asarray(rotation)[:, 2, :], normals)
+    return np.clip(nz / VISIBILITY_RAMP, MIN_VISIBILITY, 1.0)
+
+
+def rotate_small(omega: np.ndarray, rotation: np.ndarray) -> np.ndarray:
+    """``exp([omega]x) R`` for (n, 3) rotation vectors (radians) and (n, 3, 3) ``R``."""
+    theta = np.linalg.norm(omega, axis=1)
+    safe = np.where(theta > 1e-12, theta, 1.0)
+    k = omega / safe[:, None]
+    kx = np.zeros((len(omega), 3, 3))
+    kx[:, 0, 1], kx[:, 0, 2], kx[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
+    kx[:, 1, 0], kx[:, 2, 0], kx[:, 2, 1] = k[:, 2], -k[:, 1], k[:, 0]
+    sin, cos = np.sin(theta)[:, None, None], (1.0 - np.cos(theta))[:, None, None]
+    step = np.eye(3) + sin * kx + cos * (kx @ kx)
+    return step @ rotation
+
+
+def euler_degrees(rotation: np.ndarray) -> np.ndarray:
+    """(..., 3) ``[yaw, pitch, roll]`` in degrees of ``R = Rz(roll) Ry(yaw) Rx(pitch)``."""
+    r = np.asarray(rotation, dtype=np.float64)
+    yaw = -np.arcsin(np.clip(r[..., 2, 0], -1.0, 1.0))
+    pitch = np.arctan2(r[..., 2, 1], r[..., 2, 2])
+    roll = np.arctan2(r[..., 1, 0], r[..., 0, 0])
+    return np.degrees(np.stack([yaw, pitch, roll], axis=-1))
+
+
+@dataclass(frozen=True, eq=False)
+class PoseProblem:
+    """The constants of a fit: the shaped mask and the action units at the points.
+
+    Attributes
+    ----------
+    base : (P, 3) ndarray
+        The shaped mean ``g0 + S sigma`` at the points, model units.
+    units : (K, P, 3) ndarray
+        The action units at the points.
+    size : (K,) ndarray
+        Largest displacement of each unit over the whole mask, model units.
+    lower, upper, penalty : (K,) ndarray
+        From the :class:`UnitSet`.
+    normals : (P, 3) ndarray
+        Outward unit normals of the shaped mask at the points.
+    z_weight : float
+    """
+
+    base: np.ndarray
+    units: np.ndarray
+    size: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    penalty: np.ndarray
+    normals: np.ndarray
+    z_weight: float = Z_WEIGHT
+
+    def __post_init__(self) -> None:
+        """The nonzero (unit, point) pairs, sorted by unit, and their same-point pairs."""
+        moved = np.linalg.norm(self.units, axis=2) > 0  # (K, P)
+        unit, point = np.nonzero(moved)
+        sparse = {
+            "nz_unit": unit,
+            "nz_point": point,
+            "nz_disp": self.units[unit, point],
+            "unit_rows": 7 + np.unique(unit),
+            "unit_starts": np.flatnonzero(np.r_[True, unit[1:] != unit[:-1]]) if len(unit)
+            else np.zeros(0, dtype=np.int64),
+        }
+        a, b = np.nonzero(point[:, None] == point[None, :])
+        order = np.lexsort((unit[b], unit[a]))
+        a, b = a[order], b[order]
+        cell = unit[a] * self.n_units + unit[b]
+        starts = np.flatnonzero(np.r_[True, cell[1:] != cell[:-1]]) if len(cell) \
+            else np.zeros(0, dtype=np.int64)
+        sparse.update(pair_a=a, pair_b=b, pair_starts=starts, pair_cells=cell[starts])
+        for name, value in sparse.items():
+            object.__setattr__(self, name, value)
+
+    @classmethod
+    def build(cls, model: CandideModel, vertices: np.ndarray, sigma: np.ndarray,
+              units: UnitSet | None, *, z_weight: float = Z_WEIGHT) -> PoseProblem:
+        """The problem for ``model`` at mask ``vertices`` with shape units ``sigma``.
+
+        ``units`` None fits the pose alone (no action units).
+        """
+        shaped = model.deform(sigma=sigma)
+        normals = vertex_normals(shaped, model.oriented_triangles())[vertices]
+        if units is None or not units.ids:
+            empty = np.zeros(0)
+            return cls(shaped[vertices], np.zeros((0, len(vertices), 3)), empty, empty, empty,
+                       empty, normals, z_weight)
+        index = [model.action_unit_index(u) for u in units.ids]
+        full = model.action_units[index]
+        size = np.linalg.norm(full, axis=2).max(axis=1)
+        return cls(shaped[vertices], full[:, vertices], size, units.lower, units.upper,
+                   units.penalty, normals, z_weight)
+
+    @property
+    def n_units(self) -> int:
+        return int(self.units.shape[0])
+
+
+@dataclass(frozen=True, eq=False)
+class PoseFit:
+    """The fitted pose and action units of each frame.
+
+    Attributes
+    ----------
+    rotation : (n, 3, 3) ndarray
+    scale : (n,) ndarray
+        Pixels per model unit.
+    translation : (n, 3) ndarray
+        Image position (pixels, y down) of the model origin and its depth offset.
+    actions : (n, K) ndarray
+        Action unit coefficients, CANDIDE's units.
+    residual : (n,) ndarray
+        RMS image distance (pixels) of the fitted points from the observed ones,
+        weighted by visibility.
+    iterations : (n,) ndarray of int
+        Accepted steps.
+    """
+
+    rotation: np.ndarray
+    scale: np.ndarray
+    translation: np.ndarray
+    actions: np.ndarray
+    residual: np.ndarray
+    iterations: np.ndarray
+
+
+class _State:
+    """Parameters of a chunk of frames, with their prediction.
+
+    ``v = R (s m0 + A b)`` (n, P, 3); ``rd`` (n, nnz, 3) the rotated nonzero unit
+    displacements ``R a`` of :attr:`PoseProblem.nz_disp`.
+    """
+
+    def __init__(self, problem: PoseProblem, rotation, scale, b, t) -> None:
+        self.rotation, self.scale, self.b, self.t = rotation, scale, b, t
+        n, n_points = len(rotation), len(problem.base)
+        rt = rotation.transpose(0, 2, 1)
+        u = (scale[:, None] * problem.base.reshape(-1)
+             + b @ problem.units.reshape(problem.n_units, 3 * n_points))
+        self.v = u.reshape(n, n_points, 3) @ rt
+        self.rm0 = problem.base @ rt
+        self.rd = problem.nz_disp @ rt
+        self.pred = self.v * _FLIP + t[:, None, :]
+
+    def subset(self, where: np.ndarray) -> _State:
+        out = _State.__new__(_State)
+        for name in _STATE_ARRAYS:
+            setattr(out, name, getattr(self, name)[where])
+        return out
+
+    def put(self, where: np.ndarray, other: _State, mask: np.ndarray | None = None) -> None:
+        """Write ``other``'s frames (those of ``mask``) into this state's frames ``where``."""
+        for name in _STATE_ARRAYS:
+            value = getattr(other, name)
+            if mask is None:
+                getattr(self, name)[where] = value
+            else:
+                getattr(self, name)[where[mask]] = value[mask]
+
+
+_STATE_ARRAYS = ("rotation", "scale", "b", "t", "v", "rm0", "rd", "pred")
+
+
+def _cost(problem: PoseProblem, residual: np.ndarray, weight: np.ndarray,
+          b: np.ndarray) -> np.ndarray:
+    data = np.einsum("npi,npi->n", residual * residual, weight)
+    return data + (problem.penalty * (problem.size * b) ** 2).sum(axis=1)
+
+
+def _weights(problem: PoseProblem, rotation: np.ndarray, point_weight: np.ndarray
+             ) -> np.ndarray:
+    w = visibility_weights(rotation, problem.normals) * point_weight
+    return w[:, :, None] * np.array([1.0, 1.0, problem.z_weight])
+
+
+def _initial_scale(problem: PoseProblem, observed: np.ndarray, rotation: np.ndarray
+                   ) -> tuple[np.ndarray, np.ndarray]:
+    """Scale and translation from the 2D spread of the points about their centroid."""
+    rotated = problem.base @ rotation.transpose(0, 2, 1)
+    model_2d = (rotated * _FLIP)[..., :2]
+    obs_2d = observed[..., :2]
+    mc = model_2d - model_2d.mean(axis=1, keepdims=True)
+    oc = obs_2d - obs_2d.mean(axis=1, keepdims=True)
+    scale = np.sqrt((oc ** 2).sum(axis=(1, 2)) / np.maximum((mc ** 2).sum(axis=(1, 2)), 1e-12))
+    t = np.zeros((len(observed), 3))
+    t[:, :2] = obs_2d.mean(axis=1) - scale[:, None] * model_2d.mean(axis=1)
+    t[:, 2] = (observed[..., 2] - scale[:, None] * rotated[..., 2]).mean(axis=1)
+    return scale, t
+
+
+def _dense_jacobian_t(state: _State) -> np.ndarray:
+    """(n, 7, P, 3) transposed Jacobian of the prediction in (omega, s, t)."""
+    v = state.v
+    jt = np.zeros((len(v), 7) + v.shape[1:])
+    # d(F exp([w]x) v)/dw at w = 0 is F (-[v]x); one row of jt per component of w.
+    jt[:, 0, :, 1], jt[:, 0, :, 2] = v[..., 2], v[..., 1]
+    jt[:, 1, :, 0], jt[:, 1, :, 2] = v[..., 2], -v[..., 0]
+    jt[:, 2, :, 0], jt[:, 2, :, 1] = -v[..., 1], -v[..., 0]
+    jt[:, 3] = state.rm0 * _FLIP
+    for axis in range(3):
+        jt[:, 4 + axis, :, axis] = 1.0
+    return jt
+
+
+def _normal_equations(problem: PoseProblem, state: _State, observed: np.ndarray,
+                      weight: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Gauss-Newton ``J'WJ`` (n, p, p) and ``J'W e`` (n, p), p = 7 + K, ordered
+    ``(omega, s, t, b)``.
+
+    The action-unit columns are sparse (a unit moves a few of the points), so their
+    blocks are summed over the nonzero (unit, point) pairs only.
+    """
+    n, k = len(observed), problem.n_units
+    dense = _dense_jacobian_t(state) * weight[:, None]  # W-weighted
+    jt = _dense_jacobian_t(state)
+    residual = observed - state.pred
+    hessian = np.zeros((n, 7 + k, 7 + k))
+    gradient = np.zeros((n, 7 + k))
+    flat_w = dense.reshape(n, 7, -1)
+    hessian[:, :7, :7] = flat_w @ jt.reshape(n, 7, -1).transpose(0, 2, 1)
+    gradient[:, :7] = (flat_w @ residual.reshape(n, -1, 1))[..., 0]
+    if k:
+        jb = state.rd * _FLIP  # (n, nnz, 3): d pred[point] / d b[unit]
+        wb = jb * weight[:, problem.nz_point]
+        # b-b blocks: pairs of nonzeros on the same point, summed per (unit, unit).
+        products = np.einsum("nqi,nqi->nq", wb[:, problem.pair_a], jb[:, problem.pair_b])
+        sums = np.add.reduceat(products, problem.pair_starts, axis=1)
+        block = np.zeros((n, k * k))
+        block[:, problem.pair_cells] = sums
+        hessian[:, 7:, 7:] = block.reshape(n, k, k) + np.diag(
+            problem.penalty * problem.size ** 2)
+        # dense-b blocks and the b gradient, summed per unit.
+        # wb . (column a of the dense Jacobian at the pair's point), written out.
+        v, rm0 = state.v[:, problem.nz_point], state.rm0[:, problem.nz_point] * _FLIP
+        cross = np.empty(wb.shape[:2] + (7,))
+        cross[..., 0] = wb[..., 1] * v[..., 2] + wb[..., 2] * v[..., 1]
+        cross[..., 1] = wb[..., 0] * v[..., 2] - wb[..., 2] * v[..., 0]
+        cross[..., 2] = -wb[..., 0] * v[..., 1] - wb[..., 1] * v[..., 0]
+        cross[..., 3] = np.einsum("nqi,nqi->nq", wb, rm0)
+        cross[..., 4:] = wb
+        cross = np.add.reduceat(cross, problem.unit_starts, axis=1)  # (n, K', 7)
+        hessian[:, problem.unit_rows, :7] = cross
+        hessian[:, :7, problem.unit_rows] = cross.transpose(0, 2, 1)
+        grad_b = np.einsum("nqi,nqi->nq", wb, residual[:, problem.nz_point])
+        gradient[:, problem.unit_rows] = np.add.reduceat(grad_b, problem.unit_starts, axis=1)
+        gradient[:, 7:] -= problem.penalty * problem.size ** 2 * state.b
+    return hessian, gradient
+
+
+def _solve_chunk(problem: PoseProblem, observed: np.ndarray, rotation: np.ndarray,
+                 point_weight: np.ndarray, iterations: int, tolerance: float):
+    n, k = len(observed), problem.n_units
+    p = 7 + k
+    scale, t = _initial_scale(problem, observed, rotation)
+    state = _State(problem, rotation.copy(), scale, np.zeros((n, k)), t)
+    weight = _weights(problem, state.rotation, point_weight)
+    cost = _cost(problem, observed - state.pred, weight, state.b)
+    damping = np.full(n, 1e-3)
+    steps = np.zeros(n, dtype=np.int64)
+    active = np.arange(n)
+    diagonal = np.arange(p)
+    for it in range(iterations):
+        if it == 2:  # the head's pose is known now: weigh the points by it
+            weight = _weights(problem, state.rotation, point_weight)
+            cost = _cost(problem, observed - state.pred, weight, state.b)
+        sub, obs, w = state.subset(active), observed[active], weight[active]
+        hessian, gradient = _normal_equations(problem, sub, obs, w)
+        hessian[:, diagonal, diagonal] *= 1.0 + damping[active, None]
+        hessian[:, diagonal, diagonal] += 1e-9
+        delta = np.linalg.solve(hessian, gradient[..., None])[..., 0]
+        new_s = np.maximum(sub.scale + delta[:, 3], 1e-9)
+        new_b = np.clip(sub.b + delta[:, 7:], new_s[:, None] * problem.lower,
+                        new_s[:, None] * problem.upper)
+        trial = _State(problem, rotate_small(delta[:, :3], sub.rotation), new_s, new_b,
+                       sub.t + delta[:, 4:7])
+        new_cost = _cost(problem, obs - trial.pred, w, new_b)
+        old_cost = cost[active]
+        better = new_cost <= old_cost
+        gain = np.where(better, (old_cost - new_cost) / np.maximum(old_cost, 1e-300), 0.0)
+        state.put(active, trial, better)
+        cost[active] = np.where(better, new_cost, old_cost)
+        steps[active] += better
+        damping[active] = np.where(better, np.maximum(damping[active] / 3.0, 1e-7),
+                                   damping[active] * 4.0)
+        done = (better & (gain < tolerance)) | (damping[active] > 1e6)
+        if it >= 2:
+            active = active[~done]
+        if not len(active):
+            break
+    w2 = weight[..., 0]
+    residual = observed - state.pred
+    rms = np.sqrt(((residual[..., :2] ** 2).sum(axis=2) * w2).sum(axis=1) / w2.sum(axis=1))
+    return state.rotation, state.scale, state.t, state.b / state.scale[:, None], rms, steps
+
+
+def solve_pose(
+    observed: np.ndarray,
+    problem: PoseProblem,
+    rotation: np.ndarray,
+    *,
+    point_weight: np.ndarray | None = None,
+    iterations: int = 10,
+    tolerance: float = 1e-4,
+) -> PoseFit:
+    """Fit pose, scale, translation and action units to every frame.
+
+    Parameters
+    ----------
+    observed : (n, P, 3) array_like
+        ``x, y`` pixels (y down) and depth towards the camera (``-z`` of MediaPipe, in
+        pixels) of each point; every value finite.
+    problem : PoseProblem
+    rotation : (n, 3, 3) array_like
+        Starting head rotation of each frame (MediaPipe's, or the previous frame's).
+    point_weight : (P,) or (n, P) array_like, optional
+        Extra weight of each point (default 1).
+    iterations : int, default 10
+        Most Levenberg-Marquardt steps tried.
+    tolerance : float, default 1e-4
+        A frame stops when a step lowers its cost by less than this fraction.
+
+    Returns
+    -------
+    PoseFit
+    """
+    obs = np.asarray(observed, dtype=np.float64)
+    rot = np.asarray(rotation, dtype=np.float64)
+    n, n_points = obs.shape[:2]
+    if obs.shape != (n, len(problem.base), 3) or rot.shape != (n, 3, 3):
+        raise ValueError(f"observed must be (n, {len(problem.base)}, 3) and rotation "
+                         f"(n, 3, 3), got {obs.shape} and {rot.shape}")
+    pw = np.broadcast_to(np.ones(n_points) if point_weight is None
+                         else np.asarray(point_weight, dtype=np.float64), (n, n_points))
+    out = [np.empty((n, 3, 3)), np.empty(n), np.empty((n, 3)), np.empty((n, problem.n_units)),
+           np.empty(n), np.empty(n, dtype=np.int64)]
+    for start in range(0, n, _CHUNK):
+        chunk = slice(start, start + _CHUNK)
+        for array, value in zip(out, _solve_chunk(problem, obs[chunk], rot[chunk], pw[chunk],
+                                                  iterations, tolerance), strict=True):
+            array[chunk] = value
+    return PoseFit(*out)

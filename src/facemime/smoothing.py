@@ -1,0 +1,194 @@
+"""Temporal smoothing of fitted channels: a One-Euro filter, causal or zero-lag.
+
+Fitted pose and action units jitter from frame to frame with the landmarks. The
+One-Euro filter (Casiez, Roussel and Vogel, CHI 2012) is a first-order low-pass whose
+cutoff rises with the signal's speed: still stretches are smoothed hard, fast motion
+(a blink, a lip closure) passes with little lag. Per step ``dt``::
+
+    a(fc)   = 1 / (1 + 1 / (2 pi fc dt))
+    dx_hat  = dx_hat + a(d_cutoff) (dx - dx_hat),       dx = (x - x_hat) / dt
+    fc      = min_cutoff + beta |dx_hat|
+    x_hat   = x_hat + a(fc) (x - x_hat)
+
+:func:`one_euro` runs it forward, as live use must (causal: it lags a little).
+:func:`zero_lag` is the offline smoother: the mean of a forward and a backward pass
+over the same samples, whose lags cancel (for a still signal the two passes' impulse
+responses mirror each other, so the mean is zero-phase), keeping the speed-adaptive
+cutoff of each.
+
+Every channel is filtered independently; a NaN (a frame with no face) ends a stretch
+and the filter starts afresh after it. Parameters may differ per channel
+(:func:`channel_parameters`, from ``data/smoothing.txt``): the values a channel is
+filtered in are made comparable first (see :mod:`facemime.fitting` for the scaling).
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from functools import cache
+from importlib import resources
+
+import numpy as np
+
+from ._arrays import readonly
+
+__all__ = ["MODES", "SmoothingParameters", "channel_parameters", "jitter", "one_euro",
+           "smooth", "zero_lag"]
+
+MODES = ("offline", "causal", "none")
+_ROW = re.compile(r"^\s*(\S+)\s+([\d.]+)\s+([\d.]+)\s+([\d.]+)\s+(.*?)\s*#\s*(\S.*?)\s*$")
+
+
+@dataclass(frozen=True, eq=False)
+class SmoothingParameters:
+    """One-Euro parameters of each channel.
+
+    Attributes
+    ----------
+    min_cutoff : (C,) ndarray
+        Cutoff frequency of a still signal, Hz.
+    beta : (C,) ndarray
+        Rise of the cutoff with speed, Hz per (channel unit per second).
+    d_cutoff : (C,) ndarray
+        Cutoff for the speed estimate, Hz.
+    """
+
+    min_cutoff: np.ndarray
+    beta: np.ndarray
+    d_cutoff: np.ndarray
+
+    def __post_init__(self) -> None:
+        for name in ("min_cutoff", "beta", "d_cutoff"):
+            object.__setattr__(self, name, readonly(np.atleast_1d(getattr(self, name)),
+                                                    np.float64))
+        if np.any(self.min_cutoff <= 0) or np.any(self.d_cutoff <= 0) or np.any(self.beta < 0):
+            raise ValueError("cutoffs must be > 0 and beta >= 0")
+
+
+@cache
+def _groups() -> dict[str, tuple[float, float, float, tuple[str, ...]]]:
+    text = resources.files("facemime.data").joinpath("smoothing.txt").read_text("utf-8")
+    groups = {}
+    for number, line in enumerate(text.splitlines(), start=1):
+        if not line.strip() or line.lstrip().startswith("#"):
+            continue
+        m = _ROW.match(line)
+        if not m:
+            raise ValueError(f"smoothing.txt:{number}: expected "
+                             "'group min_cutoff beta d_cutoff channels  # why'")
+        groups[m.group(1)] = (float(m.group(2)), float(m.group(3)), float(m.group(4)),
+                              tuple(m.group(5).split()))
+    return groups
+
+
+def channel_parameters(channels: tuple[str, ...] | list[str], *,
+                       min_cutoff: float | None = None, beta: float | None = None
+                       ) -> SmoothingParameters:
+    """Parameters for named channels (``yaw``, ``tx``, ``AUV11``, ...) from the data file.
+
+    A channel no group lists takes the ``default`` group's values; ``min_cutoff`` and
+    ``beta`` given here override every channel's.
+    """
+    groups = _groups()
+    by_channel = {c: g for g, (*_, members) in groups.items() for c in members}
+    rows = [groups[by_channel.get(c, "default")][:3] for c in channels]
+    fc, b, dc = (np.array(col, dtype=np.float64) for col in zip(*rows, strict=True))
+    if min_cutoff is not None:
+        fc[:] = min_cutoff
+    if beta is not None:
+        b[:] = beta
+    return SmoothingParameters(fc, b, dc)
+
+
+def _alpha(cutoff: np.ndarray, dt: np.ndarray) -> np.ndarray:
+    return 1.0 / (1.0 + 1.0 / (2.0 * np.pi * cutoff * dt))
+
+
+def one_euro(values: np.ndarray, time: np.ndarray, params: SmoothingParameters
+             ) -> np.ndarray:
+    """Causal One-Euro filter of every channel.
+
+    Parameters
+    ----------
+    values : (n, C) array_like
+        Samples; NaN where a frame has none.
+    time : (n,) array_like
+        Seconds, increasing.
+    params : SmoothingParameters
+        One value per channel (or one for all).
+
+    Returns
+    -------
+    (n, C) ndarray
+        Filtered values, NaN where ``values`` is.
+    """
+    x = np.asarray(values, dtype=np.float64)
+    t = np.asarray(time, dtype=np.float64)
+    if x.ndim != 2 or t.shape != (len(x),):
+        raise ValueError(f"values must be (n, C) and time (n,), got {x.shape} and {t.shape}")
+    out = np.full_like(x, np.nan)
+    if not len(x):
+        return out
+    fc0, beta, dcut = (np.broadcast_to(a, x.shape[1:]) for a in
+                       (params.min_cutoff, params.beta, params.d_cutoff))
+    dt_all = np.diff(t, prepend=t[0])
+    good = np.isfinite(x)
+    hat = np.where(good[0], x[0], np.nan)
+    dhat = np.zeros(x.shape[1])
+    out[0] = hat
+    for i in range(1, len(x)):
+        xi, ok = x[i], good[i]
+        dt = max(dt_all[i], 1e-9)
+        fresh = ok & ~np.isfinite(hat)  # first sample after a gap: start afresh
+        run = ok & ~fresh
+        dx = np.where(run, (xi - np.where(run, hat, 0.0)) / dt, 0.0)
+        dhat = np.where(run, dhat + _alpha(dcut, dt) * (dx - dhat), 0.0)
+        a = _alpha(fc0 + beta * np.abs(dhat), dt)
+        hat = np.where(run, hat + a * (xi - hat), np.where(fresh, xi, np.nan))
+        out[i] = hat
+    return out
+
+
+def zero_lag(values: np.ndarray, time: np.ndarray, params: SmoothingParameters
+             ) -> np.ndarray:
+    """Offline smoother: the mean of a forward and a backward One-Euro pass.
+
+    Same parameters and result shape as :func:`one_euro`.
+    """
+    x = np.asarray(values, dtype=np.float64)
+    t = np.asarray(time, dtype=np.float64)
+    forward = one_euro(x, t, params)
+    backward = one_euro(x[::-1], t[-1] - t[::-1], params)[::-1]
+    return 0.5 * (forward + backward)
+
+
+def smooth(values: np.ndarray, time: np.ndarray, params: SmoothingParameters,
+           mode: str = "offline") -> np.ndarray:
+    """Smooth by ``mode``: ``offline`` (:func:`zero_lag`), ``causal`` (:func:`one_euro`)
+    or ``none`` (a copy)."""
+    if mode == "offline":
+        return zero_lag(values, time, params)
+    if mode == "causal":
+        return one_euro(values, time, params)
+    if mode == "none":
+        return np.array(values, dtype=np.float64)
+    raise ValueError(f"unknown smoothing mode {mode!r}; expected one of {', '.join(MODES)}")
+
+
+def jitter(values: np.ndarray, frames: np.ndarray | None = None) -> np.ndarray:
+    """(C,) RMS frame-to-frame change of each channel, over consecutive valid frames.
+
+    Parameters
+    ----------
+    values : (n, C) array_like
+    frames : (n,) array_like of bool, optional
+        Frames to count (default all); a change counts when both its frames do.
+    """
+    x = np.asarray(values, dtype=np.float64)
+    keep = np.ones(len(x), bool) if frames is None else np.asarray(frames, bool)
+    d = np.diff(x, axis=0)
+    pair = keep[1:] & keep[:-1] & np.isfinite(d).all(axis=1)
+    if not pair.any():
+        return np.full(x.shape[1], np.nan)
+    return np.sqrt((d[pair] ** 2).mean(axis=0))
