@@ -6,8 +6,12 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 SHARED ?= ../shared
 export FACEMIME_CANDIDE ?= $(SHARED)/models/candide3.wfm
+NPM ?= npm
+# The npm tools (package.json: the glTF validator, three.js and esbuild for the viewer)
+# are installed where npm exists; without it their tests are skipped.
+HAVE_NPM := $(shell command -v $(NPM) 2>/dev/null)
 
-.PHONY: test demo lint bench clean
+.PHONY: test demo lint bench clean npm
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -16,7 +20,13 @@ $(VENV)/.installed: pyproject.toml
 	$(PY) -m pip check
 	touch $@
 
-test: $(VENV)/.installed
+node_modules/.installed: package.json package-lock.json
+	$(NPM) ci --no-audit --no-fund
+	touch $@
+
+npm: node_modules/.installed
+
+test: $(VENV)/.installed $(if $(HAVE_NPM),npm)
 	$(PY) -m ruff check src tests benchmarks
 	$(PY) -m pytest
 
@@ -34,4 +44,4 @@ bench: $(VENV)/.installed
 	$(PY) benchmarks/bench_render.py
 
 clean:
-	rm -rf $(VENV) demo .pytest_cache .ruff_cache .hypothesis
+	rm -rf $(VENV) demo .pytest_cache .ruff_cache .hypothesis node_modules

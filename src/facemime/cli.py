@@ -255,6 +255,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--no-download", action="store_true",
                    help="do not download a missing model")
     p.set_defaults(run=_cmd_models)
+    _add_export_commands(sub, common)
     return parser
 
 
@@ -611,6 +612,71 @@ def _cmd_models(args: argparse.Namespace) -> int:
         failures.append(exc)
     if failures:
         raise failures[0]
+    return EXIT_OK
+
+
+# -- export and view -----------------------------------------------------------------
+def _add_export_commands(sub, common: argparse.ArgumentParser) -> None:
+    """Register ``export`` and ``view``."""
+    p = sub.add_parser("export", parents=[common],
+                       help="a performance as glTF morph-target animation or CSV",
+                       description="Export PERF.json (from 'fit') as glTF 2.0 (.glb, or .gltf "
+                                   "with .bin and .jpg beside it): the target's neutral mask, "
+                                   "one morph target per action unit, an animation of their "
+                                   "weights; or as an OpenFace-style CSV, one row a frame.")
+    p.add_argument("input", metavar="PERF.json", help="performance from 'facemime fit'")
+    p.add_argument("-o", "--output", required=True, metavar="OUT.glb|OUT.gltf|OUT.csv")
+    _export_options(p)
+    p.set_defaults(run=_cmd_export)
+
+
+def _export_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--target", metavar="FACE",
+                   help="photo of a neutral face to animate, textured (default: the bare "
+                        "CANDIDE-3 mask)")
+    p.add_argument("--head-motion", action="store_true",
+                   help="also animate the head's rotation, translation and scale")
+
+
+def _export_target(args: argparse.Namespace, model):
+    """The fitted target of ``--target``, or None; a missing photo is a one-line error."""
+    from .errors import InputError
+    from .retarget import Target
+
+    if not args.target:
+        return None
+    if not Path(args.target).is_file():
+        raise InputError(f"target photo {args.target!r} does not exist")
+    return Target.from_photo(args.target, model, landmarker=args.landmarker)
+
+
+def _cmd_export(args: argparse.Namespace) -> int:
+    from .export import EXPORT_SUFFIXES, export
+    from .io import check_writable
+    from .models import load_candide
+    from .performance import Performance
+
+    out = check_writable(args.output)
+    suffix = out.suffix.lower()
+    if suffix not in EXPORT_SUFFIXES:
+        raise UsageError(f"export output must end in {', '.join(EXPORT_SUFFIXES)}, "
+                         f"got {args.output!r}")
+    if suffix == ".csv" and (args.target or args.head_motion):
+        raise UsageError("--target and --head-motion apply to glTF output, not to CSV")
+    performance = Performance.load(args.input)
+    start = time.perf_counter()
+    model = target = None
+    if suffix != ".csv":
+        model = load_candide(args.candide)
+        target = _export_target(args, model)
+    written = export(performance, out, model=model, target=target,
+                     head_motion=args.head_motion)
+    elapsed = time.perf_counter() - start
+    face = f" on {target.name}" if target is not None else ""
+    motion = " with head motion" if args.head_motion else ""
+    print(f"{args.input}: {performance.n_frames} frames, {len(performance.action_unit_ids)} "
+          f"action units{face}{motion}, {elapsed:.1f} s -> "
+          f"{', '.join(str(p) for p in written)}")
     return EXIT_OK
 
 

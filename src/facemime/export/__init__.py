@@ -1,0 +1,63 @@
+"""Exporting a performance to the formats other tools open.
+
+One module per format, chosen from a plain table by the output's suffix:
+
+- ``.glb``, ``.gltf``: glTF 2.0 morph-target animation (:mod:`facemime.export.gltf`);
+- ``.csv``: an OpenFace-style table, one row a frame (:mod:`facemime.export.csvfile`).
+"""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+
+from ..candide import CandideModel
+from ..errors import UsageError
+from ..performance import Performance
+from ..retarget import Target
+
+__all__ = ["export", "EXPORT_SUFFIXES"]
+
+#: Output suffixes and the format each writes.
+EXPORT_SUFFIXES = {".glb": "glTF 2.0 binary", ".gltf": "glTF 2.0 with .bin (and .jpg) beside it",
+                   ".csv": "OpenFace-style CSV"}
+
+
+def export(performance: Performance, path: str | os.PathLike[str], *,
+           model: CandideModel | None = None, target: Target | None = None,
+           head_motion: bool = False) -> list[Path]:
+    """Write a performance as glTF or CSV, by the suffix of ``path``.
+
+    Parameters
+    ----------
+    performance : Performance
+    path : path-like
+        ``.glb``, ``.gltf`` or ``.csv``.
+    model : CandideModel, optional
+        Needed for glTF (the mesh and its morph targets).
+    target : Target, optional
+        glTF: the face (shape units, texture) to animate; default the bare mask.
+    head_motion : bool, default False
+        glTF: also animate the head's pose.
+
+    Returns
+    -------
+    list of Path
+        The files written (a ``.gltf`` comes with a ``.bin`` and maybe a ``.jpg``).
+    """
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix == ".csv":
+        if target is not None or head_motion:
+            raise UsageError("--target and --head-motion apply to glTF output, not CSV")
+        from .csvfile import write_csv
+
+        return [write_csv(path, performance)]
+    if suffix in (".glb", ".gltf"):
+        if model is None:
+            raise UsageError("glTF export needs the CANDIDE-3 model")
+        from .gltf import write_gltf
+
+        return write_gltf(path, performance, model, target=target, head_motion=head_motion)
+    raise UsageError(f"export output must end in {', '.join(EXPORT_SUFFIXES)}, "
+                     f"got {str(path)!r}")

@@ -1,0 +1,469 @@
+"""glTF 2.0 morph-target animation of a performance (``.glb``, or ``.gltf`` + ``.bin``).
+
+The file holds one mesh, the neutral CANDIDE-3 mask of the face being animated
+(``g0 + S sigma``: the target's fitted shape units, or the model's mean shape without a
+target), with vertex normals and consistently wound triangles, textured from the
+target's photo where there is one. Each action unit of the performance is one morph
+target, ``A_k`` in model units, named ``"<id> <name>"``; an animation plays their
+coefficients as the mesh's morph weights at the driver's timestamps, so that at time
+``t`` the mesh is ``g0 + S sigma + sum_k alpha_k(t) A_k`` (Eq. 5 of the report).
+With head motion a second set of channels moves the node: rotation, translation and
+scale relative to the driver's neutral frame.
+
+Axes: CANDIDE's model axes (x to the subject's left, y up, z towards the camera) are
+glTF's (+y up, the asset faces +z), so the vertices go in unchanged, in model units
+(the mask is about 2 units tall).
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import os
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..candide import CandideModel, rotation_matrix
+from ..errors import InputError, UsageError
+from ..io import PendingFile
+from ..performance import Performance
+from ..retarget import Target, fill_missing
+
+__all__ = ["GltfScene", "build_gltf", "write_gltf", "vertex_normals", "quaternions",
+           "weight_track", "head_track", "texture_image", "glb_bytes", "to_pygltf"]
+
+_FLOAT, _USHORT, _UINT = 5126, 5123, 5125
+_ARRAY_BUFFER, _ELEMENT_ARRAY_BUFFER = 34962, 34963
+#: Longest side of the texture cut from the target photo, pixels.
+TEXTURE_SIZE = 1024
+#: Colour of the untextured mask (linear RGB).
+MASK_COLOUR = (0.80, 0.62, 0.52, 1.0)
+
+
+def vertex_normals(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """Unit vertex normals: the area-weighted sum of the faces around each vertex.
+
+    Parameters
+    ----------
+    vertices : (V, 3) array_like
+    triangles : (T, 3) array_like of int
+        Counter-clockwise seen from outside (see :meth:`CandideModel.oriented_triangles`).
+
+    Returns
+    -------
+    (V, 3) ndarray of float32
+        Unit length; vertices in no triangle (or only degenerate ones) get ``+z``.
+    """
+    v = np.asarray(vertices, dtype=np.float64)
+    tri = np.asarray(triangles, dtype=np.int64)
+    face = np.cross(v[tri[:, 1]] - v[tri[:, 0]], v[tri[:, 2]] - v[tri[:, 0]])
+    normals = np.zeros_like(v)
+    for corner in range(3):
+        np.add.at(normals, tri[:, corner], face)
+    length = np.linalg.norm(normals, axis=1, keepdims=True)
+    normals = np.where(length > 1e-12, normals / np.maximum(length, 1e-300), [0.0, 0.0, 1.0])
+    normals = normals.astype(np.float32)
+    # Renormalise in float32, so that the validator's unit-length check holds exactly.
+    return normals / np.linalg.norm(normals, axis=1, keepdims=True)
+
+
+def quaternions(rotation: np.ndarray) -> np.ndarray:
+    """Unit quaternions ``(x, y, z, w)`` (glTF's order) of rotation matrices.
+
+    Parameters
+    ----------
+    rotation : (..., 3, 3) array_like
+
+    Returns
+    -------
+    (..., 4) ndarray
+        ``w >= 0``.
+    """
+    m = np.asarray(rotation, dtype=np.float64)
+    # Four candidate formulas; each is well conditioned where its component is largest.
+    trace = m[..., 0, 0] + m[..., 1, 1] + m[..., 2, 2]
+    cands = np.stack([
+        np.stack([m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0],
+                  m[..., 1, 0] - m[..., 0, 1], 1 + trace], -1),
+        np.stack([1 + m[..., 0, 0] - m[..., 1, 1] - m[..., 2, 2], m[..., 0, 1] + m[..., 1, 0],
+                  m[..., 0, 2] + m[..., 2, 0], m[..., 2, 1] - m[..., 1, 2]], -1),
+        np.stack([m[..., 0, 1] + m[..., 1, 0], 1 - m[..., 0, 0] + m[..., 1, 1] - m[..., 2, 2],
+                  m[..., 1, 2] + m[..., 2, 1], m[..., 0, 2] - m[..., 2, 0]], -1),
+        np.stack([m[..., 0, 2] + m[..., 2, 0], m[..., 1, 2] + m[..., 2, 1],
+                  1 - m[..., 0, 0] - m[..., 1, 1] + m[..., 2, 2], m[..., 1, 0] - m[..., 0, 1]],
+                 -1),
+    ], -2)
+    diag = np.stack([trace, m[..., 0, 0], m[..., 1, 1], m[..., 2, 2]], -1)
+    best = np.argmax(diag, axis=-1)
+    q = np.take_along_axis(cands, best[..., None, None], axis=-2)[..., 0, :]
+    q = q / np.linalg.norm(q, axis=-1, keepdims=True)
+    return np.where(q[..., 3:] < 0, -q, q)
+
+
+def weight_track(performance: Performance) -> np.ndarray:
+    """(n, K) morph weights: the performance's action units, frames without a face filled.
+
+    A missing frame holds the last fitted values for a second, then eases to zero (the
+    neutral face), as :func:`facemime.retarget.fill_missing` does for the animation.
+    """
+    return fill_missing(performance.actions, performance.success, performance.time)
+
+
+def head_track(performance: Performance) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The head's motion relative to the driver's neutral frame, in glTF node terms.
+
+    Rotation: the angles minus the neutral frame's, ``R = Rz(roll) Ry(yaw) Rx(pitch)``.
+    Translation: the image displacement of the model origin divided by the neutral
+    frame's scale, so in model units, with y up; z from a third translation column
+    (depth, increasing away from the camera, in the units of x and y) where the
+    performance has one, else 0. Scale: the ratio of the frame's scale to the neutral
+    frame's (weak perspective: nearer is larger). Frames without a face hold the last
+    pose for a second, then ease back to the neutral pose.
+
+    Returns
+    -------
+    translation : (n, 3) ndarray
+        Model units.
+    rotation : (n, 4) ndarray
+        Unit quaternions ``(x, y, z, w)``.
+    scale : (n, 3) ndarray
+        Uniform.
+    """
+    p = performance
+    k = p.neutral_frame
+    s0 = p.scale[k]
+    t = np.asarray(p.translation, dtype=np.float64)
+    moved = np.zeros((p.n_frames, 3))
+    moved[:, 0] = (t[:, 0] - t[k, 0]) / s0
+    moved[:, 1] = -(t[:, 1] - t[k, 1]) / s0
+    if t.shape[1] >= 3:
+        moved[:, 2] = -(t[:, 2] - t[k, 2]) / s0
+    angles = p.rotation - p.rotation[k]
+    log_scale = np.log(p.scale / s0)[:, None]
+    filled = fill_missing(np.column_stack([moved, angles, log_scale]), p.success, p.time)
+    yaw, pitch, roll = np.radians(filled[:, 3:6]).T
+    scale = np.repeat(np.exp(filled[:, 6:7]), 3, axis=1)
+    return filled[:, :3], quaternions(rotation_matrix(yaw, pitch, roll)), scale
+
+
+def texture_image(target: Target, *, size: int = TEXTURE_SIZE) -> tuple[bytes, np.ndarray]:
+    """The face region of the target photo as a JPEG, and the vertices' texture coordinates.
+
+    Parameters
+    ----------
+    target : Target
+    size : int
+        Longest side of the texture, pixels; each side is the power of two nearest the
+        crop's, at most this.
+
+    Returns
+    -------
+    jpeg : bytes
+    uv : (V, 2) ndarray of float32
+        In [0, 1], origin at the top-left corner (glTF's convention).
+    """
+    from PIL import Image
+
+    h, w = target.image.shape[:2]
+    uv = np.asarray(target.uv, dtype=np.float64)
+    low, high = uv.min(axis=0), uv.max(axis=0)
+    margin = 0.1 * (high - low).max()
+    x0, y0 = (int(max(0, np.floor(c - margin))) for c in low)
+    x1, y1 = int(min(w, np.ceil(high[0] + margin))), int(min(h, np.ceil(high[1] + margin)))
+    crop = Image.fromarray(np.ascontiguousarray(target.image[y0:y1, x0:x1]))
+    # Power-of-two sides (the nearest, at most ``size``): mipmaps everywhere, and the
+    # validator has nothing to say. The coordinates are relative, so stretching is free.
+    crop = crop.resize(tuple(_power_of_two(side, size) for side in crop.size), Image.LANCZOS)
+    buffer = io.BytesIO()
+    crop.save(buffer, format="JPEG", quality=90)
+    coords = (uv - [x0, y0]) / [x1 - x0, y1 - y0]
+    return buffer.getvalue(), np.clip(coords, 0.0, 1.0).astype(np.float32)
+
+
+def _power_of_two(side: int, largest: int) -> int:
+    """The power of two nearest ``side`` (on a log scale), between 1 and ``largest``."""
+    return int(min(2 ** round(np.log2(max(side, 1))), 2 ** int(np.log2(largest))))
+
+
+@dataclass(frozen=True)
+class GltfScene:
+    """A built glTF document: its JSON object, binary buffer and texture.
+
+    Attributes
+    ----------
+    document : dict
+        The glTF JSON (buffer 0 without a ``uri``).
+    blob : bytes
+        Buffer 0, padded to 4 bytes.
+    texture : bytes or None
+        The JPEG texture (also inside ``blob`` as buffer view ``texture_view``).
+    texture_view : int or None
+        Index of the buffer view holding the texture.
+    """
+
+    document: dict
+    blob: bytes
+    texture: bytes | None
+    texture_view: int | None
+
+
+class _Packer:
+    """Buffer views and accessors over one growing binary buffer."""
+
+    def __init__(self) -> None:
+        self.chunks: list[bytes] = []
+        self.length = 0
+        self.views: list[dict] = []
+        self.accessors: list[dict] = []
+
+    def view(self, data: bytes, target: int | None = None) -> int:
+        view = {"buffer": 0, "byteOffset": self.length, "byteLength": len(data)}
+        if target is not None:
+            view["target"] = target
+        self.chunks.append(data)
+        pad = -len(data) % 4
+        self.chunks.append(b"\0" * pad)
+        self.length += len(data) + pad
+        self.views.append(view)
+        return len(self.views) - 1
+
+    def accessor(self, array: np.ndarray, kind: str, *, target: int | None = None,
+                 bounds: bool = False, name: str | None = None) -> int:
+        component = {np.dtype(np.float32): _FLOAT, np.dtype(np.uint16): _USHORT,
+                     np.dtype(np.uint32): _UINT}[array.dtype]
+        width = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4}[kind]
+        flat = np.ascontiguousarray(array).reshape(-1, width)
+        accessor = {"bufferView": self.view(flat.tobytes(), target), "componentType": component,
+                    "count": int(flat.shape[0]), "type": kind}
+        if bounds:
+            accessor["min"] = [_number(x) for x in flat.min(axis=0)]
+            accessor["max"] = [_number(x) for x in flat.max(axis=0)]
+        if name:
+            accessor["name"] = name
+        self.accessors.append(accessor)
+        return len(self.accessors) - 1
+
+    def blob(self) -> bytes:
+        return b"".join(self.chunks)
+
+
+def _number(x: np.generic) -> float | int:
+    """A JSON number that reads back as exactly the same float32 (or integer)."""
+    if np.issubdtype(type(x), np.integer):
+        return int(x)
+    return float(np.float32(x))
+
+
+def _times(performance: Performance) -> np.ndarray:
+    t = np.asarray(performance.time, dtype=np.float32)
+    if t.size == 0:
+        raise InputError("the performance has no frames: nothing to export")
+    if not np.isfinite(t).all() or (t.size > 1 and not (np.diff(t) > 0).all()):
+        raise InputError("the performance's frame times are not strictly increasing: "
+                         "cannot make an animation of them")
+    return t
+
+
+def build_gltf(performance: Performance, model: CandideModel, *, target: Target | None = None,
+               head_motion: bool = False) -> GltfScene:
+    """The glTF document of a performance, on a target's face or the bare mask.
+
+    Parameters
+    ----------
+    performance : Performance
+        Its action units become morph targets and weights; each must be in ``model``.
+    model : CandideModel
+    target : Target, optional
+        Shape units and texture; without one, the mean CANDIDE-3 shape, untextured.
+    head_motion : bool, default False
+        Also animate the node's rotation, translation and scale (:func:`head_track`).
+
+    Returns
+    -------
+    GltfScene
+
+    Raises
+    ------
+    UsageError
+        If the performance lists action units the model does not have.
+    InputError
+        If its frame times are not strictly increasing.
+    """
+    try:
+        units = [model.action_unit_index(u) for u in performance.action_unit_ids]
+    except KeyError as exc:
+        raise UsageError(f"the performance's action units do not fit this model: "
+                         f"{exc.args[0]}") from None
+    times = _times(performance)
+    sigma = target.shape_units if target is not None else np.zeros(model.n_shape_units)
+    base = model.deform(sigma=sigma)
+    triangles = model.oriented_triangles()
+    normals = vertex_normals(base, triangles)
+
+    pack = _Packer()
+    attributes = {
+        "POSITION": pack.accessor(base.astype(np.float32), "VEC3", target=_ARRAY_BUFFER,
+                                  bounds=True),
+        "NORMAL": pack.accessor(normals, "VEC3", target=_ARRAY_BUFFER),
+    }
+    texture = texture_view = None
+    if target is not None:
+        texture, uv = texture_image(target)
+        attributes["TEXCOORD_0"] = pack.accessor(uv, "VEC2", target=_ARRAY_BUFFER)
+    index_type = np.uint16 if model.n_vertices < 65536 else np.uint32
+    indices = pack.accessor(triangles.astype(index_type), "SCALAR",
+                            target=_ELEMENT_ARRAY_BUFFER)
+    morphs = [{"POSITION": pack.accessor(model.action_units[j].astype(np.float32), "VEC3",
+                                         target=_ARRAY_BUFFER, bounds=True,
+                                         name=performance.action_unit_ids[i])}
+              for i, j in enumerate(units)]
+    names = [f"{uid} {name}".strip() for uid, name in
+             zip(performance.action_unit_ids, performance.action_unit_names, strict=True)]
+
+    material: dict = {"name": "face", "pbrMetallicRoughness": {
+        "metallicFactor": 0.0, "roughnessFactor": 0.85}}
+    doc: dict = {
+        "asset": {"version": "2.0", "generator": _generator()},
+        "scene": 0,
+        "scenes": [{"name": "facemime", "nodes": [0]}],
+        "nodes": [{"name": "face", "mesh": 0}],
+        "meshes": [{
+            "name": "CANDIDE-3" if target is None else f"CANDIDE-3 on {target.name}",
+            "primitives": [{"attributes": attributes, "indices": indices, "material": 0,
+                            "mode": 4, **({"targets": morphs} if morphs else {})}],
+            **({"weights": [0.0] * len(morphs)} if morphs else {}),
+            "extras": {"targetNames": names,
+                       "facemime": {"action_units": list(performance.action_unit_ids)}},
+        }],
+        "materials": [material],
+    }
+    if texture is not None:
+        doc["images"] = [{"mimeType": "image/jpeg", "name": target.name}]
+        doc["samplers"] = [{"magFilter": 9729, "minFilter": 9987, "wrapS": 33071,
+                            "wrapT": 33071}]
+        doc["textures"] = [{"sampler": 0, "source": 0}]
+        material["pbrMetallicRoughness"]["baseColorTexture"] = {"index": 0}
+    else:
+        material["pbrMetallicRoughness"]["baseColorFactor"] = list(MASK_COLOUR)
+
+    samplers: list[dict] = []
+    channels: list[dict] = []
+    time_accessor = pack.accessor(times, "SCALAR", bounds=True, name="time")
+
+    def channel(values: np.ndarray, kind: str, path: str) -> None:
+        samplers.append({"input": time_accessor, "interpolation": "LINEAR",
+                         "output": pack.accessor(values.astype(np.float32), kind)})
+        channels.append({"sampler": len(samplers) - 1, "target": {"node": 0, "path": path}})
+
+    if morphs:
+        channel(weight_track(performance), "SCALAR", "weights")
+    if head_motion:
+        translation, rotation, scale = head_track(performance)
+        channel(translation, "VEC3", "translation")
+        rotation32 = rotation.astype(np.float32)
+        channel(rotation32 / np.linalg.norm(rotation32, axis=1, keepdims=True), "VEC4",
+                "rotation")
+        channel(scale, "VEC3", "scale")
+    if channels:
+        doc["animations"] = [{"name": "performance", "samplers": samplers,
+                              "channels": channels}]
+    if texture is not None:
+        texture_view = pack.view(texture)  # the last view: a .gltf cuts it off the buffer
+        doc["images"][0]["bufferView"] = texture_view
+    blob = pack.blob()
+    doc["bufferViews"] = pack.views
+    doc["accessors"] = pack.accessors
+    doc["buffers"] = [{"byteLength": len(blob)}]
+    doc["asset"]["extras"] = {
+        "source": {k: performance.source.get(k) for k in ("path", "frames", "fps")},
+        "units": "CANDIDE-3 model units; the mask is about 2 units tall",
+        "head_motion": bool(head_motion),
+    }
+    return GltfScene(document=doc, blob=blob, texture=texture, texture_view=texture_view)
+
+
+def _generator() -> str:
+    from .. import __version__
+
+    return f"facemime {__version__}"
+
+
+def to_pygltf(scene: GltfScene):
+    """The scene as a :class:`pygltflib.GLTF2` with its binary blob set."""
+    import pygltflib
+
+    gltf = pygltflib.GLTF2.from_json(json.dumps(scene.document, allow_nan=False))
+    gltf.set_binary_blob(scene.blob)
+    return gltf
+
+
+def glb_bytes(scene: GltfScene) -> bytes:
+    """The binary glTF (``.glb``) of a scene, as pygltflib packs it."""
+    return b"".join(to_pygltf(scene).save_to_bytes())
+
+
+def write_gltf(path: str | os.PathLike[str], performance: Performance, model: CandideModel, *,
+               target: Target | None = None, head_motion: bool = False) -> list[Path]:
+    """Export a performance as ``.glb`` or as ``.gltf`` with its buffer and texture beside it.
+
+    ``NAME.gltf`` is written with ``NAME.bin`` (the buffer) and, with a target,
+    ``NAME.jpg`` (the texture), referenced by relative URIs. Every file is written to a
+    temporary name first; none appears under its own name unless all were written.
+
+    Parameters
+    ----------
+    path : path-like
+        ``.glb`` or ``.gltf``.
+    performance, model, target, head_motion
+        See :func:`build_gltf`.
+
+    Returns
+    -------
+    list of Path
+        The files written, the glTF first.
+    """
+    path = Path(path)
+    suffix = path.suffix.lower()
+    if suffix not in (".glb", ".gltf"):
+        raise UsageError(f"a glTF output must end in .glb or .gltf, got {str(path)!r}")
+    scene = build_gltf(performance, model, target=target, head_motion=head_motion)
+    if suffix == ".glb":
+        files = {path: glb_bytes(scene)}
+    else:
+        files = _separate_files(path, scene)
+    pending = [PendingFile(p) for p in files]
+    try:
+        for file, data in zip(pending, files.values(), strict=True):
+            Path(file.tmp).write_bytes(data)
+        for file in reversed(pending):  # the .gltf last: it names the others
+            file.commit()
+    finally:
+        for file in pending:
+            file.discard()
+    return list(files)
+
+
+def _separate_files(path: Path, scene: GltfScene) -> dict[Path, bytes]:
+    """``NAME.gltf``, ``NAME.bin`` and ``NAME.jpg``: the texture as a file of its own."""
+    doc = json.loads(json.dumps(scene.document))
+    blob = scene.blob
+    files: dict[Path, bytes] = {}
+    bin_path, image_path = path.with_suffix(".bin"), path.with_suffix(".jpg")
+    if scene.texture_view is not None:
+        # The texture is the last buffer view: cut it off the buffer, point at the file.
+        view = doc["bufferViews"].pop(scene.texture_view)
+        assert scene.texture_view == len(doc["bufferViews"]), "texture must be the last view"
+        blob = blob[:view["byteOffset"]]
+        image = doc["images"][0]
+        del image["bufferView"], image["mimeType"]
+        image["uri"] = image_path.name
+    doc["buffers"] = [{"byteLength": len(blob), "uri": bin_path.name}]
+    import pygltflib
+
+    files[path] = pygltflib.GLTF2.from_json(json.dumps(doc)).gltf_to_json(indent=1).encode()
+    files[bin_path] = blob
+    if scene.texture_view is not None:
+        files[image_path] = scene.texture
+    return files

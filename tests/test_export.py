@@ -1,0 +1,415 @@
+"""Export: glTF morph-target animation and the OpenFace-style CSV, round trips, validator."""
+
+from __future__ import annotations
+
+import csv
+import json
+import types
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from conftest import one_error_line, shared_file
+from facemime.candide import rotation_matrix
+from facemime.cli import main
+from facemime.errors import InputError, UsageError
+from facemime.export import export
+from facemime.export.csvfile import CSV_POSE_COLUMNS, csv_table, openface_rotation
+from facemime.export.gltf import build_gltf, head_track, quaternions, vertex_normals
+from facemime.performance import Performance
+from facemime.retarget import Target, fill_missing
+from jstools import describe, validate_gltf
+
+UNITS = ("AUV0", "AUV11", "AUV2", "AUV3", "AUV14", "AUV5")
+FAILED = (3, 10, 11, 12)
+
+
+def make_performance(model, n=40, *, units=UNITS, seed=1832148575, fps=25.0) -> Performance:
+    """A seeded performance with full yaw/pitch/roll and some frames without a face."""
+    rng = np.random.default_rng(seed)
+    success = np.ones(n, bool)
+    success[list(FAILED)] = False
+    t = np.arange(n)
+    rotation = np.column_stack([12 * np.sin(t / 7), 8 * np.cos(t / 5), 10 * np.sin(t / 9)])
+    translation = np.column_stack([320 + 20 * np.sin(t / 6), 240 + 10 * np.cos(t / 4)])
+    actions = rng.uniform(-0.3, 0.8, (n, len(units)))
+    scale = 100 + 5 * np.sin(t / 8)
+    per_frame = {"scale": scale, "rotation": rotation, "translation": translation,
+                 "actions": actions, "residual": rng.uniform(1, 2, n), "eye_distance": 60 + 0 * t}
+    for name, values in per_frame.items():
+        values = np.array(values, dtype=float)
+        values[~success] = np.nan
+        per_frame[name] = values
+    return Performance(
+        source={"path": "synthetic.mp4", "frames": n, "fps": fps, "width": 640, "height": 480},
+        model={"name": "CANDIDE-3", "version": model.version, "sha256": "x"},
+        method="paper", neutral_frame=0, neutral_frame_chosen="given",
+        shape_unit_ids=model.shape_unit_ids, shape_unit_names=model.shape_unit_names,
+        shape_units=np.zeros(model.n_shape_units), shape_units_fitted=(),
+        action_unit_ids=units,
+        action_unit_names=tuple(model.action_unit_names[model.action_unit_index(u)]
+                                for u in units),
+        time=t / fps, success=success, **per_frame)
+
+
+def make_target(model, seed=7) -> Target:
+    """A target without the landmarker: a noise photo and the mean mask laid over it."""
+    rng = np.random.default_rng(seed)
+    image = rng.integers(0, 255, (300, 260, 3), dtype=np.uint8)
+    sigma = rng.uniform(-0.5, 0.5, model.n_shape_units)
+    g = model.deform(sigma=sigma)
+    uv = np.column_stack([130 + 80 * g[:, 0], 150 - 80 * g[:, 1]])
+    return Target(name="noise.png", image=image, shape_units=sigma, scale=80.0, roll=0.0,
+                  translation=np.array([130.0, 150.0]), uv=uv,
+                  rest_alpha=np.zeros(model.n_action_units))
+
+
+@pytest.fixture(scope="module")
+def performance(candide):
+    return make_performance(candide)
+
+
+@pytest.fixture(scope="module")
+def target(candide):
+    return make_target(candide)
+
+
+def read_accessor(gltf, index: int) -> np.ndarray:
+    """An accessor's values from a pygltflib document (float32/uint16, no sparse)."""
+    accessor = gltf.accessors[index]
+    view = gltf.bufferViews[accessor.bufferView]
+    blob = gltf.binary_blob()
+    dtype = {5126: np.float32, 5123: np.uint16, 5125: np.uint32}[accessor.componentType]
+    width = {"SCALAR": 1, "VEC2": 2, "VEC3": 3, "VEC4": 4}[accessor.type]
+    start = (view.byteOffset or 0) + (accessor.byteOffset or 0)
+    data = np.frombuffer(blob, dtype=dtype, count=accessor.count * width, offset=start)
+    return data.reshape(accessor.count, width) if width > 1 else data
+
+
+def load_glb(path):
+    import pygltflib
+
+    return pygltflib.GLTF2().load(str(path))
+
+
+def sampler_of(gltf, path: str):
+    """(input times, output values) of the channel animating ``path`` of node 0."""
+    animation = gltf.animations[0]
+    [channel] = [c for c in animation.channels if c.target.path == path]
+    assert channel.target.node == 0
+    sampler = animation.samplers[channel.sampler]
+    assert sampler.interpolation == "LINEAR"
+    return read_accessor(gltf, sampler.input), read_accessor(gltf, sampler.output)
+
+
+# -- glTF round trips ---------------------------------------------------------------------
+def test_glb_weights_are_the_action_units(candide, performance, tmp_path):
+    """Re-loaded with pygltflib, the morph weights at each fitted frame are its action units."""
+    [out] = export(performance, tmp_path / "a.glb", model=candide)
+    gltf = load_glb(out)
+    times, weights = sampler_of(gltf, "weights")
+    k = len(UNITS)
+    assert_allclose(times, performance.time, rtol=0, atol=1e-6)
+    weights = weights.reshape(performance.n_frames, k)
+    for i in (0, 1, 7, 25, 39):
+        assert_allclose(weights[i], performance.actions[i], rtol=0, atol=1e-6)
+    # Frames without a face: held, then eased, exactly as the animation fills them.
+    expected = fill_missing(performance.actions, performance.success, performance.time)
+    assert_allclose(weights[list(FAILED)], expected[list(FAILED)], atol=1e-6)
+    assert_allclose(weights[11], performance.actions[9], atol=1e-6)  # held (< 1 s)
+    assert np.isfinite(weights).all()
+
+
+def test_glb_mesh_and_morph_targets(candide, performance, target, tmp_path):
+    """Base mesh = g0 + S sigma_target, one morph target A_k per unit, named id + name."""
+    [out] = export(performance, tmp_path / "a.glb", model=candide, target=target)
+    gltf = load_glb(out)
+    [mesh] = gltf.meshes
+    [prim] = mesh.primitives
+    base = read_accessor(gltf, prim.attributes.POSITION)
+    assert_allclose(base, candide.deform(sigma=target.shape_units), atol=1e-6)
+    accessor = gltf.accessors[prim.attributes.POSITION]
+    assert accessor.min == [float(x) for x in base.min(axis=0)]
+    assert accessor.max == [float(x) for x in base.max(axis=0)]
+    assert len(prim.targets) == len(UNITS)
+    for unit, morph in zip(UNITS, prim.targets, strict=True):
+        delta = read_accessor(gltf, morph["POSITION"])
+        assert_allclose(delta, candide.action_units[candide.action_unit_index(unit)], atol=1e-6)
+        acc = gltf.accessors[morph["POSITION"]]
+        assert acc.min == [float(x) for x in delta.min(axis=0)]
+        assert acc.max == [float(x) for x in delta.max(axis=0)]
+    names = mesh.extras["targetNames"]
+    assert names[1].startswith("AUV11 ") and "jaw" in names[1].lower()
+    assert mesh.weights == [0.0] * len(UNITS)
+    tri = read_accessor(gltf, prim.indices).reshape(-1, 3)
+    np.testing.assert_array_equal(tri, candide.oriented_triangles())
+    uv = read_accessor(gltf, prim.attributes.TEXCOORD_0)
+    assert uv.min() >= 0 and uv.max() <= 1 and np.ptp(uv, axis=0).min() > 0.5
+    assert gltf.images[0].mimeType == "image/jpeg"
+
+
+def test_normals_are_unit_and_point_out(candide):
+    """Area-weighted vertex normals: unit length, on the faces' side, +z where unused."""
+    g = candide.deform()
+    tri = candide.oriented_triangles()
+    n = vertex_normals(g, tri)
+    assert_allclose(np.linalg.norm(n, axis=1), 1.0, atol=1e-6)
+    face = np.cross(g[tri[:, 1]] - g[tri[:, 0]], g[tri[:, 2]] - g[tri[:, 0]])
+    used = np.unique(tri)
+    # Each vertex normal agrees with the (area-weighted) faces around it.
+    for v in used[::7]:
+        around = face[(tri == v).any(axis=1)].sum(axis=0)
+        assert n[v] @ around > 0
+    for v in candide.unused_vertices:
+        assert_allclose(n[v], [0, 0, 1])
+    # On the front of the face (the nose tip region, largest z) normals look at the camera.
+    front = used[np.argsort(g[used, 2])[-5:]]
+    assert (n[front, 2] > 0.5).all()
+
+
+def test_quaternions_round_trip():
+    """Quaternions of random rotations rebuild the matrices; unit length, w >= 0."""
+    rng = np.random.default_rng(5)
+    angles = rng.uniform(-np.pi, np.pi, (500, 3))
+    r = rotation_matrix(*angles.T)
+    q = quaternions(r)
+    assert_allclose(np.linalg.norm(q, axis=1), 1.0, atol=1e-12)
+    assert (q[:, 3] >= 0).all()
+    x, y, z, w = q.T
+    rebuilt = np.stack([
+        1 - 2 * (y * y + z * z), 2 * (x * y - z * w), 2 * (x * z + y * w),
+        2 * (x * y + z * w), 1 - 2 * (x * x + z * z), 2 * (y * z - x * w),
+        2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)], -1).reshape(-1, 3, 3)
+    assert_allclose(rebuilt, r, atol=1e-12)
+
+
+def test_head_motion_channels(candide, performance, tmp_path):
+    """Head motion: rotation, translation and scale relative to the neutral frame."""
+    [out] = export(performance, tmp_path / "h.glb", model=candide, head_motion=True)
+    gltf = load_glb(out)
+    _, q = sampler_of(gltf, "rotation")
+    _, t = sampler_of(gltf, "translation")
+    _, s = sampler_of(gltf, "scale")
+    p, k = performance, performance.neutral_frame
+    for i in (0, 5, 20, 39):
+        yaw, pitch, roll = np.radians(p.rotation[i] - p.rotation[k])
+        assert_allclose(q[i], quaternions(rotation_matrix(yaw, pitch, roll)), atol=1e-6)
+        dx, dy = (p.translation[i] - p.translation[k]) / p.scale[k]
+        assert_allclose(t[i], [dx, -dy, 0.0], atol=1e-5)
+        assert_allclose(s[i], [p.scale[i] / p.scale[k]] * 3, rtol=1e-6)
+    assert_allclose(q[k], [0, 0, 0, 1], atol=1e-7)
+    assert np.isfinite(q).all() and np.isfinite(t).all() and np.isfinite(s).all()
+
+
+def test_head_track_uses_a_depth_column():
+    """A translation with a third column (depth, away from the camera) moves z."""
+    n = 3
+    p = types.SimpleNamespace(
+        n_frames=n, neutral_frame=0, scale=np.array([100.0, 100.0, 100.0]),
+        translation=np.array([[0.0, 0.0, 500.0], [10.0, 20.0, 550.0], [0.0, 0.0, 450.0]]),
+        rotation=np.zeros((n, 3)), success=np.ones(n, bool), time=np.arange(n) / 25)
+    t, q, _ = head_track(p)
+    assert_allclose(t, [[0, 0, 0], [0.1, -0.2, -0.5], [0, 0, 0.5]])
+    assert_allclose(q, [[0, 0, 0, 1]] * n)
+
+
+def test_no_morph_targets_for_unknown_units(candide, performance):
+    """A performance listing a unit the model lacks is refused, naming it."""
+    p = types.SimpleNamespace(**{f: getattr(performance, f) for f in (
+        "action_unit_names", "time", "success", "actions", "source")},
+        action_unit_ids=("AUV0", "AUV99", "AUV2", "AUV3", "AUV14", "AUV5"))
+    with pytest.raises(UsageError, match="AUV99"):
+        build_gltf(p, candide)
+
+
+@pytest.mark.filterwarnings("ignore:Conversion will leave")
+def test_gltf_with_separate_files(candide, performance, target, tmp_path):
+    """.gltf: JSON with relative URIs to NAME.bin and NAME.jpg, which pygltflib reads."""
+    import pygltflib
+
+    files = export(performance, tmp_path / "anim.gltf", model=candide, target=target,
+                   head_motion=True)
+    assert [f.name for f in files] == ["anim.gltf", "anim.bin", "anim.jpg"]
+    doc = json.loads((tmp_path / "anim.gltf").read_text())
+    assert doc["buffers"] == [{"byteLength": (tmp_path / "anim.bin").stat().st_size,
+                               "uri": "anim.bin"}]
+    assert doc["images"][0]["uri"] == "anim.jpg"
+    assert (tmp_path / "anim.jpg").read_bytes()[:2] == b"\xff\xd8"
+    gltf = pygltflib.GLTF2().load(str(tmp_path / "anim.gltf"))
+    gltf.convert_buffers(pygltflib.BufferFormat.BINARYBLOB)
+    _, weights = sampler_of(gltf, "weights")
+    assert_allclose(weights.reshape(-1, len(UNITS))[20], performance.actions[20], atol=1e-6)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["anim.bin", "anim.gltf", "anim.jpg"]
+
+
+def test_unusable_times_leave_nothing(candide, performance, tmp_path):
+    """Frame times that do not increase: an InputError, and no file at all."""
+    p = types.SimpleNamespace(**{f: getattr(performance, f) for f in (
+        "action_unit_ids", "action_unit_names", "success", "actions", "source")},
+        time=np.zeros(performance.n_frames))
+    with pytest.raises(InputError, match="increasing"):
+        export(p, tmp_path / "x.gltf", model=candide)
+    assert list(tmp_path.iterdir()) == []
+
+
+# -- the validator on every variant -------------------------------------------------------
+@pytest.mark.parametrize("textured", [False, True], ids=["untextured", "textured"])
+@pytest.mark.parametrize("head_motion", [False, True], ids=["still", "head-motion"])
+@pytest.mark.parametrize("suffix", [".glb", ".gltf"])
+def test_validator_reports_nothing(candide, performance, target, tmp_path, textured,
+                                   head_motion, suffix):
+    """The Khronos glTF validator: 0 errors, 0 warnings (and no infos) on every variant."""
+    out = tmp_path / f"anim{suffix}"
+    export(performance, out, model=candide, target=target if textured else None,
+           head_motion=head_motion)
+    [report] = validate_gltf(out)
+    issues = report["issues"]
+    assert issues["numErrors"] == 0 and issues["numWarnings"] == 0, describe(report)
+    assert issues["numInfos"] == 0, describe(report)
+    info = report["info"]
+    assert info["animationCount"] == 1 and info["drawCallCount"] == 1
+    assert info["maxAttributes"] == (3 if textured else 2)
+    assert info.get("hasMorphTargets") is True
+    assert info["hasTextures"] is textured
+
+
+def test_validator_catches_a_broken_file(candide, performance, tmp_path):
+    """The validator step can fail: a min/max made wrong is reported as an error."""
+    out = tmp_path / "bad.gltf"
+    export(performance, out, model=candide)
+    doc = json.loads(out.read_text())
+    doc["accessors"][0]["max"] = [9.0, 9.0, 9.0]
+    out.write_text(json.dumps(doc))
+    [report] = validate_gltf(out)
+    assert report["issues"]["numErrors"] > 0
+    assert "ACCESSOR_MAX_MISMATCH" in describe(report)
+
+
+# -- CSV ----------------------------------------------------------------------------------
+def test_csv_round_trip(candide, performance, tmp_path):
+    """Re-read with the csv module: OpenFace's columns, 1-based frames, the values back."""
+    [out] = export(performance, tmp_path / "p.csv")
+    with open(out, newline="") as f:
+        rows = list(csv.reader(f))
+    assert tuple(rows[0]) == CSV_POSE_COLUMNS + UNITS
+    body = rows[1:]
+    assert len(body) == performance.n_frames
+    assert [int(r[0]) for r in body] == list(range(1, performance.n_frames + 1))
+    values = np.array([[float(x) if x else np.nan for x in r] for r in body])
+    p = performance
+    assert_allclose(values[:, 1], p.time, atol=1e-6)
+    assert_allclose(values[:, 2], p.success.astype(float))
+    assert_allclose(values[:, 3], p.success.astype(float))
+    assert_allclose(values[:, 4:6], p.translation, rtol=1e-6, equal_nan=True)
+    assert np.isnan(values[:, 6]).all()  # no depth in a 2D fit
+    assert_allclose(values[:, 7:10], openface_rotation(p.rotation), atol=1e-6, equal_nan=True)
+    assert_allclose(values[:, 10:], p.actions, rtol=1e-6, atol=1e-7, equal_nan=True)
+    assert np.isnan(values[list(FAILED), 4:]).all()
+
+
+def test_csv_loads_in_pandas_without_options(performance, tmp_path):
+    """pandas.read_csv with no options: float columns, NaN on failed frames."""
+    pd = pytest.importorskip("pandas")
+    [out] = export(performance, tmp_path / "p.csv")
+    frame = pd.read_csv(out)
+    assert list(frame.columns) == list(CSV_POSE_COLUMNS + UNITS)
+    assert frame["frame"].dtype.kind == "i" and frame["success"].dtype.kind == "i"
+    assert frame["AUV11"].isna().sum() == len(FAILED)
+    assert_allclose(frame["AUV11"].to_numpy()[:3], performance.action("AUV11")[:3], rtol=1e-6)
+
+
+def test_openface_rotation_convention():
+    """pose_R*: radians, R = Rx Ry Rz in camera axes (x right, y down, z away)."""
+    rng = np.random.default_rng(11)
+    deg = rng.uniform(-40, 40, (50, 3))
+    abc = openface_rotation(deg)
+    flip = np.diag([1.0, -1.0, -1.0])
+    model = rotation_matrix(*np.radians(deg).T)
+    a, b, c = abc.T
+    zero = np.zeros_like(a)
+    rx = rotation_matrix(zero, a, zero)  # rotation_matrix(yaw, pitch, roll): pitch is Rx
+    ry = rotation_matrix(b, zero, zero)
+    rz = rotation_matrix(zero, zero, c)
+    assert_allclose(rx @ ry @ rz, flip @ model @ flip, atol=1e-12)
+    # Roll alone: pose_Rz is minus the roll (y down flips the sense), pitch is pose_Rx.
+    assert_allclose(openface_rotation([[0, 0, 10]]), [[0, 0, -np.radians(10)]], atol=1e-12)
+    assert_allclose(openface_rotation([[0, 10, 0]]), [[np.radians(10), 0, 0]], atol=1e-12)
+    assert_allclose(openface_rotation([[10, 0, 0]]), [[0, -np.radians(10), 0]], atol=1e-12)
+
+
+def test_csv_uses_confidence_and_depth_when_present(performance):
+    """A performance with ``confidence`` and a depth column fills those columns."""
+    n = performance.n_frames
+    fields = {f: getattr(performance, f) for f in (
+        "n_frames", "time", "success", "rotation", "actions", "action_unit_ids")}
+    translation = np.column_stack([performance.translation, np.linspace(500, 600, n)])
+    p = types.SimpleNamespace(**fields, translation=translation,
+                              confidence=np.linspace(0.2, 0.9, n))
+    header, table = csv_table(p)
+    ok = performance.success
+    assert_allclose(table[ok, 2], p.confidence[ok])
+    assert (table[~ok, 2] == 0).all()
+    assert_allclose(table[ok, 6], translation[ok, 2])
+
+
+# -- the command line ---------------------------------------------------------------------
+def test_cli_export_all_formats(candide, performance, tmp_path, capsys):
+    """export: one summary line per output; glb, gltf and csv."""
+    perf = tmp_path / "perf.json"
+    performance.save(perf)
+    for name in ("a.glb", "b.gltf", "c.csv"):
+        assert main(["export", str(perf), "-o", str(tmp_path / name)]) == 0
+        out = capsys.readouterr().out.strip().splitlines()
+        assert len(out) == 1 and f"{performance.n_frames} frames" in out[0] and name in out[0]
+    assert (tmp_path / "b.bin").is_file() and not (tmp_path / "b.jpg").exists()
+
+
+@pytest.mark.parametrize("doc, expected", [
+    ({"format": "facemime.performance/2"}, "facemime.performance/1"),
+    ({"format": "facemime.track/1"}, "not a facemime performance"),
+    ({"format": "facemime.performance/1", "frames": {}}, "not a valid facemime performance"),
+    ([1, 2, 3], "not a facemime performance"),
+])
+def test_cli_export_refuses_bad_performance(tmp_path, capsys, doc, expected):
+    """Wrong format or version: exit 2, one line, nothing written."""
+    perf = tmp_path / "perf.json"
+    perf.write_text(json.dumps(doc))
+    assert main(["export", str(perf), "-o", str(tmp_path / "a.glb")]) == 2
+    assert expected in one_error_line(capsys.readouterr().err)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["perf.json"]
+
+
+def test_cli_export_errors(performance, tmp_path, capsys):
+    """Missing target photo, wrong suffix, CSV with --target: one line each, no output."""
+    perf = tmp_path / "perf.json"
+    performance.save(perf)
+    cases = [
+        (["-o", str(tmp_path / "a.glb"), "--target", str(tmp_path / "nobody.jpg")],
+         "does not exist"),
+        (["-o", str(tmp_path / "a.obj")], "must end in .glb, .gltf, .csv"),
+        (["-o", str(tmp_path / "a.csv"), "--head-motion"], "not to CSV"),
+        (["-o", str(tmp_path / "missing" / "a.glb")], "does not exist"),
+    ]
+    for extra, expected in cases:
+        assert main(["export", str(perf), *extra]) == 2
+        assert expected in one_error_line(capsys.readouterr().err)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["perf.json"]
+
+
+def test_cli_export_real_target(tmp_path, capsys, landmarker_path):
+    """A real photo as target: textured glTF that the validator passes."""
+    photo = shared_file("data", "images", "audrey.jpg")
+    from facemime.animate import demo_performance
+    from facemime.models import load_candide
+
+    perf = tmp_path / "demo.json"
+    demo_performance(load_candide()).save(perf)
+    out = tmp_path / "audrey.glb"
+    assert main(["export", str(perf), "--target", str(photo), "--head-motion", "-o",
+                 str(out), "-q"]) == 0
+    assert "on audrey.jpg with head motion" in capsys.readouterr().out
+    [report] = validate_gltf(out)
+    assert report["issues"]["numErrors"] == 0 and report["issues"]["numWarnings"] == 0, \
+        describe(report)
+    assert report["info"]["hasTextures"] is True
