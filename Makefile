@@ -11,7 +11,9 @@ NPM ?= npm
 # are installed where npm exists; without it their tests are skipped.
 HAVE_NPM := $(shell command -v $(NPM) 2>/dev/null)
 
-.PHONY: test demo lint bench clean npm
+VIEWER_JS := src/facemime/viewer/static/viewer.js
+
+.PHONY: test demo lint bench clean npm viewer
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -26,7 +28,14 @@ node_modules/.installed: package.json package-lock.json
 
 npm: node_modules/.installed
 
-test: $(VENV)/.installed $(if $(HAVE_NPM),npm)
+# The viewer's JavaScript: js/viewer.js and three.js from node_modules, bundled by
+# esbuild into the package's static files (git-ignored; a wheel built after it has it).
+$(VIEWER_JS): node_modules/.installed js/viewer.js
+	$(NPM) run build
+
+viewer: $(VIEWER_JS)
+
+test: $(VENV)/.installed $(if $(HAVE_NPM),viewer)
 	$(PY) -m ruff check src tests benchmarks
 	$(PY) -m pytest
 
@@ -44,4 +53,4 @@ bench: $(VENV)/.installed
 	$(PY) benchmarks/bench_render.py
 
 clean:
-	rm -rf $(VENV) demo .pytest_cache .ruff_cache .hypothesis node_modules
+	rm -rf $(VENV) demo .pytest_cache .ruff_cache .hypothesis node_modules src/facemime/viewer/static

@@ -629,6 +629,23 @@ def _add_export_commands(sub, common: argparse.ArgumentParser) -> None:
     _export_options(p)
     p.set_defaults(run=_cmd_export)
 
+    p = sub.add_parser("view", parents=[common],
+                       help="play a performance in the browser beside its driver video",
+                       description="Build a folder with a web page that plays the driver video "
+                                   "and the animated face in sync (three.js, works offline), "
+                                   "and serve it on 127.0.0.1 until Ctrl-C.")
+    p.add_argument("input", metavar="PERF.json", help="performance from 'facemime fit'")
+    _export_options(p)
+    p.add_argument("--driver", metavar="VIDEO",
+                   help="the driver video (default: the performance's source, if it is there)")
+    p.add_argument("--no-driver", action="store_true", help="show the face only")
+    p.add_argument("-o", "--output", metavar="DIR",
+                   help="folder to build (default: a temporary one, removed on exit)")
+    p.add_argument("--port", type=_port, default=0, metavar="N",
+                   help="port on 127.0.0.1 (default: a free one)")
+    p.add_argument("--no-browser", action="store_true", help="do not open a browser")
+    p.set_defaults(run=_cmd_view)
+
 
 def _export_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--target", metavar="FACE",
@@ -677,6 +694,65 @@ def _cmd_export(args: argparse.Namespace) -> int:
     print(f"{args.input}: {performance.n_frames} frames, {len(performance.action_unit_ids)} "
           f"action units{face}{motion}, {elapsed:.1f} s -> "
           f"{', '.join(str(p) for p in written)}")
+    return EXIT_OK
+
+
+def _port(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a port number, got {text!r}") from None
+    if not 0 <= value <= 65535:
+        raise argparse.ArgumentTypeError(f"expected a port number 0..65535, got {value}")
+    return value
+
+
+def _cmd_view(args: argparse.Namespace) -> int:
+    import shutil
+    import webbrowser
+
+    from .errors import InputError
+    from .models import load_candide
+    from .performance import Performance
+    from .viewer import ViewServer, build_view, viewer_script
+
+    viewer_script()  # fail first if the page's JavaScript was never built
+    if args.driver and not Path(args.driver).is_file():
+        raise InputError(f"driver video {args.driver!r} does not exist")
+    if args.target and not Path(args.target).is_file():
+        raise InputError(f"target photo {args.target!r} does not exist")
+    server = ViewServer(None, port=args.port)  # a port in use is an error before any work
+    try:
+        performance = Performance.load(args.input)
+    except FacemimeError:
+        server.close()
+        raise
+    driver = None
+    if not args.no_driver:
+        driver = args.driver or performance.source.get("path") or None
+        if driver and not args.driver and not Path(driver).is_file():
+            log.warning("the driver video %s is not there: showing the face only "
+                        "(--driver VIDEO names it)", driver)
+            driver = None
+    folder = None
+    try:
+        model = load_candide(args.candide)
+        target = _export_target(args, model)
+        folder = build_view(args.output, performance, model, target=target, driver=driver,
+                            head_motion=args.head_motion)
+        server.folder = folder
+        server.start()
+        print(f"{args.input}: {performance.n_frames} frames -> {folder}, serving at "
+              f"{server.url} (Ctrl-C to stop)", flush=True)
+        if not args.no_browser:
+            webbrowser.open(server.url)
+        server.wait()
+    except KeyboardInterrupt:
+        return EXIT_OK
+    finally:
+        server.close()
+        if folder is not None and args.output is None:
+            shutil.rmtree(folder, ignore_errors=True)
     return EXIT_OK
 
 

@@ -1,0 +1,361 @@
+"""The web viewer in a real browser: Debian's headless Chromium, driven by Playwright."""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+import urllib.request
+from pathlib import Path
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from conftest import ROOT, one_error_line, shared_file
+from facemime.cli import main
+from facemime.errors import UsageError
+from facemime.viewer import ViewServer, browser_playable, build_view, serve
+from test_export import make_performance, make_target
+
+CHROMIUM = Path("/usr/bin/chromium")
+FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+         "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+N = 40
+FPS = 25.0
+
+
+def require_viewer() -> None:
+    from facemime.viewer import ViewerNotBuiltError, viewer_script
+
+    try:
+        viewer_script()
+    except ViewerNotBuiltError as exc:
+        pytest.skip(str(exc))
+
+
+def grey_of(i: int) -> int:
+    """The grey level of frame ``i`` of the test video: it says which frame is shown."""
+    return round(20 + 215 * i / (N - 1))
+
+
+@pytest.fixture(scope="module")
+def driver_video(tmp_path_factory) -> Path:
+    """A 40-frame video (MPEG-4 part 2 in AVI, not browser-playable) whose grey is its frame."""
+    import av
+
+    path = tmp_path_factory.mktemp("driver") / "driver.avi"
+    with av.open(str(path), "w") as container:
+        stream = container.add_stream("mpeg4", rate=int(FPS))
+        stream.width, stream.height, stream.pix_fmt = 160, 120, "yuv420p"
+        stream.options = {"qscale": "2"}
+        for i in range(N):
+            image = np.full((120, 160, 3), grey_of(i), np.uint8)
+            for packet in stream.encode(av.VideoFrame.from_ndarray(image, format="rgb24")):
+                container.mux(packet)
+        for packet in stream.encode():
+            container.mux(packet)
+    return path
+
+
+@pytest.fixture(scope="module")
+def performance(candide):
+    return make_performance(candide, n=N, fps=FPS)
+
+
+@pytest.fixture(scope="module")
+def view_folder(candide, performance, driver_video, tmp_path_factory) -> Path:
+    require_viewer()
+    folder = tmp_path_factory.mktemp("view") / "view"
+    return build_view(folder, performance, candide, target=make_target(candide),
+                      driver=driver_video)
+
+
+@pytest.fixture(scope="module")
+def browser(tmp_path_factory):
+    """A persistent Chromium context with a fresh profile, or skip."""
+    if not CHROMIUM.is_file():
+        pytest.skip(f"{CHROMIUM} missing: apt-get install chromium (.ci/run does)")
+    sync_api = pytest.importorskip("playwright.sync_api", reason="pip install playwright")
+    profile = tmp_path_factory.mktemp("chromium-profile")
+    with sync_api.sync_playwright() as pw:
+        context = pw.chromium.launch_persistent_context(
+            str(profile), executable_path=str(CHROMIUM), headless=True, args=FLAGS,
+            viewport={"width": 1100, "height": 800})
+        yield context
+        context.close()
+
+
+class Page:
+    """A loaded viewer page and everything it logged."""
+
+    def __init__(self, context, url: str):
+        self.page = context.new_page()
+        self.console: list[tuple[str, str]] = []
+        self.page.on("console", lambda m: self.console.append((m.type, m.text)))
+        self.page.on("pageerror", lambda e: self.console.append(("pageerror", str(e))))
+        self.page.goto(url)
+        self.page.wait_for_function("document.body.dataset.ready", timeout=60_000)
+
+    def errors(self) -> list[tuple[str, str]]:
+        return [m for m in self.console if m[0] in ("error", "pageerror")]
+
+    def state(self) -> dict:
+        return self.page.evaluate("facemimeViewer.state()")
+
+    def settle(self) -> None:
+        """Wait until the video has the seeked frame and the page has drawn it."""
+        self.page.wait_for_function(
+            "(() => { const v = document.getElementById('video');"
+            " return !v.seeking && v.readyState >= 2; })()", timeout=20_000)
+        self.page.evaluate("new Promise(r => requestAnimationFrame(() => "
+                           "requestAnimationFrame(r)))")
+
+    def scrub_to(self, t: float) -> None:
+        """Move the scrub bar as a user does: set its value, fire 'input'."""
+        self.page.evaluate("(t) => { const s = document.getElementById('scrub');"
+                           " s.value = t; s.dispatchEvent(new Event('input')); }", t)
+        self.settle()
+
+    def shot(self, selector: str) -> np.ndarray:
+        from io import BytesIO
+
+        from PIL import Image
+
+        png = self.page.locator(selector).screenshot()
+        return np.asarray(Image.open(BytesIO(png)).convert("RGB")).astype(np.int16)
+
+    def close(self) -> None:
+        self.page.close()
+
+
+@pytest.fixture
+def page(browser, view_folder):
+    with serve(view_folder) as server:
+        p = Page(browser, server.url)
+        yield p
+        p.close()
+
+
+BACKGROUND = np.array([0x20, 0x24, 0x2A])
+
+
+def face_pixels(image: np.ndarray) -> np.ndarray:
+    """Pixels of the 3D view that are not the scene's background."""
+    return np.abs(image - BACKGROUND).sum(axis=2) > 30
+
+
+def test_page_loads_and_shows_the_face(page, tmp_path):
+    """No console errors, no error box, and the canvas shows a face, not an empty scene."""
+    assert page.errors() == [], page.console
+    assert page.page.locator("#errors").is_hidden()
+    image = page.shot("#face")
+    face = face_pixels(image)
+    h, w = face.shape
+    assert 0.08 < face.mean() < 0.8, f"face covers {face.mean():.1%} of the view"
+    ys, xs = np.nonzero(face)
+    assert abs(xs.mean() - w / 2) < 0.1 * w and abs(ys.mean() - h / 2) < 0.15 * h
+    # Textured: the face has the photo's many colours, not one flat shade.
+    assert image[face].std(axis=0).mean() > 20
+    state = page.state()
+    assert state["targetNames"][1].startswith("AUV11")
+    assert page.page.locator("#legend .unit").count() == 6
+
+
+def test_two_times_differ_in_the_face(page, performance, tmp_path):
+    """Screenshots at two frames with different expressions differ where the face is."""
+    jaw = performance.action("AUV11")
+    lo, hi = int(np.nanargmin(jaw)), int(np.nanargmax(jaw))
+    page.scrub_to(float(performance.time[lo]))
+    first = page.shot("#face")
+    page.scrub_to(float(performance.time[hi]))
+    second = page.shot("#face")
+    region = face_pixels(first) | face_pixels(second)
+    changed = np.abs(first - second).sum(axis=2) > 40
+    assert changed[region].mean() > 0.01, f"only {changed[region].mean():.2%} changed"
+    assert changed[~region].mean() < 0.01  # the background stays
+    from PIL import Image
+
+    for name, image in (("low", first), ("high", second)):
+        Image.fromarray(image.astype(np.uint8)).save(tmp_path / f"face_{name}.png")
+
+
+@pytest.mark.parametrize("frames", [(5, 30, 17)])
+def test_scrubbing_moves_video_and_mesh_together(page, performance, frames):
+    """The scrub bar sets the video's frame and the mesh's weights to the same frame."""
+    for i in frames:
+        page.scrub_to(float(performance.time[i]))
+        state = page.state()
+        assert state["frame"] == i
+        assert state["videoTime"] == pytest.approx(performance.time[i], abs=1e-3)
+        assert_allclose(state["weights"], performance.actions[i], atol=1e-5)
+        grey = page.shot("#video")[40:-40, 60:-60].mean()
+        assert abs(grey - grey_of(i)) < 3.5, f"video shows grey {grey:.1f}, frame {i} is " \
+                                             f"{grey_of(i)}"
+
+
+def test_frame_stepping_and_play(page, performance):
+    """The step buttons move one frame; play moves time on, pause stops it."""
+    page.scrub_to(float(performance.time[20]))
+    page.page.click("#next")
+    page.settle()
+    assert page.state()["frame"] == 21
+    assert_allclose(page.state()["weights"], performance.actions[21], atol=1e-5)
+    page.page.click("#prev")
+    page.page.click("#prev")
+    page.settle()
+    assert page.state()["frame"] == 19
+    page.page.click("#play")
+    page.page.wait_for_function("facemimeViewer.state().frame >= 24", timeout=20_000)
+    page.page.click("#play")
+    stopped = page.state()
+    assert not stopped["playing"]
+    time.sleep(0.3)
+    assert page.state()["time"] == stopped["time"]
+    assert page.errors() == [], page.console
+
+
+def test_bad_files_are_reported_on_the_page(browser, view_folder, tmp_path):
+    """A damaged face.glb and a data.json of another format: said on the page."""
+    broken = tmp_path / "broken"
+    shutil.copytree(view_folder, broken)
+    (broken / "face.glb").write_bytes(b"glTF\x02\x00\x00\x00garbage")
+    with serve(broken) as server:
+        p = Page(browser, server.url)
+        assert p.page.evaluate("document.body.dataset.ready") == "error"
+        text = p.page.inner_text("#errors")
+        assert "face.glb is not a valid glTF file" in text
+        p.close()
+    (broken / "data.json").write_text(json.dumps({"format": "something/9"}))
+    with serve(broken) as server:
+        p = Page(browser, server.url)
+        assert "data.json is not a facemime view" in p.page.inner_text("#errors")
+        p.close()
+
+
+# -- the folder and the server, without a browser -----------------------------------------
+def test_driver_is_transcoded_for_browsers(view_folder, driver_video):
+    """An AVI driver becomes H.264 / yuv420p MP4 with every frame."""
+    import av
+
+    assert not browser_playable(driver_video)
+    assert browser_playable(view_folder / "driver.mp4")
+    with av.open(str(view_folder / "driver.mp4")) as c:
+        assert sum(1 for _ in c.decode(video=0)) == N
+    assert sorted(p.name for p in view_folder.iterdir()) == [
+        ".facemime-view", "data.json", "driver.mp4", "face.glb", "index.html", "viewer.js",
+        "viewer.js.LEGAL.txt"]
+    assert "three" not in (view_folder / "index.html").read_text().lower().replace(
+        "three.js", "")  # nothing fetched from elsewhere: the page names no CDN
+    assert "http" not in (view_folder / "index.html").read_text()
+
+
+def test_server_serves_byte_ranges(view_folder):
+    """Browsers seek in videos with Range requests: 206 with the asked bytes."""
+    data = (view_folder / "driver.mp4").read_bytes()
+    with serve(view_folder) as server:
+        request = urllib.request.Request(server.url + "driver.mp4",
+                                         headers={"Range": "bytes=100-199"})
+        with urllib.request.urlopen(request, timeout=10) as r:
+            assert r.status == 206
+            assert r.headers["Content-Range"] == f"bytes 100-199/{len(data)}"
+            assert r.read() == data[100:200]
+        with urllib.request.urlopen(server.url + "index.html", timeout=10) as r:
+            assert r.status == 200 and b"viewer.js" in r.read()
+        assert server.url.startswith("http://127.0.0.1:")
+
+
+def test_port_in_use_is_a_usage_error():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        with pytest.raises(UsageError, match=f"port {port} on 127.0.0.1 is in use"):
+            ViewServer(None, port=port)
+
+
+def test_cli_view_refuses_bad_input(performance, tmp_path, capsys):
+    """Port in use, wrong PERF.json, missing photo or video: one line, nothing built."""
+    require_viewer()
+    perf = tmp_path / "perf.json"
+    performance.save(perf)
+    bad = tmp_path / "bad.json"
+    bad.write_text(json.dumps({"format": "facemime.performance/0"}))
+    out = tmp_path / "view"
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = str(s.getsockname()[1])
+        cases = [
+            ([str(perf), "--port", port], "is in use"),
+            ([str(bad)], "expected 'facemime.performance/1'"),
+            ([str(perf), "--target", str(tmp_path / "nobody.jpg")], "does not exist"),
+            ([str(perf), "--driver", str(tmp_path / "none.mp4")], "does not exist"),
+        ]
+        for args, expected in cases:
+            assert main(["view", *args, "--no-browser", "-o", str(out)]) == 2
+            assert expected in one_error_line(capsys.readouterr().err)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.json", "perf.json"]
+
+
+def test_cli_view_serves_until_interrupted(performance, driver_video, tmp_path):
+    """view --no-browser: prints the URL, serves the folder, stops cleanly on Ctrl-C."""
+    require_viewer()
+    perf = tmp_path / "perf.json"
+    performance.save(perf)
+    out = tmp_path / "view"
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "facemime", "view", str(perf), "--driver", str(driver_video),
+         "-o", str(out), "--no-browser", "-q"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT, env=env)
+    try:
+        line = proc.stdout.readline()
+        assert "serving at http://127.0.0.1:" in line, (line, proc.stderr.read())
+        url = line.split("serving at ")[1].split()[0]
+        with urllib.request.urlopen(url + "data.json", timeout=10) as r:
+            data = json.load(r)
+        assert data["format"] == "facemime.view/1" and data["video"] == "driver.mp4"
+        assert len(data["time"]) == N
+        proc.send_signal(signal.SIGINT)
+        assert proc.wait(timeout=20) == 0
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert (out / "face.glb").is_file()  # -o DIR stays
+    assert not [p for p in tmp_path.iterdir() if ".part" in p.name]
+
+
+def test_real_driver_and_photo(browser, tmp_path, landmarker_path):
+    """A real clip tracked and fitted, on a real photo: the page shows both, no errors."""
+    require_viewer()
+    clip = shared_file("data", "videos", "grid", "id2_vcd_swwp2s.mpg")
+    photo = shared_file("data", "images", "audrey.jpg")
+    perf = tmp_path / "grid.json"
+    assert main(["fit", str(clip), "-o", str(perf), "-q"]) == 0
+    from facemime.models import load_candide
+    from facemime.performance import Performance
+    from facemime.retarget import Target
+
+    model = load_candide()
+    performance = Performance.load(perf)
+    folder = build_view(tmp_path / "view", performance, model,
+                        target=Target.from_photo(photo, model), driver=clip, head_motion=True)
+    with serve(folder) as server:
+        p = Page(browser, server.url)
+        assert p.errors() == [], p.console
+        p.scrub_to(1.0)
+        state = p.state()
+        assert state["videoTime"] == pytest.approx(1.0, abs=1e-3)
+        assert_allclose(state["weights"], performance.actions[25], atol=1e-5)
+        p.page.screenshot(path=str(tmp_path / "real.png"))
+        face = face_pixels(p.shot("#face"))
+        assert face.mean() > 0.08
+        video = p.shot("#video")
+        assert video.std() > 20  # a real picture, not a blank element
+        p.close()
