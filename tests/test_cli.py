@@ -149,7 +149,10 @@ def test_ctrl_c_leaves_nothing_behind(tmp_path, landmarker_path):
     out = tmp_path / "long.npz"
     env = dict(os.environ, PYTHONPATH=str(ROOT / "src"))
     proc = subprocess.Popen([sys.executable, "-m", "facemime", "track", str(video), "-o",
-                             str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env)
+                             str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env,
+                            # SIGINT as a terminal gives it, even when these tests run in
+                            # the background of a shell (which makes children ignore it).
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     seen = bytearray()
     started = threading.Event()
 

@@ -25,11 +25,12 @@ UNITS = ("AUV0", "AUV11", "AUV2", "AUV3", "AUV14", "AUV5")
 FAILED = (3, 10, 11, 12)
 
 
-def make_performance(model, n=40, *, units=UNITS, seed=1832148575, fps=25.0) -> Performance:
+def make_performance(model, n=40, *, units=UNITS, seed=1832148575, fps=25.0,
+                     failed=FAILED) -> Performance:
     """A seeded performance with full yaw/pitch/roll and some frames without a face."""
     rng = np.random.default_rng(seed)
     success = np.ones(n, bool)
-    success[list(FAILED)] = False
+    success[list(failed)] = False
     t = np.arange(n)
     rotation = np.column_stack([12 * np.sin(t / 7), 8 * np.cos(t / 5), 10 * np.sin(t / 9)])
     translation = np.column_stack([320 + 20 * np.sin(t / 6), 240 + 10 * np.cos(t / 4)])
@@ -119,6 +120,18 @@ def test_glb_weights_are_the_action_units(candide, performance, tmp_path):
     assert_allclose(weights[list(FAILED)], expected[list(FAILED)], atol=1e-6)
     assert_allclose(weights[11], performance.actions[9], atol=1e-6)  # held (< 1 s)
     assert np.isfinite(weights).all()
+
+
+def test_relative_weights_subtract_the_neutral_frame(candide, performance, tmp_path):
+    """--relative: the weights are the action units minus the neutral frame's."""
+    import dataclasses
+
+    p = dataclasses.replace(performance, neutral_frame=7)
+    [out] = export(p, tmp_path / "r.glb", model=candide, relative=True)
+    _, weights = sampler_of(load_glb(out), "weights")
+    weights = weights.reshape(p.n_frames, len(UNITS))
+    assert_allclose(weights[7], 0.0, atol=1e-7)
+    assert_allclose(weights[30], p.actions[30] - p.actions[7], atol=1e-6)
 
 
 def test_glb_mesh_and_morph_targets(candide, performance, target, tmp_path):

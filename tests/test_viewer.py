@@ -303,6 +303,12 @@ def test_cli_view_refuses_bad_input(performance, tmp_path, capsys):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["bad.json", "perf.json"]
 
 
+def default_sigint() -> None:
+    """In the child: SIGINT as a terminal gives it, even if this run was started in the
+    background of a shell (which ignores SIGINT, and the child would inherit that)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def test_cli_view_serves_until_interrupted(performance, driver_video, tmp_path):
     """view --no-browser: prints the URL, serves the folder, stops cleanly on Ctrl-C."""
     require_viewer()
@@ -313,7 +319,8 @@ def test_cli_view_serves_until_interrupted(performance, driver_video, tmp_path):
     proc = subprocess.Popen(
         [sys.executable, "-m", "facemime", "view", str(perf), "--driver", str(driver_video),
          "-o", str(out), "--no-browser", "-q"],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT, env=env)
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT, env=env,
+        preexec_fn=default_sigint)
     try:
         line = proc.stdout.readline()
         assert "serving at http://127.0.0.1:" in line, (line, proc.stderr.read())

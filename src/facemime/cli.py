@@ -653,6 +653,9 @@ def _export_options(p: argparse.ArgumentParser) -> None:
                         "CANDIDE-3 mask)")
     p.add_argument("--head-motion", action="store_true",
                    help="also animate the head's rotation, translation and scale")
+    p.add_argument("--relative", action="store_true",
+                   help="action units relative to the driver's neutral frame, as 'animate' "
+                        "uses them (default: as fitted)")
 
 
 def _export_target(args: argparse.Namespace, model):
@@ -678,8 +681,9 @@ def _cmd_export(args: argparse.Namespace) -> int:
     if suffix not in EXPORT_SUFFIXES:
         raise UsageError(f"export output must end in {', '.join(EXPORT_SUFFIXES)}, "
                          f"got {args.output!r}")
-    if suffix == ".csv" and (args.target or args.head_motion):
-        raise UsageError("--target and --head-motion apply to glTF output, not to CSV")
+    if suffix == ".csv" and (args.target or args.head_motion or args.relative):
+        raise UsageError("--target, --head-motion and --relative apply to glTF output, "
+                         "not to CSV")
     performance = Performance.load(args.input)
     start = time.perf_counter()
     model = target = None
@@ -687,7 +691,7 @@ def _cmd_export(args: argparse.Namespace) -> int:
         model = load_candide(args.candide)
         target = _export_target(args, model)
     written = export(performance, out, model=model, target=target,
-                     head_motion=args.head_motion)
+                     head_motion=args.head_motion, relative=args.relative)
     elapsed = time.perf_counter() - start
     face = f" on {target.name}" if target is not None else ""
     motion = " with head motion" if args.head_motion else ""
@@ -739,7 +743,7 @@ def _cmd_view(args: argparse.Namespace) -> int:
         model = load_candide(args.candide)
         target = _export_target(args, model)
         folder = build_view(args.output, performance, model, target=target, driver=driver,
-                            head_motion=args.head_motion)
+                            head_motion=args.head_motion, relative=args.relative)
         server.folder = folder
         server.start()
         print(f"{args.input}: {performance.n_frames} frames -> {folder}, serving at "

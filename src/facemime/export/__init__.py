@@ -25,7 +25,7 @@ EXPORT_SUFFIXES = {".glb": "glTF 2.0 binary", ".gltf": "glTF 2.0 with .bin (and 
 
 def export(performance: Performance, path: str | os.PathLike[str], *,
            model: CandideModel | None = None, target: Target | None = None,
-           head_motion: bool = False) -> list[Path]:
+           head_motion: bool = False, relative: bool = False) -> list[Path]:
     """Write a performance as glTF or CSV, by the suffix of ``path``.
 
     Parameters
@@ -39,6 +39,8 @@ def export(performance: Performance, path: str | os.PathLike[str], *,
         glTF: the face (shape units, texture) to animate; default the bare mask.
     head_motion : bool, default False
         glTF: also animate the head's pose.
+    relative : bool, default False
+        glTF: weights relative to the driver's neutral frame, as ``animate`` uses them.
 
     Returns
     -------
@@ -48,7 +50,7 @@ def export(performance: Performance, path: str | os.PathLike[str], *,
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix == ".csv":
-        if target is not None or head_motion:
+        if target is not None or head_motion or relative:
             raise UsageError("--target and --head-motion apply to glTF output, not CSV")
         from .csvfile import write_csv
 
@@ -58,6 +60,7 @@ def export(performance: Performance, path: str | os.PathLike[str], *,
             raise UsageError("glTF export needs the CANDIDE-3 model")
         from .gltf import write_gltf
 
-        return write_gltf(path, performance, model, target=target, head_motion=head_motion)
+        return write_gltf(path, performance, model, target=target, head_motion=head_motion,
+                          relative=relative)
     raise UsageError(f"export output must end in {', '.join(EXPORT_SUFFIXES)}, "
                      f"got {str(path)!r}")

@@ -29,7 +29,7 @@ from ..candide import CandideModel, rotation_matrix
 from ..errors import InputError, UsageError
 from ..io import PendingFile
 from ..performance import Performance
-from ..retarget import Target, fill_missing
+from ..retarget import Target, fill_missing, relative_actions
 
 __all__ = ["GltfScene", "build_gltf", "write_gltf", "vertex_normals", "quaternions",
            "weight_track", "head_track", "texture_image", "glb_bytes", "to_pygltf"]
@@ -102,13 +102,16 @@ def quaternions(rotation: np.ndarray) -> np.ndarray:
     return np.where(q[..., 3:] < 0, -q, q)
 
 
-def weight_track(performance: Performance) -> np.ndarray:
+def weight_track(performance: Performance, *, relative: bool = False) -> np.ndarray:
     """(n, K) morph weights: the performance's action units, frames without a face filled.
 
     A missing frame holds the last fitted values for a second, then eases to zero (the
     neutral face), as :func:`facemime.retarget.fill_missing` does for the animation.
+    With ``relative`` the driver's neutral frame is subtracted first, as ``animate`` does
+    (:func:`facemime.retarget.relative_actions`).
     """
-    return fill_missing(performance.actions, performance.success, performance.time)
+    actions = relative_actions(performance) if relative else performance.actions
+    return fill_missing(actions, performance.success, performance.time)
 
 
 def head_track(performance: Performance) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -155,8 +158,8 @@ def texture_image(target: Target, *, size: int = TEXTURE_SIZE) -> tuple[bytes, n
     ----------
     target : Target
     size : int
-        Longest side of the texture, pixels; each side is the power of two nearest the
-        crop's, at most this.
+        Longest side of the texture, pixels; each side is the crop's rounded up to a
+        power of two, at most this.
 
     Returns
     -------
@@ -173,7 +176,7 @@ def texture_image(target: Target, *, size: int = TEXTURE_SIZE) -> tuple[bytes, n
     x0, y0 = (int(max(0, np.floor(c - margin))) for c in low)
     x1, y1 = int(min(w, np.ceil(high[0] + margin))), int(min(h, np.ceil(high[1] + margin)))
     crop = Image.fromarray(np.ascontiguousarray(target.image[y0:y1, x0:x1]))
-    # Power-of-two sides (the nearest, at most ``size``): mipmaps everywhere, and the
+    # Power-of-two sides (rounded up, at most ``size``): mipmaps everywhere, and the
     # validator has nothing to say. The coordinates are relative, so stretching is free.
     crop = crop.resize(tuple(_power_of_two(side, size) for side in crop.size), Image.LANCZOS)
     buffer = io.BytesIO()
@@ -183,8 +186,8 @@ def texture_image(target: Target, *, size: int = TEXTURE_SIZE) -> tuple[bytes, n
 
 
 def _power_of_two(side: int, largest: int) -> int:
-    """The power of two nearest ``side`` (on a log scale), between 1 and ``largest``."""
-    return int(min(2 ** round(np.log2(max(side, 1))), 2 ** int(np.log2(largest))))
+    """The smallest power of two at least ``side`` (no detail lost), at most ``largest``."""
+    return int(min(2 ** int(np.ceil(np.log2(max(side, 1)))), 2 ** int(np.log2(largest))))
 
 
 @dataclass(frozen=True)
@@ -267,7 +270,7 @@ def _times(performance: Performance) -> np.ndarray:
 
 
 def build_gltf(performance: Performance, model: CandideModel, *, target: Target | None = None,
-               head_motion: bool = False) -> GltfScene:
+               head_motion: bool = False, relative: bool = False) -> GltfScene:
     """The glTF document of a performance, on a target's face or the bare mask.
 
     Parameters
@@ -279,6 +282,8 @@ def build_gltf(performance: Performance, model: CandideModel, *, target: Target 
         Shape units and texture; without one, the mean CANDIDE-3 shape, untextured.
     head_motion : bool, default False
         Also animate the node's rotation, translation and scale (:func:`head_track`).
+    relative : bool, default False
+        Weights relative to the driver's neutral frame (see :func:`weight_track`).
 
     Returns
     -------
@@ -358,7 +363,7 @@ def build_gltf(performance: Performance, model: CandideModel, *, target: Target 
         channels.append({"sampler": len(samplers) - 1, "target": {"node": 0, "path": path}})
 
     if morphs:
-        channel(weight_track(performance), "SCALAR", "weights")
+        channel(weight_track(performance, relative=relative), "SCALAR", "weights")
     if head_motion:
         translation, rotation, scale = head_track(performance)
         channel(translation, "VEC3", "translation")
@@ -380,6 +385,7 @@ def build_gltf(performance: Performance, model: CandideModel, *, target: Target 
         "source": {k: performance.source.get(k) for k in ("path", "frames", "fps")},
         "units": "CANDIDE-3 model units; the mask is about 2 units tall",
         "head_motion": bool(head_motion),
+        "weights": "relative to the neutral frame" if relative else "as fitted",
     }
     return GltfScene(document=doc, blob=blob, texture=texture, texture_view=texture_view)
 
@@ -405,7 +411,8 @@ def glb_bytes(scene: GltfScene) -> bytes:
 
 
 def write_gltf(path: str | os.PathLike[str], performance: Performance, model: CandideModel, *,
-               target: Target | None = None, head_motion: bool = False) -> list[Path]:
+               target: Target | None = None, head_motion: bool = False,
+               relative: bool = False) -> list[Path]:
     """Export a performance as ``.glb`` or as ``.gltf`` with its buffer and texture beside it.
 
     ``NAME.gltf`` is written with ``NAME.bin`` (the buffer) and, with a target,
@@ -416,7 +423,7 @@ def write_gltf(path: str | os.PathLike[str], performance: Performance, model: Ca
     ----------
     path : path-like
         ``.glb`` or ``.gltf``.
-    performance, model, target, head_motion
+    performance, model, target, head_motion, relative
         See :func:`build_gltf`.
 
     Returns
@@ -428,7 +435,8 @@ def write_gltf(path: str | os.PathLike[str], performance: Performance, model: Ca
     suffix = path.suffix.lower()
     if suffix not in (".glb", ".gltf"):
         raise UsageError(f"a glTF output must end in .glb or .gltf, got {str(path)!r}")
-    scene = build_gltf(performance, model, target=target, head_motion=head_motion)
+    scene = build_gltf(performance, model, target=target, head_motion=head_motion,
+                       relative=relative)
     if suffix == ".glb":
         files = {path: glb_bytes(scene)}
     else:

@@ -87,11 +87,12 @@ def _transcode(source: Path, out: Path, fps: float) -> None:
             video.write(frame.image)
 
 
-def view_data(performance: Performance, *, video: str | None, title: str) -> dict:
+def view_data(performance: Performance, *, video: str | None, title: str,
+              relative: bool = False) -> dict:
     """The ``data.json`` of the page: times, the morph weights and the unit names."""
     from ..export.gltf import weight_track
 
-    weights = np.round(weight_track(performance), 5) + 0.0
+    weights = np.round(weight_track(performance, relative=relative), 5) + 0.0
     return {
         "format": VIEW_FORMAT,
         "title": title,
@@ -110,7 +111,7 @@ def view_data(performance: Performance, *, video: str | None, title: str) -> dic
 def build_view(folder: str | os.PathLike[str] | None, performance: Performance,
                model: CandideModel, *, target: Target | None = None,
                driver: str | os.PathLike[str] | None = None, head_motion: bool = False,
-               ) -> Path:
+               relative: bool = False) -> Path:
     """Write the viewer's folder for a performance.
 
     Parameters
@@ -127,6 +128,8 @@ def build_view(folder: str | os.PathLike[str] | None, performance: Performance,
         transcoded to H.264 MP4 otherwise.
     head_motion : bool, default False
         Move the face's head as the driver's moves.
+    relative : bool, default False
+        Action units relative to the driver's neutral frame, as ``animate`` uses them.
 
     Returns
     -------
@@ -167,7 +170,7 @@ def build_view(folder: str | os.PathLike[str] | None, performance: Performance,
         if legal.is_file():  # the licences of what the bundle holds (three.js)
             shutil.copyfile(legal, work / "viewer.js.LEGAL.txt")
         write_gltf(work / "face.glb", performance, model, target=target,
-                   head_motion=head_motion)
+                   head_motion=head_motion, relative=relative)
         video = None
         if driver is not None:
             video = "driver.mp4"
@@ -180,7 +183,7 @@ def build_view(folder: str | os.PathLike[str] | None, performance: Performance,
         name = Path(str(performance.source.get("path") or "performance")).name
         title = name + (f" \u2192 {target.name}" if target is not None else "")
         with open(work / "data.json", "w", encoding="utf-8") as f:
-            json.dump(view_data(performance, video=video, title=title), f,
+            json.dump(view_data(performance, video=video, title=title, relative=relative), f,
                       separators=(",", ":"), allow_nan=False)
         (work / MARKER).write_text("made by facemime view; may be replaced by it\n")
         os.chmod(work, 0o777 & ~_umask())  # mkdtemp made it private
