@@ -51,6 +51,7 @@ bench: $(VENV)/.installed
 	$(PY) benchmarks/bench_track.py
 	$(PY) benchmarks/bench_fit.py
 	$(PY) benchmarks/bench_render.py
+	$(PY) benchmarks/bench_export.py
 
 clean:
 	rm -rf $(VENV) demo .pytest_cache .ruff_cache .hypothesis node_modules src/facemime/viewer/static
