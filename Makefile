@@ -6,8 +6,14 @@ VENV ?= .venv
 PY := $(VENV)/bin/python
 SHARED ?= ../shared
 export FACEMIME_CANDIDE ?= $(SHARED)/models/candide3.wfm
+NPM ?= npm
+# The npm tools (package.json: the glTF validator, three.js and esbuild for the viewer)
+# are installed where npm exists; without it their tests are skipped.
+HAVE_NPM := $(shell command -v $(NPM) 2>/dev/null)
 
-.PHONY: test demo lint bench clean
+VIEWER_JS := src/facemime/viewer/static/viewer.js
+
+.PHONY: test demo lint bench clean npm viewer
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -16,7 +22,20 @@ $(VENV)/.installed: pyproject.toml
 	$(PY) -m pip check
 	touch $@
 
-test: $(VENV)/.installed
+node_modules/.installed: package.json package-lock.json
+	$(NPM) ci --no-audit --no-fund
+	touch $@
+
+npm: node_modules/.installed
+
+# The viewer's JavaScript: js/viewer.js and three.js from node_modules, bundled by
+# esbuild into the package's static files (git-ignored; a wheel built after it has it).
+$(VIEWER_JS): node_modules/.installed js/viewer.js
+	$(NPM) run build
+
+viewer: $(VIEWER_JS)
+
+test: $(VENV)/.installed $(if $(HAVE_NPM),viewer)
 	$(PY) -m ruff check src tests benchmarks tools
 	$(PY) -m pytest
 
@@ -32,6 +51,7 @@ bench: $(VENV)/.installed
 	$(PY) benchmarks/bench_track.py
 	$(PY) benchmarks/bench_fit.py
 	$(PY) benchmarks/bench_render.py
+	$(PY) benchmarks/bench_export.py
 
 clean:
-	rm -rf $(VENV) demo .pytest_cache .ruff_cache .hypothesis
+	rm -rf $(VENV) demo .pytest_cache .ruff_cache .hypothesis node_modules src/facemime/viewer/static
