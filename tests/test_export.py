@@ -215,16 +215,18 @@ def test_head_motion_channels(candide, performance, tmp_path):
     assert np.isfinite(q).all() and np.isfinite(t).all() and np.isfinite(s).all()
 
 
-def test_head_track_uses_a_depth_column():
-    """A translation with a third column (depth, away from the camera) moves z."""
+def test_head_track_depth_shows_as_scale():
+    """The pose method's third translation column (depth in mm, from the scale) does not
+    move z: nearer shows once, as the node's scale."""
     n = 3
     p = types.SimpleNamespace(
-        n_frames=n, neutral_frame=0, scale=np.array([100.0, 100.0, 100.0]),
-        translation=np.array([[0.0, 0.0, 500.0], [10.0, 20.0, 550.0], [0.0, 0.0, 450.0]]),
+        n_frames=n, neutral_frame=0, scale=np.array([100.0, 100.0, 125.0]),
+        translation=np.array([[0.0, 0.0, 500.0], [10.0, 20.0, 500.0], [0.0, 0.0, 400.0]]),
         rotation=np.zeros((n, 3)), success=np.ones(n, bool), time=np.arange(n) / 25)
-    t, q, _ = head_track(p)
-    assert_allclose(t, [[0, 0, 0], [0.1, -0.2, -0.5], [0, 0, 0.5]])
+    t, q, s = head_track(p)
+    assert_allclose(t, [[0, 0, 0], [0.1, -0.2, 0], [0, 0, 0]])
     assert_allclose(q, [[0, 0, 0, 1]] * n)
+    assert_allclose(s[:, 0], [1.0, 1.0, 1.25])
 
 
 def test_no_morph_targets_for_unknown_units(candide, performance):

@@ -15,8 +15,9 @@ Conventions (also in ``docs/export.md``):
 - ``success``: 1 or 0.
 - ``pose_Tx, pose_Ty``: the image position of the model origin, pixels, x right and y
   down (OpenFace gives millimetres in camera space; a 2D fit has no metric depth).
-  ``pose_Tz``: the performance's depth where it has one (a third translation column),
-  else empty.
+  ``pose_Tz``: the pose method's depth, the head's distance from the camera in mm
+  (estimated from the fitted scale, see ``docs/performance.md``); empty for the paper
+  method, which has none.
 - ``pose_Rx, pose_Ry, pose_Rz``: radians, as OpenFace: the head's rotation in camera
   axes (x right, y down, z away from the camera) as ``R = Rx Ry Rz``. So ``pose_Rx`` is
   pitch, ``pose_Ry`` is minus facemime's yaw and ``pose_Rz`` minus its roll when the

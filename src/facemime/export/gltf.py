@@ -119,10 +119,10 @@ def head_track(performance: Performance) -> tuple[np.ndarray, np.ndarray, np.nda
 
     Rotation: the angles minus the neutral frame's, ``R = Rz(roll) Ry(yaw) Rx(pitch)``.
     Translation: the image displacement of the model origin divided by the neutral
-    frame's scale, so in model units, with y up; z from a third translation column
-    (depth, increasing away from the camera, in the units of x and y) where the
-    performance has one, else 0. Scale: the ratio of the frame's scale to the neutral
-    frame's (weak perspective: nearer is larger). Frames without a face hold the last
+    frame's scale, so in model units, with y up, and z = 0: the fits are weak
+    perspective, so coming nearer shows as the scale, the ratio of the frame's scale to
+    the neutral frame's (the pose method's depth column is that same scale turned into
+    millimetres, and is not applied twice). Frames without a face hold the last
     pose for a second, then ease back to the neutral pose.
 
     Returns
@@ -141,8 +141,6 @@ def head_track(performance: Performance) -> tuple[np.ndarray, np.ndarray, np.nda
     moved = np.zeros((p.n_frames, 3))
     moved[:, 0] = (t[:, 0] - t[k, 0]) / s0
     moved[:, 1] = -(t[:, 1] - t[k, 1]) / s0
-    if t.shape[1] >= 3:
-        moved[:, 2] = -(t[:, 2] - t[k, 2]) / s0
     angles = p.rotation - p.rotation[k]
     log_scale = np.log(p.scale / s0)[:, None]
     filled = fill_missing(np.column_stack([moved, angles, log_scale]), p.success, p.time)
