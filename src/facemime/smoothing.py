@@ -11,10 +11,10 @@ cutoff rises with the signal's speed: still stretches are smoothed hard, fast mo
     x_hat   = x_hat + a(fc) (x - x_hat)
 
 :func:`one_euro` runs it forward, as live use must (causal: it lags a little).
-:func:`zero_lag` is the offline smoother: the mean of a forward and a backward pass
-over the same samples, whose lags cancel (for a still signal the two passes' impulse
-responses mirror each other, so the mean is zero-phase), keeping the speed-adaptive
-cutoff of each.
+:func:`zero_lag` is the offline smoother: the forward pass, then a backward pass over
+its output (forward-backward filtering, as ``filtfilt``): the second pass's lag undoes
+the first's, so where the cutoff is steady the result is zero-phase, smoothed twice,
+with the speed-adaptive cutoff kept in each pass.
 
 Every channel is filtered independently; a NaN (a frame with no face) ends a stretch
 and the filter starts afresh after it. Parameters may differ per channel
@@ -152,15 +152,15 @@ def one_euro(values: np.ndarray, time: np.ndarray, params: SmoothingParameters
 
 def zero_lag(values: np.ndarray, time: np.ndarray, params: SmoothingParameters
              ) -> np.ndarray:
-    """Offline smoother: the mean of a forward and a backward One-Euro pass.
+    """Offline smoother: a One-Euro pass forward, then one backward over its output.
 
     Same parameters and result shape as :func:`one_euro`.
     """
-    x = np.asarray(values, dtype=np.float64)
     t = np.asarray(time, dtype=np.float64)
-    forward = one_euro(x, t, params)
-    backward = one_euro(x[::-1], t[-1] - t[::-1], params)[::-1]
-    return 0.5 * (forward + backward)
+    forward = one_euro(values, t, params)
+    if not len(t):
+        return forward
+    return one_euro(forward[::-1], t[-1] - t[::-1], params)[::-1]
 
 
 def smooth(values: np.ndarray, time: np.ndarray, params: SmoothingParameters,
