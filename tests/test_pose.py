@@ -341,3 +341,26 @@ def test_fit_pose_real_video(candide):
     assert yaw < 20 and pitch < 25 and roll < 15  # a frontal talking head
     jitter = perf.extra["smoothing"]["jitter"]
     assert np.nanmean(jitter["smoothed"][7:]) < np.nanmean(jitter["raw"][7:])
+
+
+def test_animation_eases_over_low_confidence_frames(candide, dense):
+    """A frame fitted badly (its points scrambled) is marked, and the driver's relative
+    action units pass over it in a straight line instead of jumping."""
+    from facemime.retarget import ease_over, relative_actions
+
+    track, _, units = synthetic_track(candide, dense, n=12, seed=21)
+    landmarks = track.landmarks.copy()
+    rows = dense.landmarks
+    landmarks[6, rows] = landmarks[6, rows[::-1]]  # nonsense: every point somewhere else
+    bad = Track(landmarks=landmarks, success=track.success, blendshapes=track.blendshapes,
+                blendshape_names=track.blendshape_names, transform=track.transform,
+                time=track.time, fps=track.fps, width=track.width, height=track.height,
+                source=track.source)
+    perf = fit(bad, candide, action_units=units.ids, smoothing="none", neutral_frame=0)
+    assert perf.low_confidence.tolist() == [i == 6 for i in range(12)]
+    eased = relative_actions(perf)
+    raw = perf.actions - perf.actions[0]
+    np.testing.assert_allclose(eased[6], 0.5 * (raw[5] + raw[7]), atol=1e-12)
+    np.testing.assert_array_equal(np.delete(eased, 6, axis=0), np.delete(raw, 6, axis=0))
+    edge = ease_over(np.arange(4.0)[:, None], np.array([True, False, False, True]))
+    np.testing.assert_array_equal(edge[:, 0], [1.0, 1.0, 2.0, 2.0])

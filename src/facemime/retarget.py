@@ -26,7 +26,7 @@ from .candide import CandideModel
 from .errors import InputError, NoFaceError
 from .performance import Performance
 
-__all__ = ["Target", "relative_actions", "fill_missing", "model_to_image"]
+__all__ = ["Target", "relative_actions", "ease_over", "fill_missing", "model_to_image"]
 
 log = logging.getLogger(__name__)
 
@@ -162,9 +162,39 @@ class Target:
 
 
 def relative_actions(performance: Performance) -> np.ndarray:
-    """(n, K) action units minus those of the driver's neutral frame."""
+    """(n, K) action units minus those of the driver's neutral frame.
+
+    Frames the fit marks as of low confidence (``Performance.low_confidence``) are eased
+    over (:func:`ease_over`), so that a bad frame does not jerk the target.
+    """
     neutral = performance.actions[performance.neutral_frame]
-    return performance.actions - np.where(np.isfinite(neutral), neutral, 0.0)
+    relative = performance.actions - np.where(np.isfinite(neutral), neutral, 0.0)
+    return ease_over(relative, performance.low_confidence)
+
+
+def ease_over(values: np.ndarray, bad: np.ndarray) -> np.ndarray:
+    """Replace the ``bad`` frames by a straight line between the good frames around them.
+
+    Parameters
+    ----------
+    values : (n, K) array_like
+    bad : (n,) array_like of bool
+        Frames to ease over. A run of them at the start or the end takes the nearest
+        good frame's values; NaN frames (no face) are neither good nor replaced.
+
+    Returns
+    -------
+    (n, K) ndarray
+    """
+    v = np.array(values, dtype=np.float64)
+    bad = np.asarray(bad, dtype=bool)
+    good = ~bad & np.isfinite(v).all(axis=1)
+    if not bad.any() or not good.any():
+        return v
+    frames = np.arange(len(v))
+    for k in range(v.shape[1]):
+        v[bad, k] = np.interp(frames[bad], frames[good], v[good, k])
+    return v
 
 
 def fill_missing(values: np.ndarray, success: np.ndarray, time: np.ndarray, *,
