@@ -198,35 +198,70 @@ def test_bounds_are_kept(candide, dense):
     assert over.any() and np.allclose(result.actions[over, 0], 0.2)
 
 
+REPORT_UNITS = ("AUV0", "AUV11", "AUV2", "AUV3", "AUV14", "AUV5")
+YAWS = (0.0, 15.0, 30.0, 45.0, 60.0)
+
+
+def yaw_table(model, dense, *, noise=0.5, n=100, seed=8):
+    """Both methods on the same synthetic faces at growing yaw.
+
+    Each row: ``n`` faces with random shape units, the report's six action units,
+    yaw of +-``yaw`` (random sign), pitch within +-10 and roll within +-30 degrees, scale
+    150-250 px per unit, ``noise`` px of noise (x3 in depth); the first five faces
+    neutral (alpha = 0) and frontal-ish (yaw 0, pitch and roll within 5 degrees: the
+    identity frames of both methods). The pose method starts 5 degrees off the truth, as
+    from MediaPipe's matrix. Returns rows of ``yaw, pose angle error (median |deg| of
+    yaw, pitch, roll), pose unit error, paper roll error, paper unit error`` (units:
+    mean |alpha - truth| over the six).
+    """
+    units = load_unit_set().subset(REPORT_UNITS)
+    paper = load_correspondences("mediapipe_candide_paper")
+    where = {int(v): i for i, v in enumerate(dense.vertices)}
+    paper_rows = np.array([where[int(v)] for v in paper.vertices])
+    keep = visible_shape_units(model, dense.vertices)
+    rows = []
+    for yaw in YAWS:
+        rng = np.random.default_rng(seed)
+        sigma = np.zeros(model.n_shape_units)
+        sigma[keep] = rng.uniform(-0.2, 0.2, keep.sum())
+        angles = np.column_stack([yaw * rng.choice([-1.0, 1.0], n), rng.uniform(-10, 10, n),
+                                  rng.uniform(-30, 30, n)])
+        angles[:5] = rng.uniform(-5, 5, (5, 3))
+        alpha = rng.uniform(np.maximum(units.lower, -0.3), np.minimum(units.upper, 0.6),
+                            (n, len(units.ids)))
+        alpha[:5] = 0.0
+        rotation = rotation_matrix(*np.radians(angles.T))
+        points = model.deform(sigma=sigma, alpha=model.full_alpha(units.ids, alpha))
+        scale = rng.uniform(150, 250, n)
+        t = np.column_stack([rng.uniform(300, 700, (n, 2)), np.zeros(n)])
+        observed = scale[:, None, None] * (points[:, dense.vertices]
+                                           @ rotation.transpose(0, 2, 1)) * FLIP + t[:, None]
+        observed += rng.normal(0.0, noise, observed.shape) * np.array([1.0, 1.0, 3.0])
+        start = rotate_small(np.radians(rng.normal(0, 5 / np.sqrt(3), (n, 3))), rotation)
+        pose = fit_pose_points(observed, model, correspondences=dense, units=units,
+                               neutral_frames=range(5), smoothing="none", rotation=start)
+        flat = fit_points(observed[:, paper_rows, :2], model, neutral_frame=0)
+        turned = slice(5, None)
+        rows.append((
+            yaw,
+            np.median(np.abs(pose.rotation - angles)[turned], axis=0),
+            float(np.abs(pose.actions - alpha)[turned].mean()),
+            float(np.median(np.abs(flat.rotation[:, 2] - angles[:, 2])[turned])),
+            float(np.abs(flat.actions - alpha)[turned].mean()),
+        ))
+    return rows
+
+
 def test_paper_method_error_grows_with_yaw_pose_does_not(candide, dense):
     """Same faces, turned more and more: the report's 2D method's action-unit error grows
     with yaw, the pose method's stays small (the table in docs/performance.md)."""
-    units = load_unit_set().subset(("AUV0", "AUV11", "AUV2", "AUV3", "AUV14", "AUV5"))
-    paper = load_correspondences("mediapipe_candide_paper")
-    rows = paper.rows_of(tuple(paper.vertices))
-    where = {int(v): i for i, v in enumerate(dense.vertices)}
-    paper_rows = np.array([where[int(v)] for v in paper.vertices])
-    errors = {}
-    for yaw in (0.0, 20.0, 40.0):
-        observed, truth = synthetic(candide, dense, no_penalty(units), 60, seed=8, noise=0.3,
-                                    yaw=1e-9, pitch=1e-9, roll=1e-9)
-        rotation = rotation_matrix(np.radians(yaw), 0.0, 0.0)
-        # re-pose the same faces at this yaw
-        full = candide.full_alpha(units.ids, truth["alpha"])
-        points = candide.deform(alpha=full)[:, dense.vertices]
-        observed = truth["scale"][:, None, None] * (points @ rotation.T) * FLIP \
-            + truth["t"][:, None]
-        observed += np.random.default_rng(9).normal(0, 0.3, observed.shape)
-        pose = fit_pose_points(observed, candide, correspondences=dense, units=units,
-                               neutral_frames=[0], smoothing="none",
-                               rotation=np.broadcast_to(rotation, (60, 3, 3)))
-        flat = fit_points(observed[:, paper_rows[rows], :2], candide, neutral_frame=0)
-        true_rel = truth["alpha"] - truth["alpha"][0]
-        errors[yaw] = (np.abs((pose.actions - pose.actions[0]) - true_rel).mean(),
-                       np.abs((flat.actions - flat.actions[0]) - true_rel).mean())
-    assert errors[40.0][1] > 2 * errors[0.0][1], errors
-    assert errors[40.0][0] < 0.5 * errors[40.0][1], errors
-    assert errors[40.0][0] < 2 * errors[0.0][0] + 0.02, errors
+    rows = {row[0]: row for row in yaw_table(candide, dense)}
+    for yaw, angle_error, pose_units, _, _ in rows.values():
+        assert angle_error.max() < 1.0, (yaw, angle_error)  # degrees, with 0.5 px noise
+        assert pose_units < 0.05, (yaw, pose_units)
+    assert rows[45.0][4] > 3 * rows[0.0][4] and rows[60.0][4] > rows[30.0][4], rows
+    assert rows[45.0][2] < 0.3 * rows[45.0][4], rows
+    assert rows[60.0][2] < 2.5 * rows[0.0][2], rows
 
 
 # -- identity from several frames -----------------------------------------------------------
@@ -364,3 +399,24 @@ def test_animation_eases_over_low_confidence_frames(candide, dense):
     np.testing.assert_array_equal(np.delete(eased, 6, axis=0), np.delete(raw, 6, axis=0))
     edge = ease_over(np.arange(4.0)[:, None], np.array([True, False, False, True]))
     np.testing.assert_array_equal(edge[:, 0], [1.0, 1.0, 2.0, 2.0])
+
+
+def _main() -> None:  # pragma: no cover - python tests/test_pose.py
+    import sys
+
+    from facemime.models import load_candide
+
+    model, table = load_candide(), load_correspondences("mediapipe_candide_dense")
+    out = sys.stdout
+    for noise in (0.0, 0.5):
+        out.write(f"\nnoise {noise} px\n\n| yaw | pose: yaw, pitch, roll error (deg) | "
+                  "pose: unit error | paper: roll error (deg) | paper: unit error |\n"
+                  "|---|---|---|---|---|\n")
+        for yaw, angles, pose_units, paper_roll, paper_units in yaw_table(model, table,
+                                                                          noise=noise):
+            out.write(f"| {yaw:.0f} | {angles[0]:.2f}, {angles[1]:.2f}, {angles[2]:.2f} | "
+                      f"{pose_units:.3f} | {paper_roll:.2f} | {paper_units:.3f} |\n")
+
+
+if __name__ == "__main__":  # pragma: no cover
+    _main()
