@@ -420,3 +420,53 @@ def _main() -> None:  # pragma: no cover - python tests/test_pose.py
 
 if __name__ == "__main__":  # pragma: no cover
     _main()
+
+
+# -- the command line -----------------------------------------------------------------------
+@pytest.fixture(scope="module")
+def grid_npz(landmarker_path, tmp_path_factory):
+    clip = shared_file("data", "videos", "grid", "id2_vcd_swwp2s.mpg")
+    return run_track(clip, landmarker=landmarker_path).save(
+        tmp_path_factory.mktemp("pose_cli") / "grid.npz")
+
+
+def test_cli_fit_pose_default(grid_npz, candide_path, tmp_path, capsys):
+    """'fit' uses the pose method: the summary names the neutral frames, the frames of low
+    confidence and the jitter before and after smoothing; the CSV has the depth."""
+    from facemime.cli import main
+    from facemime.performance import Performance
+
+    out, table = tmp_path / "PERF.json", tmp_path / "perf.csv"
+    assert main(["fit", str(grid_npz), "-o", str(out), "--csv", str(table),
+                 "--candide", str(candide_path), "-q"]) == 0
+    summary = capsys.readouterr().out.strip()
+    perf = Performance.load(out)
+    assert perf.method == "pose" and len(perf.action_unit_ids) == 21
+    assert "(pose method), neutral frames " in summary and "low confidence" in summary
+    raw, smoothed = (float(x) for x in summary.split("action-unit jitter ")[1]
+                     .split(" per frame")[0].split(" -> "))
+    assert smoothed < raw
+    assert perf.extra["smoothing"]["mode"] == "offline" and len(perf.neutral_frames) >= 2
+    header = table.read_text(encoding="utf-8").splitlines()[0].split(",")
+    assert header[11] == "depth_mm" and header[12:] == list(perf.action_unit_ids)
+    causal = tmp_path / "causal.json"
+    assert main(["fit", str(grid_npz), "-o", str(causal), "--smooth", "causal",
+                 "--neutral-count", "1", "--candide", str(candide_path), "-q"]) == 0
+    again = Performance.load(causal)
+    assert again.extra["smoothing"]["mode"] == "causal" and len(again.neutral_frames) == 1
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--method", "paper", "--smooth", "offline"], "--smooth is for the pose method"),
+    (["--neutral-count", "0"], "--neutral-count must be >= 1"),
+    (["--actions", "FAP18"], "move none of the"),
+])
+def test_cli_fit_pose_bad_options(grid_npz, candide_path, tmp_path, capsys, args, message):
+    from conftest import one_error_line
+    from facemime.cli import main
+
+    out = tmp_path / "PERF.json"
+    assert main(["fit", str(grid_npz), "-o", str(out), *args, "--candide", str(candide_path),
+                 "-q"]) == 2
+    assert message in one_error_line(capsys.readouterr().err)
+    assert not out.exists()
