@@ -99,11 +99,13 @@ class UnitSet:
         """The listed units; units not in this set get loose bounds and a small penalty."""
         where = {u: i for i, u in enumerate(self.ids)}
         rows = [where.get(u) for u in ids]
-        pick = lambda values, default: np.array(  # noqa: E731
-            [values[i] if i is not None else default for i in rows], dtype=np.float64)
+
+        def pick(values: np.ndarray, default: float) -> np.ndarray:
+            return np.array([default if i is None else values[i] for i in rows])
+
+        reasons = tuple("asked for" if i is None else self.reasons[i] for i in rows)
         return UnitSet(tuple(ids), pick(self.lower, -2.0), pick(self.upper, 2.0),
-                       pick(self.penalty, 0.05),
-                       tuple(self.reasons[i] if i is not None else "asked for" for i in rows))
+                       pick(self.penalty, 0.05), reasons)
 
 
 @cache
