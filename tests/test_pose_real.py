@@ -54,13 +54,42 @@ CLIPS = ("ytc_0188_03_021_al_pacino.avi", "ytc_0417_02_003_bill_clinton.avi",
          "ytc_1192_01_006_julia_roberts.avi", "ytc_1461_01_021_noam_chomsky.avi",
          "2015-10-15-15-14.avi")
 
-#: Upper bounds on the pose method's mesh error per image. Observed (mediapipe 1.2.3,
-#: CPU), paper / pose: FILLED BELOW.
-IMAGE_BOUNDS: dict[str, float] = {}
+#: Upper bounds on the pose method's mesh error per image (observed + about 30%).
+#: Observed (mediapipe 1.2.3, CPU), paper / pose, and the pose fit's yaw:
+#: lfpw_0001 0.063 / 0.068 (-7) | lfpw_0002 0.067 / 0.074 (-5) | lfpw_0003 0.074 / 0.073
+#: (-12) | lfpw_0004 0.064 / 0.068 (-6) | lfpw_0005 0.061 / 0.069 (+3) | lfpw_0010 0.084 /
+#: 0.067 (-25) | breakingbad 0.175 / 0.109 (-37) | einstein 0.163 / 0.104 (+17, tracked on
+#: a crop) | takeo 0.065 / 0.065 (+7) | lenna 0.073 / 0.050 (+25).
+IMAGE_BOUNDS = {
+    "lfpw_0001.png": 0.09,
+    "lfpw_0002.png": 0.10,
+    "lfpw_0003.png": 0.10,
+    "lfpw_0004.png": 0.09,
+    "lfpw_0005.png": 0.09,
+    "lfpw_0010.png": 0.09,
+    "breakingbad.jpg": 0.14,
+    "einstein.jpg": 0.14,
+    "takeo.ppm": 0.085,
+    "lenna.png": 0.065,
+}
+#: Yaw (degrees, the pose fit's) from which a face counts as turned.
+TURNED = 15.0
 
-#: Lower bounds on the pose method's fractions of good frames per clip, (own points,
-#: the 24 paper points). Observed: FILLED BELOW.
-CLIP_BOUNDS: dict[str, tuple[float, float]] = {}
+#: Lower bounds on the pose method's fractions of good frames per clip: at its own 78
+#: points, at the 24 paper points unsmoothed ("pose raw") and smoothed (the default).
+#: Observed (fraction of all frames), paper own = paper 24 / pose own / pose raw 24 /
+#: pose 24, and the pose fit's median |yaw|: al_pacino 0.435 / 1.000 / 1.000 / 0.97-1.00
+#: (20 deg) | bill_clinton 0.027 / 1.000 / 1.000 / 0.98-1.00 (27) | julia_roberts 0.035 /
+#: 0.510 / 0.467 / 0.45 (41) | noam_chomsky 0.518 / 1.000 / 1.000 / 0.99-1.00 (16) |
+#: 2015-10-15-15-14 0.808 / 1.000 / 1.000 / 1.000 (2). The smoothed figure moves with the
+#: smoothing's tuning (data/smoothing.txt). Bounds: observed less about 30%.
+CLIP_BOUNDS = {
+    "ytc_0188_03_021_al_pacino.avi": (0.70, 0.70, 0.70),
+    "ytc_0417_02_003_bill_clinton.avi": (0.70, 0.70, 0.70),
+    "ytc_1192_01_006_julia_roberts.avi": (0.35, 0.33, 0.30),
+    "ytc_1461_01_021_noam_chomsky.avi": (0.70, 0.70, 0.70),
+    "2015-10-15-15-14.avi": (0.70, 0.70, 0.70),
+}
 
 
 def _say(text: str) -> None:
@@ -78,6 +107,7 @@ class ImageRow:
     paper: float
     pose: float
     yaw: float  # the pose fit's, degrees
+    iou: float  # of the tracked face's box with the annotation's
     how: str
 
     def line(self) -> str:
@@ -89,21 +119,33 @@ def image_row(name: str, model: CandideModel, landmarker: Path, workdir: Path) -
     """Track the annotated person of one image, fit both methods, measure both meshes."""
     dlib = load_correspondences("dlib68_candide")
     annotation = _annotation(name)
-    tracked, ann, how, _, _ = _subject_track(IMAGES / name, annotation, landmarker, workdir)
+    tracked, ann, how, _, iou = _subject_track(IMAGES / name, annotation, landmarker, workdir)
     perf = {m: fit(tracked, model, method=m, vertices=True) for m in METHODS}
     return ImageRow(name=name, eye_px=_eye_distance(ann),
                     paper=mesh_error(perf["paper"].vertices_2d[0], ann, dlib),
                     pose=mesh_error(perf["pose"].vertices_2d[0], ann, dlib),
-                    yaw=float(perf["pose"].rotation[0, 0]), how=how)
+                    yaw=float(perf["pose"].rotation[0, 0]), iou=iou, how=how)
 
 
 @pytest.mark.parametrize("name", ANNOTATED)
 def test_pose_mesh_against_annotation(name, candide, landmarker_path, tmp_path):
-    """The pose method's mesh lies near the human annotation; bounds in IMAGE_BOUNDS."""
+    """The pose method's mesh lies near the human annotation; bounds in IMAGE_BOUNDS.
+
+    On a turned face (|yaw| >= TURNED: lfpw_0010, breakingbad, einstein, lenna) it beats
+    the paper method clearly (observed pose / paper 0.62 to 0.80); on a frontal one it is
+    at most a little worse (observed 0.98 to 1.13): the paper method's 24 points are a
+    third eye corners and lids, so it pins the eyes that the 20 measured points stress,
+    where the pose method spreads its fit over 78 points.
+    """
     shared_file("data", "images", name)
     row = image_row(name, candide, landmarker_path, tmp_path)
     _say(row.line())
+    assert row.iou >= SAME_FACE_IOU
     assert row.pose < IMAGE_BOUNDS[name]
+    if abs(row.yaw) >= TURNED:
+        assert row.pose < 0.9 * row.paper
+    else:
+        assert row.pose < 1.25 * row.paper
 
 
 # -- videos ---------------------------------------------------------------------------------
@@ -181,21 +223,28 @@ def clip_rows(clip_tracks, candide):
 def test_pose_fits_the_clips(name, clip_rows):
     """The pose method fits most frames within 5% of the eye distance; CLIP_BOUNDS."""
     row = clip_rows[name]
-    assert row.fitted["pose"] == row.fitted["paper"] == row.frames
-    lower_own, lower_24 = CLIP_BOUNDS[name]
+    assert set(row.fitted.values()) == {row.frames}
+    lower_own, lower_raw, lower_24 = CLIP_BOUNDS[name]
     assert row.own["pose"] >= lower_own
+    assert row.at24["pose raw"] >= lower_raw
     assert row.at24["pose"] >= lower_24
 
 
 def test_pose_beats_paper_at_its_own_points(clip_rows):
     """At the paper method's own 24 points the pose method fits at least as many frames.
 
+    Observed: more in every clip (0.81 against 1.00 on the frontal 2015-10-15-15-14, 0.03
+    against 0.98-1.00 on bill_clinton), and a lower median 24-point residual (0.024 against
+    0.027 frontal, 0.052 against 0.142 on julia_roberts).
+
     The paper method's 24-point residual is its own residual (same points, same
     measure: vertices_2d agrees with the solver), so the comparison is like for like.
     """
     for row in clip_rows.values():
         assert row.own_vs_24 < 1e-9
+        assert row.at24["pose raw"] >= row.at24["paper"], row.line()
         assert row.at24["pose"] >= row.at24["paper"], row.line()
+        assert row.median24["pose raw"] < row.median24["paper"], row.line()
 
 
 # -- tables for a note ----------------------------------------------------------------------
