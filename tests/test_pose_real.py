@@ -56,10 +56,10 @@ CLIPS = ("ytc_0188_03_021_al_pacino.avi", "ytc_0417_02_003_bill_clinton.avi",
 
 #: Upper bounds on the pose method's mesh error per image (observed + about 30%).
 #: Observed (mediapipe 1.2.3, CPU), paper / pose, and the pose fit's yaw:
-#: lfpw_0001 0.063 / 0.068 (-7) | lfpw_0002 0.067 / 0.074 (-5) | lfpw_0003 0.074 / 0.073
-#: (-12) | lfpw_0004 0.064 / 0.068 (-6) | lfpw_0005 0.061 / 0.069 (+3) | lfpw_0010 0.084 /
-#: 0.067 (-25) | breakingbad 0.175 / 0.109 (-37) | einstein 0.163 / 0.104 (+17, tracked on
-#: a crop) | takeo 0.065 / 0.065 (+7) | lenna 0.073 / 0.050 (+25).
+#: lfpw_0001 0.063 / 0.062 (-7) | lfpw_0002 0.067 / 0.068 (-5) | lfpw_0003 0.074 / 0.065
+#: (-12) | lfpw_0004 0.064 / 0.062 (-6) | lfpw_0005 0.061 / 0.063 (+3) | lfpw_0010 0.084 /
+#: 0.059 (-25) | breakingbad 0.175 / 0.104 (-38) | einstein 0.163 / 0.099 (+18, tracked on
+#: a crop) | takeo 0.065 / 0.063 (+7) | lenna 0.073 / 0.045 (+26).
 IMAGE_BOUNDS = {
     "lfpw_0001.png": 0.09,
     "lfpw_0002.png": 0.10,
@@ -78,9 +78,9 @@ TURNED = 15.0
 #: Lower bounds on the pose method's fractions of good frames per clip: at its own 78
 #: points, at the 24 paper points unsmoothed ("pose raw") and smoothed (the default).
 #: Observed (fraction of all frames), paper own = paper 24 / pose own / pose raw 24 /
-#: pose 24, and the pose fit's median |yaw|: al_pacino 0.435 / 1.000 / 1.000 / 0.97-1.00
-#: (20 deg) | bill_clinton 0.027 / 1.000 / 1.000 / 0.98-1.00 (27) | julia_roberts 0.035 /
-#: 0.510 / 0.467 / 0.45 (41) | noam_chomsky 0.518 / 1.000 / 1.000 / 0.99-1.00 (16) |
+#: pose 24, and the pose fit's median |yaw|: al_pacino 0.435 / 1.000 / 1.000 / 1.000
+#: (20 deg) | bill_clinton 0.027 / 1.000 / 1.000 / 1.000 (28) | julia_roberts 0.035 /
+#: 0.502 / 0.556 / 0.517 (42) | noam_chomsky 0.518 / 1.000 / 1.000 / 1.000 (17) |
 #: 2015-10-15-15-14 0.808 / 1.000 / 1.000 / 1.000 (2). The smoothed figure moves with the
 #: smoothing's tuning (data/smoothing.txt). Bounds: observed less about 30%.
 CLIP_BOUNDS = {
@@ -132,10 +132,10 @@ def test_pose_mesh_against_annotation(name, candide, landmarker_path, tmp_path):
     """The pose method's mesh lies near the human annotation; bounds in IMAGE_BOUNDS.
 
     On a turned face (|yaw| >= TURNED: lfpw_0010, breakingbad, einstein, lenna) it beats
-    the paper method clearly (observed pose / paper 0.62 to 0.80); on a frontal one it is
-    at most a little worse (observed 0.98 to 1.13): the paper method's 24 points are a
-    third eye corners and lids, so it pins the eyes that the 20 measured points stress,
-    where the pose method spreads its fit over 78 points.
+    the paper method clearly (observed pose / paper 0.59 to 0.70); on a frontal one it is
+    within a few percent either way (observed 0.88 to 1.02): the paper method's 24 points
+    are a third eye corners and lids, which the 20 measured points stress; the pose method
+    spreads its fit over 78 points, the 54 derived ones weighing a quarter.
     """
     shared_file("data", "images", name)
     row = image_row(name, candide, landmarker_path, tmp_path)
@@ -143,9 +143,9 @@ def test_pose_mesh_against_annotation(name, candide, landmarker_path, tmp_path):
     assert row.iou >= SAME_FACE_IOU
     assert row.pose < IMAGE_BOUNDS[name]
     if abs(row.yaw) >= TURNED:
-        assert row.pose < 0.9 * row.paper
+        assert row.pose < 0.8 * row.paper
     else:
-        assert row.pose < 1.25 * row.paper
+        assert row.pose < 1.1 * row.paper
 
 
 # -- videos ---------------------------------------------------------------------------------

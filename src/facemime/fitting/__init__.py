@@ -31,6 +31,7 @@ from ..performance import Performance
 from ..smoothing import MODES as SMOOTHING_MODES
 from ..smoothing import channel_parameters, jitter, smooth
 from .confidence import LOW_CONFIDENCE, frame_confidence, inside_fraction
+from .dense import row_weights
 from .identity import choose_neutral_frames, fit_identity, visible_shape_units
 from .neutral import choose_neutral_frame
 from .paper import (
@@ -347,14 +348,16 @@ def fit_pose_points(
             else np.asarray(rotation, dtype=np.float64))
     t = np.arange(n, dtype=float) if time is None else np.asarray(time, dtype=float)
 
-    sigma, _ = fit_identity(obs[neutral], model, table.vertices, rot0[neutral])
+    weight = row_weights(table)
+    sigma, _ = fit_identity(obs[neutral], model, table.vertices, rot0[neutral],
+                            point_weight=weight)
     problem = PoseProblem.build(model, table.vertices, sigma, units)
     unseen = [u for u, moved in zip(units.ids, np.abs(problem.units).sum(axis=(1, 2)) > 0,
                                     strict=True) if not moved]
     if unseen:
         raise UsageError(f"action units {', '.join(unseen)} move none of the "
                          f"{len(table)} points of {table.name!r}")
-    result = solve_pose(obs[ok], problem, rot0[ok])
+    result = solve_pose(obs[ok], problem, rot0[ok], point_weight=weight)
 
     rotation_deg = np.full((n, 3), np.nan)
     position = np.full((n, 3), np.nan)  # x, y pixels and the depth offset, pixels

@@ -35,8 +35,13 @@ from ..candide import CandideModel
 from ..canonical import CanonicalMesh
 from ..correspondence import Correspondences, load_correspondences
 
-__all__ = ["MAX_DISTANCE", "derive_dense_table", "format_table", "load_regions",
+__all__ = ["DERIVED_WEIGHT", "MAX_DISTANCE", "derive_dense_table", "format_table",
+           "load_regions", "row_weights",
            "similarity_fit", "vertex_regions"]
+
+#: Weight of a derived pair in the pose fit, against 1 for the report's 24 pairs, which
+#: were chosen by hand: a nearest canonical vertex is only near the point it stands for.
+DERIVED_WEIGHT = 0.25
 
 #: Largest distance of a kept pair after alignment, in eye-corner distances of the mean
 #: shape (about 9 mm on an adult face).
@@ -227,6 +232,19 @@ def derive_dense_table(model: CandideModel, mesh: CanonicalMesh) -> Corresponden
         np.array([kept[v][0] for v in vertices]),
         tuple(kept[v][1] for v in vertices),
     )
+
+
+def row_weights(table: Correspondences) -> np.ndarray:
+    """(N,) weight of each row: 1 for the report's 24 pairs, :data:`DERIVED_WEIGHT` else.
+
+    Tables other than the dense one weigh every row 1.
+    """
+    if table.name != "mediapipe_candide_dense":
+        return np.ones(len(table))
+    paper = load_correspondences("mediapipe_candide_paper")
+    hand = set(zip(paper.vertices.tolist(), paper.landmarks.tolist(), strict=True))
+    return np.array([1.0 if (int(v), int(lm)) in hand else DERIVED_WEIGHT
+                     for v, lm in zip(table.vertices, table.landmarks, strict=True)])
 
 
 def format_table(table: Correspondences, header: str) -> str:

@@ -141,6 +141,7 @@ def fit_identity(
     units: np.ndarray | None = None,
     rounds: int = 4,
     z_weight: float | None = None,
+    point_weight: np.ndarray | None = None,
 ) -> tuple[np.ndarray, PoseFit]:
     """Shape units from several neutral frames, with the frames' poses.
 
@@ -158,6 +159,8 @@ def fit_identity(
         Alternations of pose and shape.
     z_weight : float, optional
         Weight of the depth error (default :data:`~.pose.Z_WEIGHT`).
+    point_weight : (P,) array_like, optional
+        Extra weight of each point (default 1).
 
     Returns
     -------
@@ -172,16 +175,17 @@ def fit_identity(
     sigma = np.zeros(model.n_shape_units)
     extra = {} if z_weight is None else {"z_weight": z_weight}
     rot = np.asarray(rotation, dtype=np.float64)
+    pw = np.ones(len(vertices)) if point_weight is None else np.asarray(point_weight, float)
     shapes = model.shape_units[keep][:, vertices]
     size = np.linalg.norm(model.shape_units[keep], axis=2).max(axis=1)
     for _ in range(rounds):
         problem = PoseProblem.build(model, vertices, sigma, None, **extra)
-        fit = solve_pose(obs, problem, rot)
+        fit = solve_pose(obs, problem, rot, point_weight=pw)
         rot = fit.rotation
-        w = visibility_weights(rot, problem.normals)[..., None] * np.array(
+        w = (visibility_weights(rot, problem.normals) * pw)[..., None] * np.array(
             [1.0, 1.0, problem.z_weight])
         penalty = SHAPE_PENALTY * len(obs) * (size * np.median(fit.scale)) ** 2
         sigma = np.zeros(model.n_shape_units)
         sigma[keep] = shape_step(obs, fit, model.vertices[vertices], shapes, w, penalty)
     problem = PoseProblem.build(model, vertices, sigma, None, **extra)
-    return sigma, solve_pose(obs, problem, rot)
+    return sigma, solve_pose(obs, problem, rot, point_weight=pw)
