@@ -470,3 +470,18 @@ def test_cli_fit_pose_bad_options(grid_npz, candide_path, tmp_path, capsys, args
                  "-q"]) == 2
     assert message in one_error_line(capsys.readouterr().err)
     assert not out.exists()
+
+
+def test_residual_is_that_of_the_stored_mask(candide, dense):
+    """The residual reported is the stored (smoothed) mask's: the unsmoothed fit is the
+    least-squares optimum (no penalties here), so smoothing can only raise it; the
+    confidence stays the raw fit's."""
+    units = no_penalty(load_unit_set().subset(REPORT_UNITS))
+    observed, truth = synthetic(candide, dense, units, 40, seed=31, noise=0.8, yaw=20,
+                                pitch=10, roll=10)
+    kwargs = {"units": units, "rotation": truth["rotation"], "time": np.arange(40) / 25}
+    raw = fit_pose_points(observed, candide, smoothing="none", **kwargs)
+    smoothed = fit_pose_points(observed, candide, smoothing="offline", **kwargs)
+    assert np.all(smoothed.residual >= raw.residual - 1e-3)
+    assert smoothed.residual.mean() > raw.residual.mean() + 0.01
+    np.testing.assert_array_equal(smoothed.confidence, raw.confidence)

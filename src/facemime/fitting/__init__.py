@@ -44,7 +44,14 @@ from .paper import (
     rotate_points,
     solve_linear,
 )
-from .pose import PoseProblem, UnitSet, euler_degrees, load_unit_set, solve_pose
+from .pose import (
+    PoseProblem,
+    UnitSet,
+    euler_degrees,
+    load_unit_set,
+    reprojection_residual,
+    solve_pose,
+)
 
 __all__ = ["fit", "fit_points", "fit_pose_points", "METHODS", "PAPER_ACTION_UNITS",
            "paper_shape_units", "pose_observations", "mediapipe_rotation"]
@@ -384,6 +391,10 @@ def fit_pose_points(
             rotation_deg, position, scale, actions, t, ok, problem.size, smoothing, channels)
         jitter_info = {"channels": list(channels),
                        "raw": [float(x) for x in before], "smoothed": [float(x) for x in after]}
+        # The residual of the mask as stored: the smoothed one.
+        residual[ok] = reprojection_residual(
+            obs[ok], problem, rotation_matrix_deg(rotation_deg[ok]), scale[ok], position[ok],
+            actions[ok], point_weight=weight)
 
     width = frame_size[0]
     focal = FOCAL_PER_WIDTH * width if width > 0 else np.nan

@@ -49,6 +49,7 @@ __all__ = [
     "UnitSet",
     "euler_degrees",
     "load_unit_set",
+    "reprojection_residual",
     "rotate_small",
     "solve_pose",
     "visibility_weights",
@@ -252,7 +253,7 @@ class PoseFit:
         Action unit coefficients, CANDIDE's units.
     residual : (n,) ndarray
         RMS image distance (pixels) of the fitted points from the observed ones,
-        weighted by visibility.
+        weighted by visibility and the points' own weights.
     iterations : (n,) ndarray of int
         Accepted steps.
     """
@@ -428,10 +429,31 @@ def _solve_chunk(problem: PoseProblem, observed: np.ndarray, rotation: np.ndarra
             active = active[~done]
         if not len(active):
             break
-    w2 = weight[..., 0]
-    residual = observed - state.pred
-    rms = np.sqrt(((residual[..., :2] ** 2).sum(axis=2) * w2).sum(axis=1) / w2.sum(axis=1))
+    rms = _rms(observed - state.pred, weight)
     return state.rotation, state.scale, state.t, state.b / state.scale[:, None], rms, steps
+
+
+def _rms(residual: np.ndarray, weight: np.ndarray) -> np.ndarray:
+    """(n,) weighted RMS image distance of (n, P, 3) residuals, weights (n, P, 3)."""
+    w = weight[..., 0]
+    return np.sqrt(((residual[..., :2] ** 2).sum(axis=2) * w).sum(axis=1) / w.sum(axis=1))
+
+
+def reprojection_residual(observed: np.ndarray, problem: PoseProblem, rotation: np.ndarray,
+                          scale: np.ndarray, translation: np.ndarray, actions: np.ndarray,
+                          *, point_weight: np.ndarray | None = None) -> np.ndarray:
+    """(n,) the residual :func:`solve_pose` reports, for given parameters (e.g. smoothed).
+
+    Parameters as :class:`PoseFit`'s; ``observed`` and ``point_weight`` as
+    :func:`solve_pose`'s.
+    """
+    obs = np.asarray(observed, dtype=np.float64)
+    rotation = np.asarray(rotation, dtype=np.float64)
+    scale = np.asarray(scale, dtype=np.float64)
+    pw = np.ones(obs.shape[1]) if point_weight is None else np.asarray(point_weight, float)
+    state = _State(problem, rotation, scale, np.asarray(actions, float) * scale[:, None],
+                   np.asarray(translation, dtype=np.float64))
+    return _rms(obs - state.pred, _weights(problem, rotation, pw))
 
 
 def solve_pose(
