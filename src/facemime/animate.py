@@ -180,9 +180,11 @@ def animation_frames(
                 labels.append(f"{target.name} {view}" + (" (no driver face)" if missing else ""))
         return grid(cells, labels)
 
-    # The CPU renderer is numpy, which releases the GIL: frames are rendered on every
-    # core, a few ahead, and yielded in order. A GL context belongs to one thread.
-    workers = 1 if get_renderer(settings.renderer).name == "gl" else (os.cpu_count() or 1)
+    # Frames are made on every core, a few ahead, and yielded in order: numpy releases
+    # the GIL, and the GL renderer queues its calls on a thread of its own, so one
+    # frame's compositing overlaps the next one's rendering.
+    get_renderer(settings.renderer)  # created here, once, not in a race between workers
+    workers = os.cpu_count() or 1
     if workers == 1:
         for i in range(performance.n_frames):
             image = next(images, None) if images is not None else None

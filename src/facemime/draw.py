@@ -11,7 +11,7 @@ from functools import lru_cache
 
 import numpy as np
 
-__all__ = ["draw_landmarks", "draw_label", "draw_mesh", "landmark_contours"]
+__all__ = ["draw_landmarks", "draw_label", "draw_mesh", "label_patch", "landmark_contours"]
 
 LANDMARK_COLOUR = (40, 255, 120)
 CONTOUR_COLOUR = (255, 220, 40)
@@ -108,9 +108,9 @@ def draw_mesh(
     canvas = Image.fromarray(np.ascontiguousarray(image, dtype=np.uint8))
     pen = ImageDraw.Draw(canvas)
     width = max(1, int(round(_face_scale(pts) / 250)))
-    for a, b in edges:
-        if np.isfinite(pts[[a, b]]).all():
-            pen.line([tuple(pts[a]), tuple(pts[b])], fill=colour, width=width)
+    ends = pts[edges]  # (E, 2, 2): both ends of each edge
+    for a, b in ends[np.isfinite(ends).all(axis=(1, 2))].tolist():
+        pen.line([tuple(a), tuple(b)], fill=colour, width=width)
     return np.asarray(canvas)
 
 
@@ -125,9 +125,17 @@ def _font(size: int):  # noqa: ANN202 - a PIL font
 
 
 @lru_cache(maxsize=256)
-def _label_patch(text: str, height: int, colour: tuple[int, int, int]
-                 ) -> tuple[np.ndarray, int, int]:
-    """The opaque box of a label for images ``height`` tall, and where it goes."""
+def label_patch(text: str, height: int, colour: tuple[int, int, int]
+                ) -> tuple[np.ndarray, int, int]:
+    """The opaque box of a label for images ``height`` tall, and where it goes.
+
+    Returns
+    -------
+    patch : (h, w, 3) ndarray of uint8
+        Cached: do not modify.
+    left, top : int
+        Where its top-left corner goes in the image (it may need cropping).
+    """
     from PIL import Image, ImageDraw
 
     size = max(10, height // 24)
@@ -148,7 +156,7 @@ def draw_label(image: np.ndarray, text: str, *,
     The box is drawn once per text and image height, then pasted.
     """
     out = np.array(image, dtype=np.uint8, copy=True)
-    patch, left, top = _label_patch(text, out.shape[0], tuple(colour))
+    patch, left, top = label_patch(text, out.shape[0], tuple(colour))
     h = min(patch.shape[0], out.shape[0] - top)
     w = min(patch.shape[1], out.shape[1] - left)
     if h > 0 and w > 0:

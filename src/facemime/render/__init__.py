@@ -2,9 +2,10 @@
 
 :func:`get_renderer` gives the renderer by name: ``gl`` (moderngl, headless EGL on
 Linux), ``cpu`` (the numpy rasterizer, bit-for-bit repeatable) or ``auto`` (GL where a
-context can be created, else CPU). Both have ``name`` and ``render_textured(screen,
+context can be created, else CPU). Both have ``name``, ``render_textured(screen,
 triangles, uv, texture, width, height, *, shading=None, supersample=2) -> (colour,
-coverage)``.
+coverage)`` and ``render_window`` (the same arguments), which returns only the window
+the mesh can touch and its origin: ``(colour, coverage, (x0, y0))``.
 """
 
 from __future__ import annotations
@@ -24,9 +25,10 @@ RENDERERS = ("auto", "gl", "cpu")
 
 @lru_cache(maxsize=1)
 def _cpu():
-    from .cpu import render_textured
+    from .cpu import render_textured, render_window
 
-    return SimpleNamespace(name="cpu", render_textured=render_textured)
+    return SimpleNamespace(name="cpu", render_textured=render_textured,
+                           render_window=render_window)
 
 
 @lru_cache(maxsize=1)

@@ -21,10 +21,10 @@ import numpy as np
 from ..candide import rotation_matrix
 from ..retarget import Target, model_to_image
 from . import get_renderer
-from .cpu import rasterize, vertex_normals
+from .cpu import coverage_mask, vertex_normals
 
 __all__ = ["ViewSettings", "front_view", "profile_view", "profile_frame", "grid", "fit_into",
-           "MOUTH_LOOP"]
+           "plain", "MOUTH_LOOP"]
 
 #: The inner lip contour of CANDIDE-3, around the mouth opening: left corner, upper
 #: lip (left, middle, right), right corner, lower lip (right, middle, left).
@@ -71,6 +71,18 @@ def _resize(image: np.ndarray, width: int, height: int) -> np.ndarray:
     return np.asarray(Image.fromarray(image).resize((width, height), Image.LANCZOS))
 
 
+@lru_cache(maxsize=8)
+def plain(height: int, width: int) -> np.ndarray:
+    """(height, width, 3) uint8 filled with :data:`BACKGROUND` (cached, read-only: copy it).
+
+    Copying it is much faster than broadcasting the colour into a new array.
+    """
+    out = np.empty((height, width, 3), np.uint8)
+    out[:] = BACKGROUND
+    out.setflags(write=False)
+    return out
+
+
 @lru_cache(maxsize=16)
 def _photo_at(target: Target, width: int, height: int) -> np.ndarray:
     """The target photo resized for a view, as float32 (cached: the same every frame)."""
@@ -81,8 +93,7 @@ def _photo_at(target: Target, width: int, height: int) -> np.ndarray:
 def _canvas_at(target: Target, width: int, height: int, size: int, x0: int, y0: int
                ) -> np.ndarray:
     """The resized photo placed on the background of a view (uint8, cached)."""
-    canvas = np.empty((size, size, 3), np.uint8)
-    canvas[:] = BACKGROUND
+    canvas = plain(size, size).copy()
     canvas[y0:y0 + height, x0:x0 + width] = np.clip(np.rint(_photo_at(target, width, height)),
                                                     0, 255).astype(np.uint8)
     canvas.setflags(write=False)
@@ -117,7 +128,7 @@ def _mouth_fill(screen: np.ndarray, width: int, height: int, k: int) -> np.ndarr
     tris = np.array([[n, i, (i + 1) % n] for i in range(n)])
     pts = pts.copy()
     pts[:, :2] *= k
-    covered = rasterize(pts, tris, width * k, height * k, cull_back=False).covered
+    covered = coverage_mask(pts, tris, width * k, height * k, cull_back=False)
     return covered.reshape(height, k, width, k).mean(axis=(1, 3))
 
 
@@ -151,7 +162,7 @@ def front_view(target: Target, g: np.ndarray, triangles: np.ndarray,
     screen[:, :2] *= f
     screen[:, 2] *= f
     uv = target.uv * f
-    colour, coverage = get_renderer(settings.renderer).render_textured(
+    colour, coverage, (rx0, ry0) = get_renderer(settings.renderer).render_window(
         screen, triangles, uv, photo, cw, ch, supersample=k)
     face_px = max(4.0, float(np.ptp(screen[:, 0])))
     radius = max(1, int(face_px * 0.02))
@@ -164,7 +175,13 @@ def front_view(target: Target, g: np.ndarray, triangles: np.ndarray,
     wy1 = min(ch, int(np.ceil(screen[:, 1].max())) + 2 * radius + 2)
     if wx1 > wx0 and wy1 > wy0:
         win = (slice(wy0, wy1), slice(wx0, wx1))
-        cov, col = coverage[win], colour[win]
+        # The rendered window lies inside this one (its margin is wider): paste it.
+        cov = np.zeros((wy1 - wy0, wx1 - wx0), np.float32)
+        col = np.zeros((wy1 - wy0, wx1 - wx0, 3), np.float32)
+        rh, rw = coverage.shape
+        inner = (slice(ry0 - wy0, ry0 - wy0 + rh), slice(rx0 - wx0, rx0 - wx0 + rw))
+        cov[inner] = coverage
+        col[inner] = colour
         local = screen.copy()
         local[:, 0] -= wx0
         local[:, 1] -= wy0
@@ -221,11 +238,14 @@ def profile_view(target: Target, g: np.ndarray, triangles: np.ndarray,
         light /= np.linalg.norm(light)
         shading = 0.45 + 0.55 * np.clip(normals @ light, 0.0, 1.0)
         shading = shading * 1.05
-    colour, coverage = get_renderer(settings.renderer).render_textured(
+    colour, coverage, (x0, y0) = get_renderer(settings.renderer).render_window(
         screen, triangles, target.uv, _texture(target), size, size, shading=shading,
         supersample=settings.supersample)
-    out = colour + np.array(BACKGROUND, dtype=np.float32) * (1 - coverage[..., None])
-    return np.clip(np.rint(out), 0, 255).astype(np.uint8)
+    out = plain(size, size).copy()  # outside the window nothing is covered
+    h, w = coverage.shape
+    part = colour + np.array(BACKGROUND, dtype=np.float32) * (1 - coverage[..., None])
+    out[y0:y0 + h, x0:x0 + w] = np.clip(np.rint(part), 0, 255).astype(np.uint8)
+    return out
 
 
 def grid(cells: list[np.ndarray], labels: list[str], *, columns: int | None = None
@@ -243,16 +263,19 @@ def grid(cells: list[np.ndarray], labels: list[str], *, columns: int | None = No
     -------
     (rows * S, columns * S, 3) ndarray of uint8 (even sizes, as H.264 wants).
     """
-    from ..draw import draw_label
+    from ..draw import label_patch
 
     n = len(cells)
     columns = columns or n
     rows = -(-n // columns)
     s = cells[0].shape[0]
-    out = np.zeros((rows * s, columns * s, 3), np.uint8)
-    out[:] = BACKGROUND
+    out = plain(rows * s, columns * s).copy()
     for i, (cell, label) in enumerate(zip(cells, labels, strict=True)):
         r, c = divmod(i, columns)
-        out[r * s:(r + 1) * s, c * s:(c + 1) * s] = draw_label(cell, label,
-                                                               colour=LABEL_COLOUR)
+        slot = out[r * s:(r + 1) * s, c * s:(c + 1) * s]
+        slot[:] = cell
+        patch, left, top = label_patch(label, s, LABEL_COLOUR)
+        h, w = min(patch.shape[0], s - top), min(patch.shape[1], s - left)
+        if h > 0 and w > 0:
+            slot[top:top + h, left:left + w] = patch[:h, :w]
     return out

@@ -17,7 +17,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-__all__ = ["Raster", "rasterize", "sample_bilinear", "render_textured", "vertex_normals"]
+__all__ = ["Raster", "rasterize", "sample_bilinear", "render_textured", "render_window",
+           "full_frame", "mesh_window", "coverage_mask", "vertex_normals"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -284,6 +285,24 @@ def _fill_edges(colour: np.ndarray, has: np.ndarray, need: np.ndarray) -> np.nda
     return colour
 
 
+def mesh_window(screen: np.ndarray, width: int, height: int) -> tuple[int, int, int, int]:
+    """The pixel box ``(x0, y0, x1, y1)`` a mesh can touch: its bounds, one pixel wider.
+
+    Rows ``y0 .. y1 - 1`` and columns ``x0 .. x1 - 1`` of a ``width x height`` image;
+    empty (``x1 <= x0`` or ``y1 <= y0``) when no finite vertex falls near the image.
+    Every pixel outside it has zero coverage, so renderers draw only inside it.
+    """
+    s = np.asarray(screen, dtype=np.float64)
+    finite = np.isfinite(s).all(axis=1)
+    if not finite.any():
+        return 0, 0, 0, 0
+    x0 = int(np.clip(np.floor(s[finite, 0].min()) - 1, 0, width))
+    x1 = int(np.clip(np.ceil(s[finite, 0].max()) + 1, 0, width))
+    y0 = int(np.clip(np.floor(s[finite, 1].min()) - 1, 0, height))
+    y1 = int(np.clip(np.ceil(s[finite, 1].max()) + 1, 0, height))
+    return x0, y0, x1, y1
+
+
 def render_textured(
     screen: np.ndarray,
     triangles: np.ndarray,
@@ -302,7 +321,7 @@ def render_textured(
     :func:`sample_positions`; no depth is needed, it is the union of the front faces),
     and edge pixels whose centre falls outside take the colour of a neighbour: the
     scheme of multisample antialiasing. Only the window around the mesh is
-    rasterized, so the cost follows the mesh's size on screen.
+    rasterized (:func:`render_window`), so the cost follows the mesh's size on screen.
 
     Parameters
     ----------
@@ -325,20 +344,53 @@ def render_textured(
     coverage : (height, width) ndarray of float32
         Fraction of each pixel the mesh covers, in [0, 1].
     """
-    k = int(supersample)
-    s = np.asarray(screen, dtype=np.float64)
+    return full_frame(render_window(screen, triangles, uv, texture, width, height,
+                                    shading=shading, supersample=supersample), width, height)
+
+
+def full_frame(window: tuple[np.ndarray, np.ndarray, tuple[int, int]], width: int,
+               height: int) -> tuple[np.ndarray, np.ndarray]:
+    """Place a rendered window (see :func:`render_window`) in a ``width x height`` frame."""
+    win_colour, win_coverage, (x0, y0) = window
     colour = np.zeros((height, width, 3), np.float32)
     coverage = np.zeros((height, width), np.float32)
-    finite = np.isfinite(s).all(axis=1)
-    if not finite.any():
-        return colour, coverage
-    x0 = int(np.clip(np.floor(s[finite, 0].min()) - 1, 0, width))
-    x1 = int(np.clip(np.ceil(s[finite, 0].max()) + 1, 0, width))
-    y0 = int(np.clip(np.floor(s[finite, 1].min()) - 1, 0, height))
-    y1 = int(np.clip(np.ceil(s[finite, 1].max()) + 1, 0, height))
-    if x1 <= x0 or y1 <= y0:
-        return colour, coverage
-    ww, wh = x1 - x0, y1 - y0
+    wh, ww = win_coverage.shape
+    colour[y0:y0 + wh, x0:x0 + ww] = win_colour
+    coverage[y0:y0 + wh, x0:x0 + ww] = win_coverage
+    return colour, coverage
+
+
+def render_window(
+    screen: np.ndarray,
+    triangles: np.ndarray,
+    uv: np.ndarray,
+    texture: np.ndarray,
+    width: int,
+    height: int,
+    *,
+    shading: np.ndarray | None = None,
+    supersample: int = 2,
+) -> tuple[np.ndarray, np.ndarray, tuple[int, int]]:
+    """:func:`render_textured`, returning only the window the mesh can touch.
+
+    Parameters are those of :func:`render_textured`.
+
+    Returns
+    -------
+    colour : (h, w, 3) ndarray of float32
+        Premultiplied by coverage, in [0, 255], for the pixels of the window.
+    coverage : (h, w) ndarray of float32
+    origin : (x0, y0)
+        The window's top-left pixel in the ``width x height`` frame (see
+        :func:`mesh_window`); everything outside the window has zero coverage.
+    """
+    k = int(supersample)
+    s = np.asarray(screen, dtype=np.float64)
+    x0, y0, x1, y1 = mesh_window(s, width, height)
+    ww, wh = max(x1 - x0, 0), max(y1 - y0, 0)
+    if ww == 0 or wh == 0:
+        return (np.zeros((wh, ww, 3), np.float32), np.zeros((wh, ww), np.float32),
+                (x0, y0))
     local = s.copy()
     local[:, 0] -= x0
     local[:, 1] -= y0
@@ -368,6 +420,5 @@ def render_textured(
     has = np.zeros(wh * ww, bool)
     has[pixel] = True
     window = _fill_edges(window.reshape(wh, ww, 3), has.reshape(wh, ww), cov > 0)
-    colour[y0:y1, x0:x1] = window * cov[..., None]
-    coverage[y0:y1, x0:x1] = cov
-    return colour, coverage
+    window *= cov[..., None]
+    return window, cov, (x0, y0)
