@@ -21,7 +21,7 @@ import numpy as np
 from ..candide import rotation_matrix
 from ..retarget import Target, model_to_image
 from . import get_renderer
-from .cpu import coverage_mask, vertex_normals
+from .cpu import coverage_mask, mesh_window, vertex_normals
 
 __all__ = ["ViewSettings", "front_view", "profile_view", "profile_frame", "grid", "fit_into",
            "plain", "MOUTH_LOOP"]
@@ -119,17 +119,39 @@ def _box_blur(mask: np.ndarray, radius: int) -> np.ndarray:
     return out
 
 
-def _mouth_fill(screen: np.ndarray, width: int, height: int, k: int) -> np.ndarray:
-    """(H, W) coverage of the mouth opening (the polygon inside the inner lips)."""
+def _mouth_fill(screen: np.ndarray, width: int, height: int, k: int
+                ) -> tuple[np.ndarray, tuple[slice, slice]]:
+    """Coverage of the mouth opening (the polygon inside the inner lips), in its box.
+
+    Parameters
+    ----------
+    screen : (V, 3) ndarray
+        The mask in the pixels of a ``width x height`` image.
+    width, height : int
+    k : int
+        Samples per pixel along each axis (a regular k x k grid).
+
+    Returns
+    -------
+    coverage : (h, w) ndarray of float64
+        The fraction of each pixel of the box inside the opening.
+    box : (rows, columns) slices
+        Where the box lies in the image; outside it the coverage is zero.
+    """
     loop = screen[list(MOUTH_LOOP)]
     centre = loop.mean(axis=0, keepdims=True)
     pts = np.concatenate([loop, centre])
     n = len(MOUTH_LOOP)
     tris = np.array([[n, i, (i + 1) % n] for i in range(n)])
+    x0, y0, x1, y1 = mesh_window(pts, width, height)
+    x1, y1 = max(x1, x0), max(y1, y0)
     pts = pts.copy()
+    pts[:, 0] -= x0
+    pts[:, 1] -= y0
     pts[:, :2] *= k
-    covered = coverage_mask(pts, tris, width * k, height * k, cull_back=False)
-    return covered.reshape(height, k, width, k).mean(axis=(1, 3))
+    covered = coverage_mask(pts, tris, (x1 - x0) * k, (y1 - y0) * k, cull_back=False)
+    return (covered.reshape(y1 - y0, k, x1 - x0, k).mean(axis=(1, 3)),
+            (slice(y0, y1), slice(x0, x1)))
 
 
 def front_view(target: Target, g: np.ndarray, triangles: np.ndarray,
@@ -185,15 +207,18 @@ def front_view(target: Target, g: np.ndarray, triangles: np.ndarray,
         local = screen.copy()
         local[:, 0] -= wx0
         local[:, 1] -= wy0
-        mouth = _mouth_fill(local, wx1 - wx0, wy1 - wy0, k)
         alpha = np.clip((_box_blur(cov, radius) - 0.5) * 2.0, 0, 1)
         alpha = np.minimum(alpha, cov)[..., None]
         with np.errstate(invalid="ignore", divide="ignore"):
             face = np.where(cov[..., None] > 0, col / cov[..., None], 0.0)
         part = photo[win] * (1 - alpha) + face * alpha
-        m = (mouth * (1 - cov))[..., None]  # inside the opening, not on the lips
-        part = part * (1 - m) + np.array(MOUTH_COLOUR, np.float32) * m
-        out[win] = np.clip(np.rint(part), 0, 255).astype(np.uint8)
+        composite = out[win]  # a view of the canvas
+        composite[:] = np.clip(np.rint(part), 0, 255).astype(np.uint8)
+        # The mouth's inside, not the lips, filled dark (only in the opening's box).
+        mouth, box = _mouth_fill(local, wx1 - wx0, wy1 - wy0, k)
+        m = (mouth * (1 - cov[box]))[..., None]
+        filled = part[box] * (1 - m) + np.array(MOUTH_COLOUR, np.float32) * m
+        composite[box] = np.clip(np.rint(filled), 0, 255).astype(np.uint8)
     return canvas
 
 
