@@ -25,6 +25,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import os
 import statistics
@@ -91,7 +92,7 @@ def measure_frames(video: Path, size: int, frames: int, renderer: str) -> float:
     made = animation_frames(performance, [target], model, options, driver_images=images)
     next(made)  # warm up
     start = time.perf_counter()
-    n = sum(1 for _ in zip(range(frames), made))
+    n = sum(1 for _ in itertools.islice(made, frames))
     return 1000 * (time.perf_counter() - start) / n
 
 

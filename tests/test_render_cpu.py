@@ -158,3 +158,32 @@ def test_golden_checksum_of_a_textured_scene(size):
     golden = {64: (2338.75, 895741.25), 97: (5365.0, 2054795.0)}
     assert coverage.sum() == pytest.approx(golden[size][0], abs=0.01)
     assert colour.sum(dtype=np.float64) == pytest.approx(golden[size][1], rel=1e-5)
+
+
+def test_window_holds_everything_the_mesh_covers():
+    """render_window is render_textured cut to mesh_window: nothing is lost outside it."""
+    from facemime.render.cpu import full_frame, mesh_window, render_window
+
+    v, tri, uv = _bumpy_grid()
+    screen = _screen(v, 96, 30) * [0.6, 0.6, 1.0] + [30.0, 20.0, 0.0]  # off-centre
+    colour, coverage, (x0, y0) = render_window(screen, tri, uv, _checker(), 96, 96)
+    x0_, y0_, x1, y1 = mesh_window(screen, 96, 96)
+    assert (x0, y0) == (x0_, y0_) and coverage.shape == (y1 - y0, x1 - x0)
+    assert 0 < x0 and 0 < y0 and x1 < 96 and y1 < 96  # a real window, not the frame
+    # Its border pixels are uncovered: the window is one pixel wider than the mesh.
+    assert not coverage[[0, -1]].any() and not coverage[:, [0, -1]].any()
+    full_colour, full_coverage = render_textured(screen, tri, uv, _checker(), 96, 96)
+    placed = full_frame((colour, coverage, (x0, y0)), 96, 96)
+    assert placed[0].tobytes() == full_colour.tobytes()
+    assert placed[1].tobytes() == full_coverage.tobytes()
+
+
+def test_window_of_an_offscreen_mesh_is_empty():
+    """A mesh wholly outside the image renders an empty window, and zeros in full."""
+    from facemime.render.cpu import render_window
+
+    v, tri, uv = _bumpy_grid()
+    screen = _screen(v, 96) + [500.0, 0.0, 0.0]
+    colour, coverage, _ = render_window(screen, tri, uv, _checker(), 96, 96)
+    assert coverage.size == 0 and colour.shape[2] == 3
+    assert not render_textured(screen, tri, uv, _checker(), 96, 96)[1].any()

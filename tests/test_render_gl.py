@@ -101,3 +101,87 @@ def test_auto_falls_back_to_cpu_once_when_gl_fails(monkeypatch):
             get_renderer("gl")
     finally:
         render._gl.cache_clear()
+
+
+@pytest.fixture(scope="module")
+def audrey(candide, landmarker_path):
+    from facemime.retarget import Target
+
+    return Target.from_photo(shared_file("data", "images", "audrey.jpg"), candide,
+                             landmarker=landmarker_path)
+
+
+def _open_mouth(candide, target, jaw=0.7):
+    alpha = target.rest_alpha.copy()
+    alpha[candide.action_unit_index("AUV11")] += jaw
+    return candide.deform(sigma=target.shape_units, alpha=alpha)
+
+
+@pytest.mark.parametrize("pose", [None, "moved"])
+def test_shader_composite_matches_the_numpy_one(gl, candide, audrey, pose, monkeypatch):
+    """The front view composited in shaders (seam, mouth) equals numpy's composite of
+    the same GL render, but for a few pixels one grey level off (float rounding)."""
+    from types import SimpleNamespace
+
+    import facemime.render.compose as compose
+
+    g = _open_mouth(candide, audrey)
+    tri = candide.oriented_triangles()
+    settings = compose.ViewSettings(size=320, renderer="gl")
+    head = None if pose is None else (audrey.scale * 1.15, audrey.roll + 0.12,
+                                      audrey.translation + [9.0, -6.0])
+    shader = compose.front_view(audrey, g, tri, settings, pose=head).astype(int)
+    window_only = SimpleNamespace(name="gl", render_window=gl.render_window)
+    monkeypatch.setattr(compose, "get_renderer", lambda name: window_only)
+    by_numpy = compose.front_view(audrey, g, tri, settings, pose=head).astype(int)
+    d = np.abs(shader - by_numpy)
+    assert d.max() <= 1 and (d > 0).mean() < 1e-3
+    # The mouth is open and filled: the dark fill is there in both.
+    dark = (np.abs(by_numpy - compose.MOUTH_COLOUR).max(axis=2) <= 2).sum()
+    assert dark > 30 and abs(int((np.abs(shader - compose.MOUTH_COLOUR).max(axis=2) <= 2)
+                                 .sum()) - dark) <= 3
+
+
+def test_resolve_over_the_background_matches_blending_after(gl):
+    """render_over (the background kept by the resolve) equals colour + bg (1 - cov)."""
+    v, tri, uv = _bumpy_grid(13)
+    bg = (38, 40, 46)
+    over, (x0, y0) = gl.render_over(_screen(v, 160, 40), tri, uv, _checker(), 160, 160,
+                                    background=bg)
+    colour, coverage, origin = gl.render_window(_screen(v, 160, 40), tri, uv, _checker(),
+                                                160, 160)
+    assert origin == (x0, y0) and over.shape[:2] == coverage.shape and over.dtype == np.uint8
+    blended = np.rint(colour + np.array(bg, np.float32) * (1 - coverage[..., None]))
+    d = np.abs(over.astype(int) - blended.astype(int))
+    assert d.max() <= 1 and d.mean() < 0.1
+    assert (over[coverage == 0] == bg).all()
+
+
+def test_gl_calls_from_several_threads_give_the_same_images(gl, candide, audrey):
+    """The GL renderer may be called from worker threads (it queues on its own)."""
+    from concurrent.futures import ThreadPoolExecutor
+
+    from facemime.render.compose import ViewSettings, front_view
+
+    tri = candide.oriented_triangles()
+    settings = ViewSettings(size=192, renderer="gl")
+    meshes = [_open_mouth(candide, audrey, jaw) for jaw in np.linspace(0, 0.8, 6)]
+    alone = [front_view(audrey, g, tri, settings) for g in meshes]
+    with ThreadPoolExecutor(max_workers=3) as pool:
+        together = list(pool.map(lambda g: front_view(audrey, g, tri, settings), meshes))
+    for a, b in zip(alone, together, strict=True):
+        np.testing.assert_array_equal(a, b)
+    assert not np.array_equal(alone[0], alone[-1])  # the mouth moved
+
+
+def test_released_renderer_refuses_work(gl):
+    """release() is idempotent; a released renderer says so instead of crashing."""
+    from facemime.render.gl import create_gl_renderer
+
+    other = create_gl_renderer()
+    v, tri, uv = _bumpy_grid(5)
+    assert other.render_window(_screen(v, 64), tri, uv, _checker(), 64, 64)[1].any()
+    other.release()
+    other.release()
+    with pytest.raises(RuntimeError, match="released"):
+        other.render_window(_screen(v, 64), tri, uv, _checker(), 64, 64)

@@ -8,7 +8,10 @@
     The textured mask turned by a yaw angle on a plain background, lit.
 
 All functions take the mask in model coordinates (``g0 + S sigma + A alpha``) and
-return new uint8 images, drawn by the renderer :class:`ViewSettings` names.
+return new uint8 images, drawn by the renderer :class:`ViewSettings` names. Where the
+renderer can composite too (the GL one: ``render_front``, ``render_over``), the seam,
+the mouth and the background are done in its shaders, with the same formulas as the
+numpy code here.
 """
 
 from __future__ import annotations
@@ -154,6 +157,48 @@ def _mouth_fill(screen: np.ndarray, width: int, height: int, k: int
             (slice(y0, y1), slice(x0, x1)))
 
 
+def _composite(photo: np.ndarray, window: tuple[np.ndarray, np.ndarray, tuple[int, int]],
+               radius: int, mouth: np.ndarray, box: tuple[slice, slice]) -> np.ndarray:
+    """The face blended into the photo with a soft seam, the mouth's opening filled.
+
+    Parameters
+    ----------
+    photo : (h, w, 3) ndarray of float32
+        The part of the photo to composite.
+    window : (colour, coverage, (x0, y0))
+        The face rendered (:func:`facemime.render.cpu.render_window`), colour
+        premultiplied by coverage, and where it lies in the photo's part: inside it,
+        at least ``2 * radius + 1`` pixels from its edges unless the photo ends there.
+    radius : int
+        Box blur radius of the seam, pixels.
+    mouth : (mh, mw) ndarray
+        Coverage of the mouth's opening in ``box`` (rows, columns slices).
+
+    Returns
+    -------
+    (h, w, 3) ndarray of uint8
+    """
+    colour, coverage, (rx0, ry0) = window
+    h, w = photo.shape[:2]
+    cov = np.zeros((h, w), np.float32)
+    col = np.zeros((h, w, 3), np.float32)
+    rh, rw = coverage.shape
+    inner = (slice(ry0, ry0 + rh), slice(rx0, rx0 + rw))
+    cov[inner] = coverage
+    col[inner] = colour
+    alpha = np.clip((_box_blur(cov, radius) - 0.5) * 2.0, 0, 1)
+    alpha = np.minimum(alpha, cov)[..., None]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        face = np.where(cov[..., None] > 0, col / cov[..., None], 0.0)
+    part = photo * (1 - alpha) + face * alpha
+    out = np.clip(np.rint(part), 0, 255).astype(np.uint8)
+    # The mouth's inside, not the lips, filled dark (only in the opening's box).
+    m = (mouth * (1 - cov[box]))[..., None]
+    filled = part[box] * (1 - m) + np.array(MOUTH_COLOUR, np.float32) * m
+    out[box] = np.clip(np.rint(filled), 0, 255).astype(np.uint8)
+    return out
+
+
 def front_view(target: Target, g: np.ndarray, triangles: np.ndarray,
                settings: ViewSettings, *, pose: tuple[float, float, np.ndarray] | None = None
                ) -> np.ndarray:
@@ -184,8 +229,7 @@ def front_view(target: Target, g: np.ndarray, triangles: np.ndarray,
     screen[:, :2] *= f
     screen[:, 2] *= f
     uv = target.uv * f
-    colour, coverage, (rx0, ry0) = get_renderer(settings.renderer).render_window(
-        screen, triangles, uv, photo, cw, ch, supersample=k)
+    renderer = get_renderer(settings.renderer)
     face_px = max(4.0, float(np.ptp(screen[:, 0])))
     radius = max(1, int(face_px * 0.02))
     y0, x0 = int(round(oy)), int(round(ox))
@@ -197,28 +241,20 @@ def front_view(target: Target, g: np.ndarray, triangles: np.ndarray,
     wy1 = min(ch, int(np.ceil(screen[:, 1].max())) + 2 * radius + 2)
     if wx1 > wx0 and wy1 > wy0:
         win = (slice(wy0, wy1), slice(wx0, wx1))
-        # The rendered window lies inside this one (its margin is wider): paste it.
-        cov = np.zeros((wy1 - wy0, wx1 - wx0), np.float32)
-        col = np.zeros((wy1 - wy0, wx1 - wx0, 3), np.float32)
-        rh, rw = coverage.shape
-        inner = (slice(ry0 - wy0, ry0 - wy0 + rh), slice(rx0 - wx0, rx0 - wx0 + rw))
-        cov[inner] = coverage
-        col[inner] = colour
         local = screen.copy()
         local[:, 0] -= wx0
         local[:, 1] -= wy0
-        alpha = np.clip((_box_blur(cov, radius) - 0.5) * 2.0, 0, 1)
-        alpha = np.minimum(alpha, cov)[..., None]
-        with np.errstate(invalid="ignore", divide="ignore"):
-            face = np.where(cov[..., None] > 0, col / cov[..., None], 0.0)
-        part = photo[win] * (1 - alpha) + face * alpha
-        composite = out[win]  # a view of the canvas
-        composite[:] = np.clip(np.rint(part), 0, 255).astype(np.uint8)
-        # The mouth's inside, not the lips, filled dark (only in the opening's box).
         mouth, box = _mouth_fill(local, wx1 - wx0, wy1 - wy0, k)
-        m = (mouth * (1 - cov[box]))[..., None]
-        filled = part[box] * (1 - m) + np.array(MOUTH_COLOUR, np.float32) * m
-        composite[box] = np.clip(np.rint(filled), 0, 255).astype(np.uint8)
+        if hasattr(renderer, "render_front"):  # the same composite, in shaders
+            out[win] = renderer.render_front(screen, triangles, uv, photo,
+                                             (wx0, wy0, wx1, wy1), radius=radius,
+                                             mouth=mouth, mouth_box=box,
+                                             mouth_colour=MOUTH_COLOUR, supersample=k)
+        else:
+            colour, coverage, (rx0, ry0) = renderer.render_window(
+                screen, triangles, uv, photo, cw, ch, supersample=k)
+            out[win] = _composite(photo[win], (colour, coverage, (rx0 - wx0, ry0 - wy0)),
+                                  radius, mouth, box)
     return canvas
 
 
@@ -263,13 +299,20 @@ def profile_view(target: Target, g: np.ndarray, triangles: np.ndarray,
         light /= np.linalg.norm(light)
         shading = 0.45 + 0.55 * np.clip(normals @ light, 0.0, 1.0)
         shading = shading * 1.05
-    colour, coverage, (x0, y0) = get_renderer(settings.renderer).render_window(
-        screen, triangles, target.uv, _texture(target), size, size, shading=shading,
-        supersample=settings.supersample)
+    renderer = get_renderer(settings.renderer)
     out = plain(size, size).copy()  # outside the window nothing is covered
-    h, w = coverage.shape
-    part = colour + np.array(BACKGROUND, dtype=np.float32) * (1 - coverage[..., None])
-    out[y0:y0 + h, x0:x0 + w] = np.clip(np.rint(part), 0, 255).astype(np.uint8)
+    if hasattr(renderer, "render_over"):  # the background kept by the resolve itself
+        window, (x0, y0) = renderer.render_over(
+            screen, triangles, target.uv, _texture(target), size, size,
+            background=BACKGROUND, shading=shading, supersample=settings.supersample)
+    else:
+        colour, coverage, (x0, y0) = renderer.render_window(
+            screen, triangles, target.uv, _texture(target), size, size, shading=shading,
+            supersample=settings.supersample)
+        part = colour + np.array(BACKGROUND, dtype=np.float32) * (1 - coverage[..., None])
+        window = np.clip(np.rint(part), 0, 255).astype(np.uint8)
+    h, w = window.shape[:2]
+    out[y0:y0 + h, x0:x0 + w] = window
     return out
 
 

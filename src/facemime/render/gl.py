@@ -55,6 +55,73 @@ void main() {
 }
 """
 
+# The compositing passes draw one quad over the window and read the textures by texel.
+_QUAD = """
+#version 330
+in vec2 corner;
+void main() {
+    gl_Position = vec4(corner, 0.0, 1.0);
+}
+"""
+
+# The seam of the front view: twice a box blur of radius r is, along each axis, a
+# triangle of half-width 2r with weights (2r + 1 - |j|) / (2r + 1)^2; edges clamped,
+# as the CPU blur pads them.
+_BLUR_ROWS = """
+#version 330
+uniform sampler2D resolved;   // rgba: colour premultiplied by coverage, coverage
+uniform ivec2 size;           // the window, pixels
+uniform int radius;
+out float blurred;
+void main() {
+    ivec2 p = ivec2(gl_FragCoord.xy);
+    int n = 2 * radius + 1;
+    float sum = 0.0;
+    for (int j = 1 - n; j < n; ++j) {
+        int x = clamp(p.x + j, 0, size.x - 1);
+        sum += float(n - abs(j)) * texelFetch(resolved, ivec2(x, p.y), 0).a;
+    }
+    blurred = sum / float(n * n);
+}
+"""
+
+# The front view's composite (see facemime.render.compose.front_view): the face over
+# the photo with alpha = min(clip(2 (blur(coverage) - 0.5)), coverage), then the
+# mouth's opening filled where the mask does not cover it.
+_COMPOSITE = """
+#version 330
+uniform sampler2D resolved;   // rgba: colour premultiplied by coverage, coverage
+uniform sampler2D rows;       // the coverage blurred along the rows
+uniform sampler2D photo;      // the photo the window lies in
+uniform sampler2D mouth;      // the mouth opening's coverage, in its box
+uniform ivec2 size;
+uniform int radius;
+uniform ivec2 origin;         // the window's top-left pixel in the photo
+uniform ivec4 mouth_box;      // x, y, width, height in the window
+uniform vec3 mouth_colour;    // 0..1
+out vec4 colour;
+void main() {
+    ivec2 p = ivec2(gl_FragCoord.xy);
+    int n = 2 * radius + 1;
+    float sum = 0.0;
+    for (int j = 1 - n; j < n; ++j) {
+        int y = clamp(p.y + j, 0, size.y - 1);
+        sum += float(n - abs(j)) * texelFetch(rows, ivec2(p.x, y), 0).r;
+    }
+    vec4 face = texelFetch(resolved, p, 0);
+    float cov = face.a;
+    float alpha = min(clamp((sum / float(n * n) - 0.5) * 2.0, 0.0, 1.0), cov);
+    vec3 rgb = cov > 0.0 ? face.rgb / cov : vec3(0.0);
+    vec3 part = texelFetch(photo, origin + p, 0).rgb * (1.0 - alpha) + rgb * alpha;
+    ivec2 q = p - mouth_box.xy;
+    if (all(greaterThanEqual(q, ivec2(0))) && all(lessThan(q, mouth_box.zw))) {
+        float m = texelFetch(mouth, q, 0).r * (1.0 - cov);
+        part = part * (1.0 - m) + mouth_colour * m;
+    }
+    colour = vec4(part, 1.0);
+}
+"""
+
 
 class GLUnavailable(RuntimeError):
     """No OpenGL context could be created (no moderngl, no EGL, no display)."""
@@ -78,26 +145,45 @@ class GLRenderer:
         self._gl_thread = gl_thread
         self._released = False
         self.program = ctx.program(vertex_shader=_VERTEX, fragment_shader=_FRAGMENT)
-        self._targets: dict[tuple[int, int], tuple] = {}
+        self._blur = ctx.program(vertex_shader=_QUAD, fragment_shader=_BLUR_ROWS)
+        self._composite = ctx.program(vertex_shader=_QUAD, fragment_shader=_COMPOSITE)
+        self._quad = ctx.buffer(np.array([-1, -1, 1, -1, -1, 1, 1, 1], "f4").tobytes())
+        self._quads = [ctx.vertex_array(prog, [(self._quad, "2f", "corner")])
+                       for prog in (self._blur, self._composite)]
+        self._targets: dict[tuple[int, int, int], tuple] = {}
+        self._passes: dict[tuple[int, int], tuple] = {}
         self._textures: dict[int, tuple[np.ndarray, object]] = {}
 
     def _framebuffers(self, width: int, height: int, k: int):
-        """(multisampled, output) framebuffers at least ``width x height``, k x k samples.
+        """(multisampled, resolved) framebuffers at least ``width x height``, k x k samples.
 
         Sizes are rounded up to multiples of 64, so that the windows of a moving mesh
-        reuse a few framebuffers; resolving costs in proportion to their area.
+        reuse a few framebuffers; resolving costs in proportion to their area. The
+        resolved one is a texture, for the compositing passes to read.
         """
         key = (-(-width // 64) * 64, -(-height // 64) * 64, k)
         if key not in self._targets:
             ctx = self.ctx
             size, samples = key[:2], k * k if k > 1 else 0
+            resolved = ctx.texture(size, 4)
             self._targets[key] = (
                 ctx.framebuffer(
                     color_attachments=[ctx.renderbuffer(size, 4, samples=samples)],
                     depth_attachment=ctx.depth_renderbuffer(size, samples=samples)),
-                ctx.framebuffer(color_attachments=[ctx.renderbuffer(size, 4)]),
+                ctx.framebuffer(color_attachments=[resolved]),
+                resolved,
             )
         return self._targets[key]
+
+    def _pass_buffers(self, width: int, height: int):
+        """(rows texture, its framebuffer, composite framebuffer) for the front view."""
+        key = (-(-width // 64) * 64, -(-height // 64) * 64)
+        if key not in self._passes:
+            ctx = self.ctx
+            rows = ctx.texture(key, 1, dtype="f4")
+            self._passes[key] = (rows, ctx.framebuffer(color_attachments=[rows]),
+                                 ctx.framebuffer(color_attachments=[ctx.renderbuffer(key, 4)]))
+        return self._passes[key]
 
     def _texture(self, image: np.ndarray):
         key = id(image)
@@ -129,23 +215,102 @@ class GLRenderer:
                       ) -> tuple[np.ndarray, np.ndarray, tuple[int, int]]:
         """Render only the window the mesh can touch; see
         :func:`facemime.render.cpu.render_window`."""
-        k = int(supersample)
-        s = np.asarray(screen, dtype=np.float64)
-        x0, y0, x1, y1 = mesh_window(s, width, height)
+        x0, y0, x1, y1 = mesh_window(screen, width, height)
         ww, wh = max(x1 - x0, 0), max(y1 - y0, 0)
         if ww == 0 or wh == 0:
             return (np.zeros((wh, ww, 3), np.float32), np.zeros((wh, ww), np.float32),
                     (x0, y0))
-        tri = np.asarray(triangles, dtype=np.int64)
-        th, tw = texture.shape[:2]
-        n = len(s)
-        shade = np.ones(n) if shading is None else np.asarray(shading, dtype=np.float64)
-        uvn = np.asarray(uv, dtype=np.float64) / [tw, th]
-        data = np.column_stack([s[:, 0] - x0, s[:, 1] - y0, s[:, 2], uvn, shade]).astype("f4")
-        raw = self._on_gl_thread(self._render, data, tri, texture, ww, wh, k,
-                                 float(np.abs(s[:, 2]).max(initial=0.0) * 1.01 + 1.0))
+        mesh = self._mesh_data(screen, triangles, uv, texture, shading, (x0, y0))
+        raw = self._on_gl_thread(self._render, mesh, ww, wh, int(supersample),
+                                 (0.0, 0.0, 0.0, 0.0), None)
         rgba = raw.astype(np.float32)
         return rgba[..., :3], rgba[..., 3] / np.float32(255.0), (x0, y0)
+
+    def render_over(self, screen: np.ndarray, triangles: np.ndarray, uv: np.ndarray,
+                    texture: np.ndarray, width: int, height: int, *,
+                    background: tuple[int, int, int], shading: np.ndarray | None = None,
+                    supersample: int = 2) -> tuple[np.ndarray, tuple[int, int]]:
+        """The mesh's window drawn over a plain background, as 8-bit colour.
+
+        What ``colour + background * (1 - coverage)`` of :meth:`render_window` gives,
+        done by the multisample resolve itself (the samples the mesh leaves keep the
+        background).
+
+        Returns
+        -------
+        (h, w, 3) ndarray of uint8
+            The window (outside it, only the background).
+        origin : (x0, y0)
+        """
+        x0, y0, x1, y1 = mesh_window(screen, width, height)
+        ww, wh = max(x1 - x0, 0), max(y1 - y0, 0)
+        if ww == 0 or wh == 0:
+            return np.zeros((wh, ww, 3), np.uint8), (x0, y0)
+        mesh = self._mesh_data(screen, triangles, uv, texture, shading, (x0, y0))
+        clear = (*(c / 255.0 for c in background), 0.0)
+        raw = self._on_gl_thread(self._render, mesh, ww, wh, int(supersample), clear, None)
+        return raw[..., :3], (x0, y0)
+
+    def render_front(self, screen: np.ndarray, triangles: np.ndarray, uv: np.ndarray,
+                     photo: np.ndarray, window: tuple[int, int, int, int], *, radius: int,
+                     mouth: np.ndarray, mouth_box: tuple[slice, slice],
+                     mouth_colour: tuple[int, int, int], supersample: int = 2
+                     ) -> np.ndarray:
+        """The front view's composite of a window of the photo, in shaders.
+
+        The face is rendered with the photo as its texture, then blended into the
+        photo with a seam ``radius`` pixels soft and the mouth's opening filled, as
+        :func:`facemime.render.compose.front_view` does with numpy, in two passes
+        over the window: one multisample resolve and one read back.
+
+        Parameters
+        ----------
+        screen : (V, 3) ndarray
+            The mask in the photo's pixels (y down), z towards the viewer.
+        triangles : (T, 3) ndarray of int
+        uv : (V, 2) ndarray
+            Texture coordinates in the photo's pixels.
+        photo : (H, W, 3) ndarray
+            The photo, 0..255.
+        window : (x0, y0, x1, y1)
+            The part of the photo to composite; it holds the mesh with a margin wider
+            than the seam.
+        radius : int
+            Box blur radius of the seam, pixels.
+        mouth : (h, w) ndarray
+            Coverage of the mouth's opening in ``mouth_box`` (rows, columns slices of
+            the window).
+        mouth_colour : (3,) int
+
+        Returns
+        -------
+        (y1 - y0, x1 - x0, 3) ndarray of uint8
+        """
+        x0, y0, x1, y1 = window
+        ww, wh = x1 - x0, y1 - y0
+        mesh = self._mesh_data(screen, triangles, uv, photo, None, (x0, y0))
+        rows, cols = mouth_box
+        box = (cols.start, rows.start, mouth.shape[1], mouth.shape[0])
+        front = dict(radius=int(radius), origin=(x0, y0), mouth=np.asarray(mouth, "f4"),
+                     mouth_box=box, mouth_colour=tuple(c / 255.0 for c in mouth_colour),
+                     photo=photo)
+        raw = self._on_gl_thread(self._render, mesh, ww, wh, int(supersample),
+                                 (0.0, 0.0, 0.0, 0.0), front)
+        return raw[..., :3]
+
+    @staticmethod
+    def _mesh_data(screen: np.ndarray, triangles: np.ndarray, uv: np.ndarray,
+                   texture: np.ndarray, shading: np.ndarray | None,
+                   origin: tuple[int, int]) -> tuple:
+        """(vertex rows, triangles, texture, depth bound) of a mesh in a window."""
+        s = np.asarray(screen, dtype=np.float64)
+        th, tw = texture.shape[:2]
+        shade = np.ones(len(s)) if shading is None else np.asarray(shading, dtype=np.float64)
+        uvn = np.asarray(uv, dtype=np.float64) / [tw, th]
+        data = np.column_stack([s[:, 0] - origin[0], s[:, 1] - origin[1], s[:, 2], uvn,
+                                shade]).astype("f4")
+        return (data, np.asarray(triangles, dtype=np.int64), texture,
+                float(np.abs(s[:, 2]).max(initial=0.0) * 1.01 + 1.0))
 
     def _on_gl_thread(self, call, *args):  # noqa: ANN001, ANN202
         """Run ``call(*args)`` on the GL thread, with this context current; its result."""
@@ -158,10 +323,13 @@ class GLRenderer:
 
         return self._gl_thread.submit(run).result()
 
-    def _render(self, data: np.ndarray, tri: np.ndarray, texture: np.ndarray, width: int,
-                height: int, k: int, depth: float) -> np.ndarray:
-        """(height, width, 4) uint8: resolved colour (premultiplied) and coverage."""
-        big, small = self._framebuffers(width, height, k)
+    def _render(self, mesh: tuple, width: int, height: int, k: int,
+                clear: tuple[float, float, float, float], front: dict | None
+                ) -> np.ndarray:
+        """(height, width, 4) uint8: the resolved mesh (colour premultiplied by coverage
+        where ``clear`` is transparent black), or with ``front`` the front composite."""
+        data, tri, texture, depth = mesh
+        big, small, resolved = self._framebuffers(width, height, k)
         ctx = self.ctx
         vbo = ctx.buffer(data.tobytes())
         ibo = ctx.buffer(tri.astype("i4").tobytes())
@@ -173,7 +341,7 @@ class GLRenderer:
             ctx.enable(self._moderngl.DEPTH_TEST | self._moderngl.CULL_FACE)
             ctx.front_face = "cw"  # the image's rows are flipped in the vertex shader
             ctx.cull_face = "back"
-            big.clear(0.0, 0.0, 0.0, 0.0, depth=1.0)
+            big.clear(*clear, depth=1.0)
             big.viewport = (0, 0, width, height)
             self.program["size"].value = (width, height)
             self.program["depth"].value = depth
@@ -182,12 +350,51 @@ class GLRenderer:
             vao.render(self._moderngl.TRIANGLES)
             # Resolving the samples averages them: colour premultiplied by coverage.
             ctx.copy_framebuffer(small, big)
-            small.read_into(raw, viewport=(0, 0, width, height), components=4, dtype="f1")
+            if front is None:
+                small.read_into(raw, viewport=(0, 0, width, height), components=4)
+            else:
+                self._composite_front(resolved, width, height, front).read_into(
+                    raw, viewport=(0, 0, width, height), components=4)
         finally:
             vao.release()
             vbo.release()
             ibo.release()
         return raw
+
+    def _composite_front(self, resolved, width: int, height: int, front: dict):  # noqa: ANN001, ANN202
+        """The two passes of the front view; returns the framebuffer that holds it."""
+        ctx = self.ctx
+        rows, rows_fbo, out_fbo = self._pass_buffers(width, height)
+        ctx.disable(self._moderngl.DEPTH_TEST | self._moderngl.CULL_FACE)
+        mouth = front["mouth"]
+        mh, mw = mouth.shape
+        mouth_tex = ctx.texture((max(mw, 1), max(mh, 1)), 1,
+                                mouth.tobytes() if mouth.size else np.zeros(1, "f4").tobytes(),
+                                dtype="f4")
+        try:
+            rows_fbo.use()
+            rows_fbo.viewport = (0, 0, width, height)
+            resolved.use(0)
+            self._blur["resolved"].value = 0
+            self._blur["size"].value = (width, height)
+            self._blur["radius"].value = front["radius"]
+            self._quads[0].render(self._moderngl.TRIANGLE_STRIP)
+            out_fbo.use()
+            out_fbo.viewport = (0, 0, width, height)
+            rows.use(1)
+            self._texture(front["photo"]).use(2)
+            mouth_tex.use(3)
+            program = self._composite
+            for name, value in (("resolved", 0), ("rows", 1), ("photo", 2), ("mouth", 3),
+                                ("size", (width, height)), ("radius", front["radius"]),
+                                ("origin", front["origin"]),
+                                ("mouth_box", front["mouth_box"]),
+                                ("mouth_colour", front["mouth_colour"])):
+                program[name].value = value
+            self._quads[1].render(self._moderngl.TRIANGLE_STRIP)
+        finally:
+            mouth_tex.release()
+        return out_fbo
 
     def release(self) -> None:
         """Free the GL objects and the context, and end the GL thread (idempotent)."""
@@ -199,10 +406,14 @@ class GLRenderer:
         self._gl_thread.shutdown()
 
     def _release(self) -> None:
-        for big, small in self._targets.values():
-            big.release()
-            small.release()
+        for objects in (*self._targets.values(), *self._passes.values(), self._quads):
+            for obj in objects:
+                obj.release()
         self._targets.clear()
+        self._passes.clear()
+        self._quad.release()
+        self._blur.release()
+        self._composite.release()
         for _, tex in self._textures.values():
             tex.release()
         self._textures.clear()
