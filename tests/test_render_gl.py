@@ -130,6 +130,7 @@ def test_shader_composite_matches_the_numpy_one(gl, candide, audrey, pose, monke
     settings = compose.ViewSettings(size=320, renderer="gl")
     head = None if pose is None else (audrey.scale * 1.15, audrey.roll + 0.12,
                                       audrey.translation + [9.0, -6.0])
+    monkeypatch.setattr(gl, "composite_in_shaders", True)  # on llvmpipe too
     shader = compose.front_view(audrey, g, tri, settings, pose=head).astype(int)
     window_only = SimpleNamespace(name="gl", render_window=gl.render_window)
     monkeypatch.setattr(compose, "get_renderer", lambda name: window_only)

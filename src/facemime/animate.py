@@ -94,12 +94,13 @@ def _driver_cell(image: np.ndarray, mesh: np.ndarray | None, triangles: np.ndarr
                  size: int) -> np.ndarray:
     from PIL import Image
 
-    if mesh is not None and np.isfinite(mesh).all():
-        image = draw_mesh(image, mesh, triangles)
     h, w = image.shape[:2]
     f, ox, oy = fit_into(w, h, size)
-    small = np.asarray(Image.fromarray(image).resize((max(1, round(w * f)),
-                                                      max(1, round(h * f))), Image.BILINEAR))
+    shape = (max(1, round(w * f)), max(1, round(h * f)))
+    if mesh is not None and np.isfinite(mesh).all():
+        small = draw_mesh(image, mesh, triangles, size=shape)
+    else:
+        small = np.asarray(Image.fromarray(image).resize(shape, Image.BILINEAR))
     cell = np.zeros((size, size, 3), np.uint8)
     y0, x0 = int(round(oy)), int(round(ox))
     cell[y0:y0 + small.shape[0], x0:x0 + small.shape[1]] = small

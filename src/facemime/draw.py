@@ -86,6 +86,7 @@ def draw_mesh(
     triangles: np.ndarray,
     *,
     colour: tuple[int, int, int] = MESH_COLOUR,
+    size: tuple[int, int] | None = None,
 ) -> np.ndarray:
     """Draw a triangle mesh's edges over an image.
 
@@ -95,10 +96,13 @@ def draw_mesh(
     points : (V, 2 or 3) array_like
         Projected vertices in pixels.
     triangles : (T, 3) array_like of int
+    size : (width, height), optional
+        Return the drawing resized to this (bilinear), as resizing the full-size
+        result would, without making that result first.
 
     Returns
     -------
-    (H, W, 3) ndarray of uint8
+    (H, W, 3) ndarray of uint8, or (height, width, 3) with ``size``
     """
     from PIL import Image, ImageDraw
 
@@ -111,6 +115,8 @@ def draw_mesh(
     ends = pts[edges]  # (E, 2, 2): both ends of each edge
     for a, b in ends[np.isfinite(ends).all(axis=(1, 2))].tolist():
         pen.line([tuple(a), tuple(b)], fill=colour, width=width)
+    if size is not None:
+        canvas = canvas.resize(tuple(size), Image.BILINEAR)
     return np.asarray(canvas)
 
 

@@ -9,9 +9,9 @@
 
 All functions take the mask in model coordinates (``g0 + S sigma + A alpha``) and
 return new uint8 images, drawn by the renderer :class:`ViewSettings` names. Where the
-renderer can composite too (the GL one: ``render_front``, ``render_over``), the seam,
-the mouth and the background are done in its shaders, with the same formulas as the
-numpy code here.
+renderer can composite too (the GL one: ``render_over`` for the profile's background,
+and on a GPU ``render_front`` for the seam and the mouth), that is done in its shaders,
+with the same formulas as the numpy code here.
 """
 
 from __future__ import annotations
@@ -111,14 +111,16 @@ def _texture(target: Target) -> np.ndarray:
 def _box_blur(mask: np.ndarray, radius: int) -> np.ndarray:
     """Separable box blur with edge padding (twice: close to a Gaussian)."""
     out = mask
+    n = 2 * radius + 1
     for _ in range(2):
         for axis in (0, 1):
             pad = [(0, 0), (0, 0)]
             pad[axis] = (radius + 1, radius)
             c = np.cumsum(np.pad(out, pad, mode="edge"), axis=axis)
-            hi = np.take(c, np.arange(2 * radius + 1, c.shape[axis]), axis=axis)
-            lo = np.take(c, np.arange(0, c.shape[axis] - 2 * radius - 1), axis=axis)
-            out = (hi - lo) / (2 * radius + 1)
+            if axis == 0:  # window sums: differences of the running sum n apart
+                out = (c[n:] - c[:-n]) / n
+            else:
+                out = (c[:, n:] - c[:, :-n]) / n
     return out
 
 
@@ -245,7 +247,7 @@ def front_view(target: Target, g: np.ndarray, triangles: np.ndarray,
         local[:, 0] -= wx0
         local[:, 1] -= wy0
         mouth, box = _mouth_fill(local, wx1 - wx0, wy1 - wy0, k)
-        if hasattr(renderer, "render_front"):  # the same composite, in shaders
+        if getattr(renderer, "composite_in_shaders", False):  # the same, in shaders
             out[win] = renderer.render_front(screen, triangles, uv, photo,
                                              (wx0, wy0, wx1, wy1), radius=radius,
                                              mouth=mouth, mouth_box=box,

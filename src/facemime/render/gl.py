@@ -102,15 +102,18 @@ uniform vec3 mouth_colour;    // 0..1
 out vec4 colour;
 void main() {
     ivec2 p = ivec2(gl_FragCoord.xy);
-    int n = 2 * radius + 1;
-    float sum = 0.0;
-    for (int j = 1 - n; j < n; ++j) {
-        int y = clamp(p.y + j, 0, size.y - 1);
-        sum += float(n - abs(j)) * texelFetch(rows, ivec2(p.x, y), 0).r;
-    }
     vec4 face = texelFetch(resolved, p, 0);
     float cov = face.a;
-    float alpha = min(clamp((sum / float(n * n) - 0.5) * 2.0, 0.0, 1.0), cov);
+    float alpha = 0.0;
+    if (cov > 0.0) {  // elsewhere alpha is 0 whatever the blur
+        int n = 2 * radius + 1;
+        float sum = 0.0;
+        for (int j = 1 - n; j < n; ++j) {
+            int y = clamp(p.y + j, 0, size.y - 1);
+            sum += float(n - abs(j)) * texelFetch(rows, ivec2(p.x, y), 0).r;
+        }
+        alpha = min(clamp((sum / float(n * n) - 0.5) * 2.0, 0.0, 1.0), cov);
+    }
     vec3 rgb = cov > 0.0 ? face.rgb / cov : vec3(0.0);
     vec3 part = texelFetch(photo, origin + p, 0).rgb * (1.0 - alpha) + rgb * alpha;
     ivec2 q = p - mouth_box.xy;
@@ -121,6 +124,10 @@ void main() {
     colour = vec4(part, 1.0);
 }
 """
+
+
+#: Words in GL_RENDERER that name a software rasteriser.
+_SOFTWARE = ("llvmpipe", "softpipe", "swiftshader", "software", "swrast")
 
 
 class GLUnavailable(RuntimeError):
@@ -144,6 +151,12 @@ class GLRenderer:
         self.ctx = ctx
         self._gl_thread = gl_thread
         self._released = False
+        #: Where the OpenGL implementation rasterises in software (Mesa's llvmpipe),
+        #: the front view's compositing passes cost more than numpy's on the worker
+        #: threads, and :func:`~facemime.render.compose.front_view` does them there.
+        self.software = any(word in str(ctx.info.get("GL_RENDERER", "")).lower()
+                            for word in _SOFTWARE)
+        self.composite_in_shaders = not self.software
         self.program = ctx.program(vertex_shader=_VERTEX, fragment_shader=_FRAGMENT)
         self._blur = ctx.program(vertex_shader=_QUAD, fragment_shader=_BLUR_ROWS)
         self._composite = ctx.program(vertex_shader=_QUAD, fragment_shader=_COMPOSITE)
