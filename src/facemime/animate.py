@@ -32,9 +32,15 @@ from .render.compose import (
 from .retarget import Target, fill_missing, model_to_image, relative_actions
 
 __all__ = ["AnimationOptions", "animation_frames", "target_meshes", "demo_performance",
-           "VIEWS"]
+           "VIEWS", "VIDEO_PRESET"]
 
 VIEWS = ("front", "profile")
+
+#: x264 preset of the animation's MP4. Encoding runs beside the rendering, on the
+#: same cores: ``superfast`` takes about a third less time a frame than ``veryfast``
+#: (8.9 against 13.2 ms of CPU for 1536x512 frames on the machine this was tuned
+#: on) for files about twice as large at the same quality (crf).
+VIDEO_PRESET = "superfast"
 
 
 @dataclass(frozen=True)

@@ -305,7 +305,7 @@ def _write_animation(args: argparse.Namespace, performance, targets, model, driv
     """Render and write the animation as MP4 (and PNG frames), or one still."""
     from PIL import Image
 
-    from .animate import animation_frames
+    from .animate import VIDEO_PRESET, animation_frames
     from .frames import open_frames
     from .io import atomic_output
     from .render import get_renderer
@@ -328,7 +328,7 @@ def _write_animation(args: argparse.Namespace, performance, targets, model, driv
     fps = performance.source.get("fps") or 25.0
     progress = _Progress("animating", enabled=not args.quiet)
     try:
-        with VideoWriter(out, fps=fps) as video:
+        with VideoWriter(out, fps=fps, preset=VIDEO_PRESET) as video:
             frames = animation_frames(performance, targets, model, options,
                                       driver_images=driver_images)
             for i, image in enumerate(frames):
