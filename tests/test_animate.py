@@ -285,3 +285,58 @@ def test_animate_options_together(grid_clip, tmp_path, candide_path, landmarker_
     image = np.asarray(Image.open(out).convert("RGB"))
     assert image.shape == (96, 3 * 96, 3)
     assert image[:, 2 * 96:].std() > 5  # the profile cell shows a face
+
+
+def test_driver_cell_is_the_drawn_frame_resized(grid_perf, grid_clip, candide):
+    """The driver cell: the fitted mesh drawn on the full frame, then resized (bilinear)
+    and centred, as drawing, resizing and pasting one after the other would give."""
+    from facemime.animate import _driver_cell
+    from facemime.draw import draw_mesh
+    from facemime.frames import open_frames
+
+    image = next(f.image for f in open_frames(grid_clip) if f.index == 10)
+    mesh = grid_perf.vertices_2d[10]
+    cell = _driver_cell(image, mesh, candide.triangles, 128)
+    h, w = image.shape[:2]
+    small = np.asarray(Image.fromarray(draw_mesh(image, mesh, candide.triangles))
+                       .resize((128, round(h * 128 / w)), Image.BILINEAR))
+    top = (128 - small.shape[0]) // 2
+    np.testing.assert_array_equal(cell[top:top + small.shape[0]], small)
+    assert not cell[:top].any() and not cell[top + small.shape[0]:].any()
+    # The mesh is there: the cell differs from the bare frame's.
+    assert not np.array_equal(cell, _driver_cell(image, None, candide.triangles, 128))
+
+
+def test_seam_blur_is_twice_a_box_blur_along_each_axis():
+    """The seam's blur equals a direct box convolution with edges repeated, twice."""
+    from facemime.render.compose import _box_blur
+
+    rng = np.random.default_rng(40213)
+    mask = (rng.random((37, 52)) > 0.6).astype(np.float32)
+    for radius in (1, 3, 6):
+        ref = mask.astype(np.float64)
+        kernel = np.ones(2 * radius + 1) / (2 * radius + 1)
+        for _ in range(2):
+            for axis in (0, 1):
+                pad = [(0, 0), (0, 0)]
+                pad[axis] = (radius, radius)
+                ref = np.apply_along_axis(np.convolve, axis, np.pad(ref, pad, mode="edge"),
+                                          kernel, mode="valid")
+        np.testing.assert_allclose(_box_blur(mask, radius), ref, atol=1e-5)
+
+
+def test_grid_pastes_each_cell_with_its_label():
+    """The grid holds each cell with its label, as draw_label draws it, in order."""
+    from facemime.draw import draw_label
+    from facemime.render.compose import BACKGROUND, LABEL_COLOUR, grid
+
+    rng = np.random.default_rng(7)
+    cells = [rng.integers(0, 256, (64, 64, 3), dtype=np.uint8) for _ in range(3)]
+    labels = ["driver", "a front", "a profile (no driver face)"]
+    out = grid(cells, labels, columns=2)
+    assert out.shape == (128, 128, 3)
+    for i, (cell, label) in enumerate(zip(cells, labels, strict=True)):
+        r, c = divmod(i, 2)
+        np.testing.assert_array_equal(out[r * 64:(r + 1) * 64, c * 64:(c + 1) * 64],
+                                      draw_label(cell, label, colour=LABEL_COLOUR))
+    assert (out[64:, 64:] == BACKGROUND).all()  # the empty slot

@@ -183,16 +183,16 @@ def _composite(photo: np.ndarray, window: tuple[np.ndarray, np.ndarray, tuple[in
     colour, coverage, (rx0, ry0) = window
     h, w = photo.shape[:2]
     cov = np.zeros((h, w), np.float32)
-    col = np.zeros((h, w, 3), np.float32)
     rh, rw = coverage.shape
     inner = (slice(ry0, ry0 + rh), slice(rx0, rx0 + rw))
     cov[inner] = coverage
-    col[inner] = colour
     alpha = np.clip((_box_blur(cov, radius) - 0.5) * 2.0, 0, 1)
-    alpha = np.minimum(alpha, cov)[..., None]
-    with np.errstate(invalid="ignore", divide="ignore"):
-        face = np.where(cov[..., None] > 0, col / cov[..., None], 0.0)
-    part = photo * (1 - alpha) + face * alpha
+    alpha = np.minimum(alpha[inner], coverage)[..., None]
+    # Blend where the face is rendered; around it alpha is 0 and the photo stays.
+    c = coverage[..., None]
+    face = np.divide(colour, c, out=np.zeros_like(colour), where=c > 0)
+    part = photo.copy()
+    part[inner] = photo[inner] * (1 - alpha) + face * alpha
     out = np.clip(np.rint(part), 0, 255).astype(np.uint8)
     # The mouth's inside, not the lips, filled dark (only in the opening's box).
     m = (mouth * (1 - cov[box]))[..., None]
