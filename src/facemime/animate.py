@@ -32,9 +32,15 @@ from .render.compose import (
 from .retarget import Target, fill_missing, model_to_image, relative_actions
 
 __all__ = ["AnimationOptions", "animation_frames", "target_meshes", "demo_performance",
-           "VIEWS"]
+           "VIEWS", "VIDEO_PRESET"]
 
 VIEWS = ("front", "profile")
+
+#: x264 preset of the animation's MP4. Encoding runs beside the rendering, on the
+#: same cores: ``superfast`` takes about a third less time a frame than ``veryfast``
+#: (8.9 against 13.2 ms of CPU for 1536x512 frames on the machine this was tuned
+#: on) for files about twice as large at the same quality (crf).
+VIDEO_PRESET = "superfast"
 
 
 @dataclass(frozen=True)
@@ -94,12 +100,13 @@ def _driver_cell(image: np.ndarray, mesh: np.ndarray | None, triangles: np.ndarr
                  size: int) -> np.ndarray:
     from PIL import Image
 
-    if mesh is not None and np.isfinite(mesh).all():
-        image = draw_mesh(image, mesh, triangles)
     h, w = image.shape[:2]
     f, ox, oy = fit_into(w, h, size)
-    small = np.asarray(Image.fromarray(image).resize((max(1, round(w * f)),
-                                                      max(1, round(h * f))), Image.BILINEAR))
+    shape = (max(1, round(w * f)), max(1, round(h * f)))
+    if mesh is not None and np.isfinite(mesh).all():
+        small = draw_mesh(image, mesh, triangles, size=shape)
+    else:
+        small = np.asarray(Image.fromarray(image).resize(shape, Image.BILINEAR))
     cell = np.zeros((size, size, 3), np.uint8)
     y0, x0 = int(round(oy)), int(round(ox))
     cell[y0:y0 + small.shape[0], x0:x0 + small.shape[1]] = small
@@ -180,9 +187,11 @@ def animation_frames(
                 labels.append(f"{target.name} {view}" + (" (no driver face)" if missing else ""))
         return grid(cells, labels)
 
-    # The CPU renderer is numpy, which releases the GIL: frames are rendered on every
-    # core, a few ahead, and yielded in order. A GL context belongs to one thread.
-    workers = 1 if get_renderer(settings.renderer).name == "gl" else (os.cpu_count() or 1)
+    # Frames are made on every core, a few ahead, and yielded in order: numpy releases
+    # the GIL, and the GL renderer queues its calls on a thread of its own, so one
+    # frame's compositing overlaps the next one's rendering.
+    get_renderer(settings.renderer)  # created here, once, not in a race between workers
+    workers = os.cpu_count() or 1
     if workers == 1:
         for i in range(performance.n_frames):
             image = next(images, None) if images is not None else None

@@ -8,7 +8,10 @@
     The textured mask turned by a yaw angle on a plain background, lit.
 
 All functions take the mask in model coordinates (``g0 + S sigma + A alpha``) and
-return new uint8 images, drawn by the renderer :class:`ViewSettings` names.
+return new uint8 images, drawn by the renderer :class:`ViewSettings` names. Where the
+renderer can composite too (the GL one: ``render_over`` for the profile's background,
+and on a GPU ``render_front`` for the seam and the mouth), that is done in its shaders,
+with the same formulas as the numpy code here.
 """
 
 from __future__ import annotations
@@ -21,10 +24,10 @@ import numpy as np
 from ..candide import rotation_matrix
 from ..retarget import Target, model_to_image
 from . import get_renderer
-from .cpu import rasterize, vertex_normals
+from .cpu import coverage_mask, mesh_window, vertex_normals
 
 __all__ = ["ViewSettings", "front_view", "profile_view", "profile_frame", "grid", "fit_into",
-           "MOUTH_LOOP"]
+           "plain", "MOUTH_LOOP"]
 
 #: The inner lip contour of CANDIDE-3, around the mouth opening: left corner, upper
 #: lip (left, middle, right), right corner, lower lip (right, middle, left).
@@ -71,6 +74,18 @@ def _resize(image: np.ndarray, width: int, height: int) -> np.ndarray:
     return np.asarray(Image.fromarray(image).resize((width, height), Image.LANCZOS))
 
 
+@lru_cache(maxsize=8)
+def plain(height: int, width: int) -> np.ndarray:
+    """(height, width, 3) uint8 filled with :data:`BACKGROUND` (cached, read-only: copy it).
+
+    Copying it is much faster than broadcasting the colour into a new array.
+    """
+    out = np.empty((height, width, 3), np.uint8)
+    out[:] = BACKGROUND
+    out.setflags(write=False)
+    return out
+
+
 @lru_cache(maxsize=16)
 def _photo_at(target: Target, width: int, height: int) -> np.ndarray:
     """The target photo resized for a view, as float32 (cached: the same every frame)."""
@@ -81,8 +96,7 @@ def _photo_at(target: Target, width: int, height: int) -> np.ndarray:
 def _canvas_at(target: Target, width: int, height: int, size: int, x0: int, y0: int
                ) -> np.ndarray:
     """The resized photo placed on the background of a view (uint8, cached)."""
-    canvas = np.empty((size, size, 3), np.uint8)
-    canvas[:] = BACKGROUND
+    canvas = plain(size, size).copy()
     canvas[y0:y0 + height, x0:x0 + width] = np.clip(np.rint(_photo_at(target, width, height)),
                                                     0, 255).astype(np.uint8)
     canvas.setflags(write=False)
@@ -97,28 +111,94 @@ def _texture(target: Target) -> np.ndarray:
 def _box_blur(mask: np.ndarray, radius: int) -> np.ndarray:
     """Separable box blur with edge padding (twice: close to a Gaussian)."""
     out = mask
+    n = 2 * radius + 1
     for _ in range(2):
         for axis in (0, 1):
             pad = [(0, 0), (0, 0)]
             pad[axis] = (radius + 1, radius)
             c = np.cumsum(np.pad(out, pad, mode="edge"), axis=axis)
-            hi = np.take(c, np.arange(2 * radius + 1, c.shape[axis]), axis=axis)
-            lo = np.take(c, np.arange(0, c.shape[axis] - 2 * radius - 1), axis=axis)
-            out = (hi - lo) / (2 * radius + 1)
+            if axis == 0:  # window sums: differences of the running sum n apart
+                out = (c[n:] - c[:-n]) / n
+            else:
+                out = (c[:, n:] - c[:, :-n]) / n
     return out
 
 
-def _mouth_fill(screen: np.ndarray, width: int, height: int, k: int) -> np.ndarray:
-    """(H, W) coverage of the mouth opening (the polygon inside the inner lips)."""
+def _mouth_fill(screen: np.ndarray, width: int, height: int, k: int
+                ) -> tuple[np.ndarray, tuple[slice, slice]]:
+    """Coverage of the mouth opening (the polygon inside the inner lips), in its box.
+
+    Parameters
+    ----------
+    screen : (V, 3) ndarray
+        The mask in the pixels of a ``width x height`` image.
+    width, height : int
+    k : int
+        Samples per pixel along each axis (a regular k x k grid).
+
+    Returns
+    -------
+    coverage : (h, w) ndarray of float64
+        The fraction of each pixel of the box inside the opening.
+    box : (rows, columns) slices
+        Where the box lies in the image; outside it the coverage is zero.
+    """
     loop = screen[list(MOUTH_LOOP)]
     centre = loop.mean(axis=0, keepdims=True)
     pts = np.concatenate([loop, centre])
     n = len(MOUTH_LOOP)
     tris = np.array([[n, i, (i + 1) % n] for i in range(n)])
+    x0, y0, x1, y1 = mesh_window(pts, width, height)
+    x1, y1 = max(x1, x0), max(y1, y0)
     pts = pts.copy()
+    pts[:, 0] -= x0
+    pts[:, 1] -= y0
     pts[:, :2] *= k
-    covered = rasterize(pts, tris, width * k, height * k, cull_back=False).covered
-    return covered.reshape(height, k, width, k).mean(axis=(1, 3))
+    covered = coverage_mask(pts, tris, (x1 - x0) * k, (y1 - y0) * k, cull_back=False)
+    return (covered.reshape(y1 - y0, k, x1 - x0, k).mean(axis=(1, 3)),
+            (slice(y0, y1), slice(x0, x1)))
+
+
+def _composite(photo: np.ndarray, window: tuple[np.ndarray, np.ndarray, tuple[int, int]],
+               radius: int, mouth: np.ndarray, box: tuple[slice, slice]) -> np.ndarray:
+    """The face blended into the photo with a soft seam, the mouth's opening filled.
+
+    Parameters
+    ----------
+    photo : (h, w, 3) ndarray of float32
+        The part of the photo to composite.
+    window : (colour, coverage, (x0, y0))
+        The face rendered (:func:`facemime.render.cpu.render_window`), colour
+        premultiplied by coverage, and where it lies in the photo's part: inside it,
+        at least ``2 * radius + 1`` pixels from its edges unless the photo ends there.
+    radius : int
+        Box blur radius of the seam, pixels.
+    mouth : (mh, mw) ndarray
+        Coverage of the mouth's opening in ``box`` (rows, columns slices).
+
+    Returns
+    -------
+    (h, w, 3) ndarray of uint8
+    """
+    colour, coverage, (rx0, ry0) = window
+    h, w = photo.shape[:2]
+    cov = np.zeros((h, w), np.float32)
+    rh, rw = coverage.shape
+    inner = (slice(ry0, ry0 + rh), slice(rx0, rx0 + rw))
+    cov[inner] = coverage
+    alpha = np.clip((_box_blur(cov, radius) - 0.5) * 2.0, 0, 1)
+    alpha = np.minimum(alpha[inner], coverage)[..., None]
+    # Blend where the face is rendered; around it alpha is 0 and the photo stays.
+    c = coverage[..., None]
+    face = np.divide(colour, c, out=np.zeros_like(colour), where=c > 0)
+    part = photo.copy()
+    part[inner] = photo[inner] * (1 - alpha) + face * alpha
+    out = np.clip(np.rint(part), 0, 255).astype(np.uint8)
+    # The mouth's inside, not the lips, filled dark (only in the opening's box).
+    m = (mouth * (1 - cov[box]))[..., None]
+    filled = part[box] * (1 - m) + np.array(MOUTH_COLOUR, np.float32) * m
+    out[box] = np.clip(np.rint(filled), 0, 255).astype(np.uint8)
+    return out
 
 
 def front_view(target: Target, g: np.ndarray, triangles: np.ndarray,
@@ -151,8 +231,7 @@ def front_view(target: Target, g: np.ndarray, triangles: np.ndarray,
     screen[:, :2] *= f
     screen[:, 2] *= f
     uv = target.uv * f
-    colour, coverage = get_renderer(settings.renderer).render_textured(
-        screen, triangles, uv, photo, cw, ch, supersample=k)
+    renderer = get_renderer(settings.renderer)
     face_px = max(4.0, float(np.ptp(screen[:, 0])))
     radius = max(1, int(face_px * 0.02))
     y0, x0 = int(round(oy)), int(round(ox))
@@ -164,19 +243,20 @@ def front_view(target: Target, g: np.ndarray, triangles: np.ndarray,
     wy1 = min(ch, int(np.ceil(screen[:, 1].max())) + 2 * radius + 2)
     if wx1 > wx0 and wy1 > wy0:
         win = (slice(wy0, wy1), slice(wx0, wx1))
-        cov, col = coverage[win], colour[win]
         local = screen.copy()
         local[:, 0] -= wx0
         local[:, 1] -= wy0
-        mouth = _mouth_fill(local, wx1 - wx0, wy1 - wy0, k)
-        alpha = np.clip((_box_blur(cov, radius) - 0.5) * 2.0, 0, 1)
-        alpha = np.minimum(alpha, cov)[..., None]
-        with np.errstate(invalid="ignore", divide="ignore"):
-            face = np.where(cov[..., None] > 0, col / cov[..., None], 0.0)
-        part = photo[win] * (1 - alpha) + face * alpha
-        m = (mouth * (1 - cov))[..., None]  # inside the opening, not on the lips
-        part = part * (1 - m) + np.array(MOUTH_COLOUR, np.float32) * m
-        out[win] = np.clip(np.rint(part), 0, 255).astype(np.uint8)
+        mouth, box = _mouth_fill(local, wx1 - wx0, wy1 - wy0, k)
+        if getattr(renderer, "composite_in_shaders", False):  # the same, in shaders
+            out[win] = renderer.render_front(screen, triangles, uv, photo,
+                                             (wx0, wy0, wx1, wy1), radius=radius,
+                                             mouth=mouth, mouth_box=box,
+                                             mouth_colour=MOUTH_COLOUR, supersample=k)
+        else:
+            colour, coverage, (rx0, ry0) = renderer.render_window(
+                screen, triangles, uv, photo, cw, ch, supersample=k)
+            out[win] = _composite(photo[win], (colour, coverage, (rx0 - wx0, ry0 - wy0)),
+                                  radius, mouth, box)
     return canvas
 
 
@@ -221,11 +301,21 @@ def profile_view(target: Target, g: np.ndarray, triangles: np.ndarray,
         light /= np.linalg.norm(light)
         shading = 0.45 + 0.55 * np.clip(normals @ light, 0.0, 1.0)
         shading = shading * 1.05
-    colour, coverage = get_renderer(settings.renderer).render_textured(
-        screen, triangles, target.uv, _texture(target), size, size, shading=shading,
-        supersample=settings.supersample)
-    out = colour + np.array(BACKGROUND, dtype=np.float32) * (1 - coverage[..., None])
-    return np.clip(np.rint(out), 0, 255).astype(np.uint8)
+    renderer = get_renderer(settings.renderer)
+    out = plain(size, size).copy()  # outside the window nothing is covered
+    if hasattr(renderer, "render_over"):  # the background kept by the resolve itself
+        window, (x0, y0) = renderer.render_over(
+            screen, triangles, target.uv, _texture(target), size, size,
+            background=BACKGROUND, shading=shading, supersample=settings.supersample)
+    else:
+        colour, coverage, (x0, y0) = renderer.render_window(
+            screen, triangles, target.uv, _texture(target), size, size, shading=shading,
+            supersample=settings.supersample)
+        part = colour + np.array(BACKGROUND, dtype=np.float32) * (1 - coverage[..., None])
+        window = np.clip(np.rint(part), 0, 255).astype(np.uint8)
+    h, w = window.shape[:2]
+    out[y0:y0 + h, x0:x0 + w] = window
+    return out
 
 
 def grid(cells: list[np.ndarray], labels: list[str], *, columns: int | None = None
@@ -243,16 +333,19 @@ def grid(cells: list[np.ndarray], labels: list[str], *, columns: int | None = No
     -------
     (rows * S, columns * S, 3) ndarray of uint8 (even sizes, as H.264 wants).
     """
-    from ..draw import draw_label
+    from ..draw import label_patch
 
     n = len(cells)
     columns = columns or n
     rows = -(-n // columns)
     s = cells[0].shape[0]
-    out = np.zeros((rows * s, columns * s, 3), np.uint8)
-    out[:] = BACKGROUND
+    out = plain(rows * s, columns * s).copy()
     for i, (cell, label) in enumerate(zip(cells, labels, strict=True)):
         r, c = divmod(i, columns)
-        out[r * s:(r + 1) * s, c * s:(c + 1) * s] = draw_label(cell, label,
-                                                               colour=LABEL_COLOUR)
+        slot = out[r * s:(r + 1) * s, c * s:(c + 1) * s]
+        slot[:] = cell
+        patch, left, top = label_patch(label, s, LABEL_COLOUR)
+        h, w = min(patch.shape[0], s - top), min(patch.shape[1], s - left)
+        if h > 0 and w > 0:
+            slot[top:top + h, left:left + w] = patch[:h, :w]
     return out
