@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from facemime.render.cpu import rasterize, render_textured, sample_bilinear, vertex_normals
+from facemime.candide import vertex_normals
+from facemime.render.cpu import rasterize, render_textured, sample_bilinear
 
 
 def _triangle(z: float = 0.0) -> np.ndarray:

@@ -21,10 +21,10 @@ from functools import lru_cache
 
 import numpy as np
 
-from ..candide import rotation_matrix
+from ..candide import rotation_matrix, vertex_normals
 from ..retarget import Target, model_to_image
 from . import get_renderer
-from .cpu import coverage_mask, mesh_window, vertex_normals
+from .cpu import coverage_mask, mesh_window
 
 __all__ = ["ViewSettings", "front_view", "profile_view", "profile_frame", "grid", "fit_into",
            "plain", "MOUTH_LOOP"]

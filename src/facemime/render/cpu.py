@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = ["Raster", "rasterize", "sample_bilinear", "render_textured", "render_window",
-           "full_frame", "mesh_window", "coverage_mask", "vertex_normals"]
+           "full_frame", "mesh_window", "coverage_mask"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -241,18 +241,6 @@ def sample_bilinear(texture: np.ndarray, uv: np.ndarray) -> np.ndarray:
     bottom = flat.take(i00 + dy, axis=0)
     bottom += (flat.take(i00 + dy + dx, axis=0) - bottom) * fx
     return top + (bottom - top) * fy
-
-
-def vertex_normals(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
-    """(V, 3) unit normals: area-weighted sums of the faces' ``(b - a) x (c - a)``."""
-    v = np.asarray(vertices, dtype=np.float64)
-    tri = np.asarray(triangles, dtype=np.int64)
-    face = np.cross(v[tri[:, 1]] - v[tri[:, 0]], v[tri[:, 2]] - v[tri[:, 0]])
-    normals = np.zeros_like(v)
-    for k in range(3):
-        np.add.at(normals, tri[:, k], face)
-    length = np.linalg.norm(normals, axis=1, keepdims=True)
-    return np.divide(normals, length, out=np.zeros_like(normals), where=length > 0)
 
 
 def sample_positions(k: int) -> tuple[tuple[float, float], ...]:
