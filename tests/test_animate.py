@@ -40,7 +40,7 @@ def test_target_from_photo(audrey, candide):
     assert (audrey.uv[:, 0] > 0).all() and (audrey.uv[:, 0] < w).all()
     assert (audrey.uv[:, 1] > 0).all() and (audrey.uv[:, 1] < h).all()
     g = candide.deform(sigma=audrey.shape_units, alpha=audrey.rest_alpha)
-    screen = model_to_image(g, audrey.scale, audrey.roll, audrey.translation)
+    screen = model_to_image(g, audrey.scale, audrey.rotation, audrey.translation)
     np.testing.assert_allclose(screen[:, :2], audrey.uv, atol=1e-6)
 
 
@@ -169,7 +169,7 @@ def test_round_trip_rendered_video_fits_back(grid_perf, grid_clip, audrey, candi
     """The honest test: animate a target from GRID, then fit the rendered video.
 
     Its action units follow the driver's (Pearson r; jaw drop at least 0.8, observed
-    0.96 at 384 px), and the target keeps its identity: the shape units fitted on the
+    0.95 at 320 px), and the target keeps its identity: the shape units fitted on the
     rendered face stay close to those fitted on the photo.
     """
     out = tmp_path / "round.mp4"
@@ -187,11 +187,11 @@ def test_round_trip_rendered_video_fits_back(grid_perf, grid_clip, audrey, candi
     mouth = [u for u in ("AUV0", "AUV11", "AUV2", "AUV14")
              if np.nanstd(a[:, grid_perf.action_unit_ids.index(u)]) > 0.05]
     assert len(mouth) >= 3 and all(r[u] >= 0.6 for u in mouth), r
-    # Identity, by the method the target photo was fitted with.
-    again = fit(rendered_track, candide, method="paper")
-    fitted = [candide.shape_unit_index(u) for u in again.shape_units_fitted]
+    # Identity: the shape units fitted on the rendered face stay close to the photo's.
+    fitted = [candide.shape_unit_index(u) for u in rendered.shape_units_fitted]
     photo_sigma = audrey.shape_units[fitted]
-    assert np.abs(again.shape_units[fitted] - photo_sigma).max() < 0.25
+    # observed: at most 0.037 apart (SU11 mouth width), both fitted by the pose method
+    assert np.abs(rendered.shape_units[fitted] - photo_sigma).max() < 0.1
 
 
 def test_demo_writes_video_and_still(tmp_path, candide_path, landmarker_path, capsys):
@@ -268,16 +268,18 @@ def test_driver_running_short_keeps_the_layout(audrey, candide):
 
 def test_head_motion_follows_the_driver(grid_perf, audrey, candide):
     """--head-motion: the target's pose is its own at the driver's neutral frame and
-    moves by the driver's change of roll, scale and position elsewhere."""
+    moves by the driver's change of rotation, scale and position elsewhere."""
     from facemime.animate import _head_pose
 
     k = grid_perf.neutral_frame
-    scale, roll, translation = _head_pose(grid_perf, audrey, k)
-    assert scale == pytest.approx(audrey.scale) and roll == pytest.approx(audrey.roll)
+    scale, rotation, translation = _head_pose(grid_perf, audrey, k)
+    assert scale == pytest.approx(audrey.scale)
+    np.testing.assert_allclose(rotation, audrey.rotation)
     np.testing.assert_allclose(translation, audrey.translation)
     i = int(np.nanargmax(np.abs(grid_perf.rotation[:, 2] - grid_perf.rotation[k, 2])))
-    scale, roll, _ = _head_pose(grid_perf, audrey, i)
-    assert roll - audrey.roll == pytest.approx(grid_perf.rotation[i, 2] - grid_perf.rotation[k, 2])
+    scale, rotation, _ = _head_pose(grid_perf, audrey, i)
+    np.testing.assert_allclose(rotation - audrey.rotation,
+                               grid_perf.rotation[i] - grid_perf.rotation[k])
     assert scale / audrey.scale == pytest.approx(grid_perf.scale[i] / grid_perf.scale[k])
 
 

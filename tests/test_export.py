@@ -61,8 +61,8 @@ def make_target(model, seed=7) -> Target:
     sigma = rng.uniform(-0.5, 0.5, model.n_shape_units)
     g = model.deform(sigma=sigma)
     uv = np.column_stack([130 + 80 * g[:, 0], 150 - 80 * g[:, 1]])
-    return Target(name="noise.png", image=image, shape_units=sigma, scale=80.0, roll=0.0,
-                  translation=np.array([130.0, 150.0]), uv=uv,
+    return Target(name="noise.png", image=image, shape_units=sigma, scale=80.0,
+                  rotation=np.zeros(3), translation=np.array([130.0, 150.0]), uv=uv,
                   rest_alpha=np.zeros(model.n_action_units))
 
 

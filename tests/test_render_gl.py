@@ -128,7 +128,7 @@ def test_shader_composite_matches_the_numpy_one(gl, candide, audrey, pose, monke
     g = _open_mouth(candide, audrey)
     tri = candide.oriented_triangles()
     settings = compose.ViewSettings(size=320, renderer="gl")
-    head = None if pose is None else (audrey.scale * 1.15, audrey.roll + 0.12,
+    head = None if pose is None else (audrey.scale * 1.15, audrey.rotation + [0.0, 0.0, 0.12],
                                       audrey.translation + [9.0, -6.0])
     monkeypatch.setattr(gl, "composite_in_shaders", True)  # on llvmpipe too
     shader = compose.front_view(audrey, g, tri, settings, pose=head).astype(int)

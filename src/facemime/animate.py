@@ -58,7 +58,7 @@ class AnimationOptions:
     overlay : bool
         Draw the fitted mesh over the driver frame.
     head_motion : bool
-        Move the targets' heads with the driver's (roll, scale, translation) in the
+        Move the targets' heads with the driver's (rotation, scale, translation) in the
         front view.
     """
 
@@ -92,7 +92,7 @@ def _driver_vertices(performance: Performance, model: CandideModel) -> np.ndarra
         return performance.vertices_2d
     alpha = model.full_alpha(performance.action_unit_ids, np.nan_to_num(performance.actions))
     g = model.deform(sigma=performance.shape_units, alpha=alpha)
-    return model_to_image(g, performance.scale, performance.rotation[:, 2],
+    return model_to_image(g, performance.scale, performance.rotation,
                           performance.translation)[..., :2]
 
 
@@ -114,15 +114,15 @@ def _driver_cell(image: np.ndarray, mesh: np.ndarray | None, triangles: np.ndarr
 
 
 def _head_pose(performance: Performance, target: Target, i: int
-               ) -> tuple[float, float, np.ndarray]:
+               ) -> tuple[float, np.ndarray, np.ndarray]:
     k = performance.neutral_frame
     if not performance.success[i]:
-        return target.scale, target.roll, target.translation
+        return target.scale, target.rotation, target.translation
     ratio = performance.scale[i] / performance.scale[k]
-    roll = target.roll + performance.rotation[i, 2] - performance.rotation[k, 2]
+    rotation = target.rotation + performance.rotation[i] - performance.rotation[k]
     shift = (performance.translation[i, :2] - performance.translation[k, :2]) * (
         target.scale / performance.scale[k])
-    return target.scale * ratio, roll, target.translation + shift
+    return target.scale * ratio, rotation, target.translation + shift
 
 
 def animation_frames(

@@ -1,7 +1,8 @@
 """Retargeting: another person's face, driven by a performance.
 
 A :class:`Target` is a photo of a face, preferably neutral, with its own CANDIDE-3 fit:
-shape units (who it is), scale, roll and translation (where it is in the photo), and the
+shape units (who it is), scale, head rotation and translation (where it is in the photo),
+and the
 fitted 2D position of every vertex, which serves as the texture coordinates into the
 photo. Each frame the target's mask is
 
@@ -53,8 +54,9 @@ class Target:
         ``sigma`` of the target.
     scale : float
         Pixels per model unit in the photo.
-    roll : float
-        Degrees, counter-clockwise as seen by the camera.
+    rotation : (3,) ndarray
+        ``[yaw, pitch, roll]`` of the head in the photo, degrees, the convention of
+        :class:`~facemime.performance.Performance` (the pose method's fit of the photo).
     translation : (2,) ndarray
         Image position of the model origin, pixels.
     uv : (V, 2) ndarray
@@ -69,7 +71,7 @@ class Target:
     image: np.ndarray
     shape_units: np.ndarray
     scale: float
-    roll: float
+    rotation: np.ndarray
     translation: np.ndarray
     uv: np.ndarray
     rest_alpha: np.ndarray
@@ -78,7 +80,11 @@ class Target:
         object.__setattr__(self, "rest_alpha", readonly(self.rest_alpha, np.float64))
         object.__setattr__(self, "image", readonly(self.image, np.uint8))
         object.__setattr__(self, "shape_units", readonly(self.shape_units, np.float64))
-        object.__setattr__(self, "translation", readonly(self.translation, np.float64))
+        object.__setattr__(self, "translation",
+                           readonly(np.asarray(self.translation, np.float64)[:2], np.float64))
+        object.__setattr__(self, "rotation", readonly(self.rotation, np.float64))
+        if self.rotation.shape != (3,):
+            raise ValueError(f"rotation must be [yaw, pitch, roll], got {self.rotation.shape}")
         object.__setattr__(self, "uv", readonly(self.uv, np.float64))
 
     @classmethod
@@ -92,7 +98,7 @@ class Target:
             image=image,
             shape_units=performance.shape_units,
             scale=float(performance.scale[frame]),
-            roll=float(performance.rotation[frame, 2]),
+            rotation=performance.rotation[frame],
             translation=performance.translation[frame],
             uv=performance.vertices_2d[frame],
             rest_alpha=model.full_alpha(performance.action_unit_ids,
@@ -111,7 +117,7 @@ class Target:
             path = Path(folder) / f"{Path(name).stem or 'target'}.png"
             Image.fromarray(np.asarray(image, dtype=np.uint8)).save(path)
             target = cls.from_photo(path, model, landmarker=landmarker)
-        return Target(name, target.image, target.shape_units, target.scale, target.roll,
+        return Target(name, target.image, target.shape_units, target.scale, target.rotation,
                       target.translation, target.uv, target.rest_alpha)
 
     @classmethod
@@ -157,7 +163,7 @@ class Target:
         if score > NON_NEUTRAL_SCORE:
             log.warning("%s does not look neutral (%s %.2f): the animation starts from its "
                         "expression", path.name, channel, score)
-        performance = fit(tracked, model, method="paper", neutral_frame=0, vertices=True)
+        performance = fit(tracked, model, neutral_frame=0, vertices=True)
         return cls.from_performance(performance, image, 0, path.name, model)
 
 
@@ -238,7 +244,7 @@ def fill_missing(values: np.ndarray, success: np.ndarray, time: np.ndarray, *,
 
 
 
-def model_to_image(g: np.ndarray, scale: np.ndarray, roll_deg: np.ndarray,
+def model_to_image(g: np.ndarray, scale: np.ndarray, rotation_deg: np.ndarray,
                    translation: np.ndarray) -> np.ndarray:
     """Model coordinates to image pixels, the convention of the fits.
 
@@ -248,21 +254,22 @@ def model_to_image(g: np.ndarray, scale: np.ndarray, roll_deg: np.ndarray,
         Model coordinates (x to the subject's left, y up, z towards the camera).
     scale : (...) array_like
         Pixels per model unit.
-    roll_deg : (...) array_like
-        Counter-clockwise as the camera sees it.
+    rotation_deg : (..., 3) array_like
+        ``[yaw, pitch, roll]`` in degrees, ``R = Rz(roll) Ry(yaw) Rx(pitch)``.
     translation : (..., 2) array_like
-        Image position of the model origin.
+        Image position of the model origin (further columns, such as a depth, unused).
 
     Returns
     -------
     (..., V, 3) ndarray
         x, y in pixels (y down), z in pixels towards the camera.
     """
+    from .candide import rotation_matrix
+
     g = np.asarray(g, dtype=np.float64)
-    s = np.asarray(scale, dtype=np.float64)[..., None]
-    angle = -np.radians(np.asarray(roll_deg, dtype=np.float64))[..., None]
-    x, y = g[..., 0] * s, -g[..., 1] * s
-    cos, sin = np.cos(angle), np.sin(angle)
-    t = np.asarray(translation, dtype=np.float64)
-    return np.stack([cos * x - sin * y + t[..., None, 0], sin * x + cos * y + t[..., None, 1],
-                     g[..., 2] * s], axis=-1)
+    angles = np.radians(np.asarray(rotation_deg, dtype=np.float64))
+    r = rotation_matrix(angles[..., 0], angles[..., 1], angles[..., 2])
+    s = np.asarray(scale, dtype=np.float64)[..., None, None]
+    posed = s * (g @ np.swapaxes(r, -1, -2)) * np.array([1.0, -1.0, 1.0])
+    t = np.asarray(translation, dtype=np.float64)[..., :2]
+    return posed + np.concatenate([t, np.zeros(t.shape[:-1] + (1,))], axis=-1)[..., None, :]

@@ -214,7 +214,7 @@ def front_view(target: Target, g: np.ndarray, triangles: np.ndarray,
     triangles : (T, 3) array_like of int
         Consistently wound (see :meth:`CandideModel.oriented_triangles`).
     settings : ViewSettings
-    pose : (scale, roll, translation), optional
+    pose : (scale, rotation, translation), optional
         The head's pose in the photo (default: the target's own).
 
     Returns
@@ -226,8 +226,8 @@ def front_view(target: Target, g: np.ndarray, triangles: np.ndarray,
     f, ox, oy = fit_into(w, h, size)
     cw, ch = max(1, round(w * f)), max(1, round(h * f))
     photo = _photo_at(target, cw, ch)
-    scale, roll, translation = pose or (target.scale, target.roll, target.translation)
-    screen = model_to_image(g, scale, roll, translation)
+    scale, rotation, translation = pose or (target.scale, target.rotation, target.translation)
+    screen = model_to_image(g, scale, rotation, translation)
     screen[:, :2] *= f
     screen[:, 2] *= f
     uv = target.uv * f
