@@ -56,10 +56,10 @@ CLIPS = ("ytc_0188_03_021_al_pacino.avi", "ytc_0417_02_003_bill_clinton.avi",
 
 #: Upper bounds on the pose method's mesh error per image (observed + about 30%).
 #: Observed (mediapipe 1.2.3, CPU), paper / pose, and the pose fit's yaw:
-#: lfpw_0001 0.063 / 0.062 (-7) | lfpw_0002 0.067 / 0.068 (-5) | lfpw_0003 0.074 / 0.065
-#: (-12) | lfpw_0004 0.064 / 0.062 (-6) | lfpw_0005 0.061 / 0.063 (+3) | lfpw_0010 0.084 /
-#: 0.059 (-25) | breakingbad 0.175 / 0.104 (-38) | einstein 0.163 / 0.099 (+18, tracked on
-#: a crop) | takeo 0.065 / 0.063 (+7) | lenna 0.073 / 0.045 (+26).
+#: lfpw_0001 0.063 / 0.061 (-7) | lfpw_0002 0.067 / 0.067 (-5) | lfpw_0003 0.074 / 0.065
+#: (-12) | lfpw_0004 0.064 / 0.061 (-6) | lfpw_0005 0.061 / 0.062 (+4) | lfpw_0010 0.084 /
+#: 0.059 (-26) | breakingbad 0.175 / 0.105 (-39) | einstein 0.163 / 0.100 (+18, tracked on
+#: a crop) | takeo 0.065 / 0.062 (+7) | lenna 0.073 / 0.044 (+26).
 IMAGE_BOUNDS = {
     "lfpw_0001.png": 0.09,
     "lfpw_0002.png": 0.10,
@@ -79,8 +79,8 @@ TURNED = 15.0
 #: points, at the 24 paper points unsmoothed ("pose raw") and smoothed (the default).
 #: Observed (fraction of all frames), paper own = paper 24 / pose own / pose raw 24 /
 #: pose 24, and the pose fit's median |yaw|: al_pacino 0.435 / 1.000 / 1.000 / 1.000
-#: (20 deg) | bill_clinton 0.027 / 1.000 / 1.000 / 1.000 (28) | julia_roberts 0.035 /
-#: 0.502 / 0.556 / 0.517 (42) | noam_chomsky 0.518 / 1.000 / 1.000 / 1.000 (17) |
+#: (21 deg) | bill_clinton 0.027 / 0.997 / 1.000 / 1.000 (28) | julia_roberts 0.035 /
+#: 0.467 / 0.506 / 0.498 (42) | noam_chomsky 0.518 / 0.995 / 1.000 / 1.000 (17) |
 #: 2015-10-15-15-14 0.808 / 1.000 / 1.000 / 1.000 (2). The smoothed figure moves with the
 #: smoothing's tuning (data/smoothing.txt). Bounds: observed less about 30%.
 CLIP_BOUNDS = {
@@ -132,7 +132,7 @@ def test_pose_mesh_against_annotation(name, candide, landmarker_path, tmp_path):
     """The pose method's mesh lies near the human annotation; bounds in IMAGE_BOUNDS.
 
     On a turned face (|yaw| >= TURNED: lfpw_0010, breakingbad, einstein, lenna) it beats
-    the paper method clearly (observed pose / paper 0.59 to 0.70); on a frontal one it is
+    the paper method clearly (observed pose / paper 0.60 to 0.70); on a frontal one it is
     within a few percent either way (observed 0.88 to 1.02): the paper method's 24 points
     are a third eye corners and lids, which the 20 measured points stress; the pose method
     spreads its fit over 78 points, the 54 derived ones weighing a quarter.

@@ -25,7 +25,7 @@ __all__ = ["SHAPE_PENALTY", "choose_neutral_frames", "fit_identity", "shape_step
            "visible_shape_units"]
 
 #: Ridge weight of each shape unit's squared largest displacement in pixels, per frame.
-SHAPE_PENALTY = 0.05
+SHAPE_PENALTY = 0.5
 _FLIP = np.array([1.0, -1.0, 1.0])
 
 
