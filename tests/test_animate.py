@@ -182,7 +182,7 @@ def test_round_trip_rendered_video_fits_back(grid_perf, grid_clip, audrey, candi
     a, b = relative_actions(grid_perf), relative_actions(rendered)
     r = {u: np.corrcoef(a[:, i], b[:, i])[0, 1] for i, u in enumerate(grid_perf.action_unit_ids)}
     assert r["AUV11"] >= 0.8, r
-    # The mouth units carry GRID's speech (observed r 0.70 to 0.95); units that barely
+    # The mouth units carry GRID's speech (observed r 0.76 to 0.95); units that barely
     # move in this clip (the brows) or share their motion with others are not compared.
     mouth = [u for u in ("AUV0", "AUV11", "AUV2", "AUV14")
              if np.nanstd(a[:, grid_perf.action_unit_ids.index(u)]) > 0.05]

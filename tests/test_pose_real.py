@@ -57,7 +57,7 @@ CLIPS = ("ytc_0188_03_021_al_pacino.avi", "ytc_0417_02_003_bill_clinton.avi",
 #: Upper bounds on the pose method's mesh error per image (observed + about 30%).
 #: Observed (mediapipe 1.2.3, CPU), paper / pose, and the pose fit's yaw:
 #: lfpw_0001 0.063 / 0.061 (-7) | lfpw_0002 0.067 / 0.067 (-5) | lfpw_0003 0.074 / 0.065
-#: (-12) | lfpw_0004 0.064 / 0.061 (-6) | lfpw_0005 0.061 / 0.062 (+4) | lfpw_0010 0.084 /
+#: (-12) | lfpw_0004 0.064 / 0.062 (-6) | lfpw_0005 0.061 / 0.062 (+4) | lfpw_0010 0.084 /
 #: 0.059 (-26) | breakingbad 0.175 / 0.105 (-39) | einstein 0.163 / 0.100 (+18, tracked on
 #: a crop) | takeo 0.065 / 0.062 (+7) | lenna 0.073 / 0.044 (+26).
 IMAGE_BOUNDS = {
@@ -80,7 +80,7 @@ TURNED = 15.0
 #: Observed (fraction of all frames), paper own = paper 24 / pose own / pose raw 24 /
 #: pose 24, and the pose fit's median |yaw|: al_pacino 0.435 / 1.000 / 1.000 / 1.000
 #: (21 deg) | bill_clinton 0.027 / 0.997 / 1.000 / 1.000 (28) | julia_roberts 0.035 /
-#: 0.467 / 0.506 / 0.498 (42) | noam_chomsky 0.518 / 0.995 / 1.000 / 1.000 (17) |
+#: 0.463 / 0.506 / 0.498 (42) | noam_chomsky 0.518 / 0.995 / 1.000 / 1.000 (17) |
 #: 2015-10-15-15-14 0.808 / 1.000 / 1.000 / 1.000 (2). The smoothed figure moves with the
 #: smoothing's tuning (data/smoothing.txt). Bounds: observed less about 30%.
 CLIP_BOUNDS = {
