@@ -305,7 +305,8 @@ def test_choose_neutral_frames_apart_and_frontal():
 
 
 def test_mediapipe_rotation():
-    """Rotation parts of the matrices, made orthonormal; identity where missing."""
+    """Rotation parts of the matrices, made orthonormal; a gap takes its nearer neighbour
+    (the earlier one on a tie)."""
     r = rotation_matrix(np.radians(20.0), np.radians(-10.0), np.radians(5.0))
     m = np.full((3, 4, 4), np.nan)
     m[0] = np.eye(4)
@@ -313,7 +314,8 @@ def test_mediapipe_rotation():
     m[2] = np.eye(4)
     out = mediapipe_rotation(m)
     np.testing.assert_allclose(out[0], r, atol=1e-12)
-    np.testing.assert_allclose(out[1], np.eye(3))
+    np.testing.assert_allclose(out[1], out[0])
+    np.testing.assert_allclose(out[2], np.eye(3))
     np.testing.assert_allclose(euler_degrees(out[0]), [20.0, -10.0, 5.0], atol=1e-9)
 
 
@@ -389,7 +391,7 @@ def test_fit_pose_real_video(candide):
 def test_animation_eases_over_low_confidence_frames(candide, dense):
     """A frame fitted badly (its points scrambled) is marked, and the driver's relative
     action units pass over it in a straight line instead of jumping."""
-    from facemime.retarget import ease_over, relative_actions
+    from facemime.retarget import ease_low_confidence, ease_over, relative_actions
 
     track, _, units = synthetic_track(candide, dense, n=12, seed=21)
     landmarks = track.landmarks.copy()
@@ -401,33 +403,15 @@ def test_animation_eases_over_low_confidence_frames(candide, dense):
                 source=track.source)
     perf = fit(bad, candide, action_units=units.ids, smoothing="none", neutral_frame=0)
     assert perf.low_confidence.tolist() == [i == 6 for i in range(12)]
-    eased = relative_actions(perf)
+    eased = relative_actions(ease_low_confidence(perf))
     raw = perf.actions - perf.actions[0]
     np.testing.assert_allclose(eased[6], 0.5 * (raw[5] + raw[7]), atol=1e-12)
-    np.testing.assert_array_equal(np.delete(eased, 6, axis=0), np.delete(raw, 6, axis=0))
+    np.testing.assert_allclose(np.delete(eased, 6, axis=0), np.delete(raw, 6, axis=0),
+                               atol=1e-12)
     edge = ease_over(np.arange(4.0)[:, None], np.array([True, False, False, True]))
     np.testing.assert_array_equal(edge[:, 0], [1.0, 1.0, 2.0, 2.0])
 
 
-def _main() -> None:  # pragma: no cover - python tests/test_pose.py
-    import sys
-
-    from facemime.models import load_candide
-
-    model, table = load_candide(), load_correspondences("mediapipe_candide_dense")
-    out = sys.stdout
-    for noise in (0.0, 0.5):
-        out.write(f"\nnoise {noise} px\n\n| yaw | pose: yaw, pitch, roll error (deg) | "
-                  "pose: unit error | paper: roll error (deg) | paper: unit error |\n"
-                  "|---|---|---|---|---|\n")
-        for yaw, angles, pose_units, paper_roll, paper_units in yaw_table(model, table,
-                                                                          noise=noise):
-            out.write(f"| {yaw:.0f} | {angles[0]:.2f}, {angles[1]:.2f}, {angles[2]:.2f} | "
-                      f"{pose_units:.3f} | {paper_roll:.2f} | {paper_units:.3f} |\n")
-
-
-if __name__ == "__main__":  # pragma: no cover
-    _main()
 
 
 # -- the command line -----------------------------------------------------------------------
@@ -493,3 +477,173 @@ def test_residual_is_that_of_the_stored_mask(candide, dense):
     assert np.all(smoothed.residual >= raw.residual - 1e-3)
     assert smoothed.residual.mean() > raw.residual.mean() + 0.01
     np.testing.assert_array_equal(smoothed.confidence, raw.confidence)
+
+
+# -- conventions, the normal equations, edge cases -------------------------------------------
+def test_signs_follow_the_documented_convention(candide):
+    """Positive yaw turns the face to the image's right, positive pitch down, positive
+    roll counter-clockwise as seen (docs/performance.md), through model_to_image."""
+    from facemime.retarget import model_to_image
+
+    g = candide.vertices
+    nose, left_eye, right_eye = 5, 20, 53
+
+    def image(yaw=0.0, pitch=0.0, roll=0.0):
+        return model_to_image(g, 100.0, np.array([yaw, pitch, roll]), np.array([300.0, 300.0]))
+
+    rest, turned = image(), image(yaw=20.0)
+    centre = lambda p: 0.5 * (p[left_eye] + p[right_eye])  # noqa: E731
+    assert turned[nose, 0] - centre(turned)[0] > rest[nose, 0] - centre(rest)[0] + 5
+    down = image(pitch=20.0)
+    assert down[nose, 1] - centre(down)[1] > rest[nose, 1] - centre(rest)[1] + 3
+    tilted = image(roll=20.0)
+    # counter-clockwise on screen (y down): the subject's left eye (image right) rises
+    assert tilted[left_eye, 1] < tilted[right_eye, 1] - 5
+    assert rest[left_eye, 0] > rest[right_eye, 0]  # the subject's left is the image's right
+
+
+def test_normal_equations_match_finite_differences(candide, dense):
+    """J'WJ and J'We of the sparse assembly against a dense central-difference Jacobian."""
+    from facemime.fitting.pose import _normal_equations, _State, _weights
+
+    units = load_unit_set()
+    problem = PoseProblem.build(candide, dense.vertices, np.zeros(candide.n_shape_units), units)
+    rng = np.random.default_rng(41)
+    n, k = 3, len(units.ids)
+    rotation = rotation_matrix(*np.radians(rng.uniform(-30, 30, (3, n))))
+    scale = rng.uniform(100, 200, n)
+    b = rng.uniform(-0.2, 0.5, (n, k)) * scale[:, None]
+    t = rng.uniform(100, 300, (n, 3))
+    observed = _State(problem, rotation, scale, b, t).pred + rng.normal(0, 2, (n, len(dense), 3))
+    weight = _weights(problem, rotation, rng.uniform(0.2, 1.0, len(dense)))
+    hessian, gradient = _normal_equations(problem, _State(problem, rotation, scale, b, t),
+                                          observed, weight)
+
+    def predict(delta):  # parameters ordered (omega, s, t, b)
+        state = _State(problem, rotate_small(delta[:, :3], rotation), scale + delta[:, 3],
+                       b + delta[:, 7:], t + delta[:, 4:7])
+        return state.pred.reshape(n, -1)
+
+    p = 7 + k
+    jac = np.zeros((n, 3 * len(dense), p))
+    for c in range(p):
+        step = np.zeros((n, p))
+        step[:, c] = 1e-6
+        jac[:, :, c] = (predict(step) - predict(-step)) / 2e-6
+    w = weight.reshape(n, -1)
+    reg = np.zeros(p)
+    reg[7:] = problem.penalty * problem.size ** 2
+    expected_h = np.einsum("nra,nr,nrb->nab", jac, w, jac) + np.diag(reg)
+    e = observed.reshape(n, -1) - predict(np.zeros((n, p)))
+    expected_g = np.einsum("nra,nr,nr->na", jac, w, e) - reg * np.c_[np.zeros((n, 7)), b]
+    np.testing.assert_allclose(hessian, expected_h, rtol=1e-6, atol=1e-6 * np.abs(expected_h).max())
+    np.testing.assert_allclose(gradient, expected_g, rtol=1e-6,
+                               atol=1e-6 * np.abs(expected_g).max())
+
+
+def test_mediapipe_rotation_reflection_and_gaps():
+    """A reflected or noisy matrix gives the nearest rotation; gaps take the nearest frame's."""
+    r = rotation_matrix(np.radians(15.0), np.radians(5.0), np.radians(-10.0))
+    m = np.full((5, 4, 4), np.nan)
+    m[1] = np.eye(4)
+    m[1, :3, :3] = r + np.random.default_rng(3).normal(0, 1e-3, (3, 3))
+    m[4] = np.eye(4)
+    m[4, :3, :3] = r @ np.diag([1.0, 1.0, -1.0])  # a reflection
+    out = mediapipe_rotation(m)
+    for i in range(5):
+        np.testing.assert_allclose(out[i] @ out[i].T, np.eye(3), atol=1e-12)
+        assert np.linalg.det(out[i]) == pytest.approx(1.0)
+    np.testing.assert_allclose(out[1], r, atol=5e-3)
+    np.testing.assert_array_equal(out[0], out[1])  # nearest has a matrix: frame 1
+    np.testing.assert_array_equal(out[2], out[1])
+    np.testing.assert_array_equal(out[3], out[4])
+    np.testing.assert_allclose(mediapipe_rotation(np.full((2, 4, 4), np.nan)),
+                               np.broadcast_to(np.eye(3), (2, 3, 3)))
+
+
+def test_sparse_success_saves_and_smoothing_needs_time(candide, dense, tmp_path):
+    """Fitted frames with none adjacent: no jitter figure, and the file still saves.
+    Without time stamps the library does not smooth (its cutoffs are in Hz)."""
+    from facemime.performance import Performance
+
+    track, _, units = synthetic_track(candide, dense, n=12, seed=23)
+    success = np.zeros(12, bool)
+    success[[2, 7]] = True
+    sparse = Track(landmarks=np.where(success[:, None, None], track.landmarks, np.nan),
+                   success=success, blendshapes=track.blendshapes,
+                   blendshape_names=track.blendshape_names, transform=track.transform,
+                   time=track.time, fps=track.fps, width=track.width, height=track.height,
+                   source=track.source)
+    perf = fit(sparse, candide, action_units=units.ids)
+    assert perf.n_fitted == 2
+    assert all(x is None for x in perf.extra["smoothing"]["jitter"]["raw"])
+    assert Performance.load(perf.save(tmp_path / "sparse.json")).n_fitted == 2
+    observed = pose_observations_of(track, dense)
+    assert fit_pose_points(observed, candide, units=units).extra["smoothing"]["mode"] == "none"
+    with pytest.raises(UsageError, match="neutral_count"):
+        fit(track, candide, neutral_count=0)
+    with pytest.raises(ValueError, match="count"):
+        choose_neutral_frames(track.success, track.blendshapes, track.blendshape_names,
+                              track.transform, count=0)
+
+
+def pose_observations_of(track, table):
+    from facemime.fitting import pose_observations
+
+    return pose_observations(track.landmarks, table)
+
+
+def test_unit_set_without_reasons():
+    units = load_unit_set()
+    bare = UnitSet(units.ids, units.lower, units.upper, units.penalty)
+    assert bare.reasons == ("",) * len(units.ids)
+    picked = bare.subset(("AUV11", "FAP99"))
+    assert picked.ids == ("AUV11", "FAP99") and picked.upper[1] == 2.0
+    with pytest.raises(ValueError, match="reasons"):
+        UnitSet(units.ids, units.lower, units.upper, units.penalty, ("one",))
+
+
+def test_low_confidence_eased_in_head_pose_and_export(candide, dense):
+    """A marked frame's head pose and weights are eased over for animation and glTF."""
+    from facemime.export.gltf import head_track, weight_track
+    from facemime.retarget import ease_low_confidence
+
+    track, _, units = synthetic_track(candide, dense, n=12, seed=21)
+    landmarks = track.landmarks.copy()
+    rows = dense.landmarks
+    landmarks[6, rows] = landmarks[6, rows[::-1]]
+    bad = Track(landmarks=landmarks, success=track.success, blendshapes=track.blendshapes,
+                blendshape_names=track.blendshape_names, transform=track.transform,
+                time=track.time, fps=track.fps, width=track.width, height=track.height,
+                source=track.source)
+    perf = fit(bad, candide, action_units=units.ids, smoothing="none", neutral_frame=0)
+    eased = ease_low_confidence(perf)
+    assert eased.low_confidence[6]  # still marked
+    for name in ("rotation", "translation", "actions"):
+        value = getattr(eased, name)
+        np.testing.assert_allclose(value[6], 0.5 * (value[5] + value[7]), atol=1e-9)
+    np.testing.assert_allclose(weight_track(perf)[6], eased.actions[6])
+    translation, _, _ = head_track(perf)
+    np.testing.assert_allclose(translation[6], 0.5 * (translation[5] + translation[7]),
+                               atol=1e-9)
+
+
+def _main() -> None:  # pragma: no cover - python tests/test_pose.py
+    import sys
+
+    from facemime.models import load_candide
+
+    model, table = load_candide(), load_correspondences("mediapipe_candide_dense")
+    out = sys.stdout
+    for noise in (0.0, 0.5):
+        out.write(f"\nnoise {noise} px\n\n| yaw | pose: yaw, pitch, roll error (deg) | "
+                  "pose: unit error | paper: roll error (deg) | paper: unit error |\n"
+                  "|---|---|---|---|---|\n")
+        for yaw, angles, pose_units, paper_roll, paper_units in yaw_table(model, table,
+                                                                          noise=noise):
+            out.write(f"| {yaw:.0f} | {angles[0]:.2f}, {angles[1]:.2f}, {angles[2]:.2f} | "
+                      f"{pose_units:.3f} | {paper_roll:.2f} | {paper_units:.3f} |\n")
+
+
+if __name__ == "__main__":  # pragma: no cover
+    _main()

@@ -14,9 +14,8 @@ fraction of the outer-eye-corner distance, as in ``test_fitting_real.py``:
   method's 24 points; the pose method's 78 dense points, weighted by visibility), and,
   to compare like with like, at the paper method's 24 points for both (the fitted mesh's
   ``mediapipe_candide_paper`` vertices against the tracked landmarks there). The pose
-  fit is the default, smoothed offline: its mesh is the smoothed one, while its
-  ``residual`` is the unsmoothed fit's; *pose raw* is the same fit with
-  ``smoothing="none"``, whose mesh is what the residual measures.
+  fit is the default, smoothed offline (its mesh and residual are the smoothed ones);
+  *pose raw* is the same fit with ``smoothing="none"``.
 """
 
 from __future__ import annotations

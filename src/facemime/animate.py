@@ -29,7 +29,7 @@ from .render.compose import (
     profile_frame,
     profile_view,
 )
-from .retarget import Target, fill_missing, model_to_image, relative_actions
+from .retarget import Target, ease_low_confidence, fill_missing, model_to_image, relative_actions
 
 __all__ = ["AnimationOptions", "animation_frames", "target_meshes", "demo_performance",
            "VIEWS", "VIDEO_PRESET"]
@@ -139,7 +139,8 @@ def animation_frames(
     Parameters
     ----------
     performance : Performance
-        The driver.
+        The driver; its frames of low confidence are eased over
+        (:func:`~facemime.retarget.ease_low_confidence`).
     targets : list of Target
     model : CandideModel
     options : AnimationOptions
@@ -155,6 +156,7 @@ def animation_frames(
     """
     settings = options.settings
     triangles = model.oriented_triangles()
+    performance = ease_low_confidence(performance)
     meshes = [target_meshes(performance, model, t) for t in targets]
     framing = [profile_frame(model.deform(sigma=t.shape_units, alpha=t.rest_alpha), settings.yaw,
                              settings.size) for t in targets]

@@ -523,6 +523,10 @@ def _cmd_fit(args: argparse.Namespace) -> int:
     if csv_out is not None and csv_out.suffix.lower() != ".csv":
         raise UsageError(f"--csv output must end in .csv, got {args.csv!r}")
     neutral = _neutral_frame(args.neutral_frame)
+    if args.method == "paper" and args.smooth is not None:
+        raise UsageError("--smooth is for the pose method; the paper method has no smoothing")
+    if args.neutral_count < 1:
+        raise UsageError(f"--neutral-count must be >= 1, got {args.neutral_count}")
     actions = None
     if args.actions:
         actions = [a.strip() for a in args.actions.split(",") if a.strip()]
@@ -531,10 +535,6 @@ def _cmd_fit(args: argparse.Namespace) -> int:
     model = load_candide(args.candide)
     start = time.perf_counter()
     result = _track_or_load(args)
-    if args.method == "paper" and args.smooth is not None:
-        raise UsageError("--smooth is for the pose method; the paper method has no smoothing")
-    if args.neutral_count < 1:
-        raise UsageError(f"--neutral-count must be >= 1, got {args.neutral_count}")
     performance = fit(result, model, method=args.method, neutral_frame=neutral,
                       action_units=actions, vertices=args.vertices, smoothing=args.smooth,
                       neutral_count=args.neutral_count)
@@ -553,10 +553,11 @@ def _cmd_fit(args: argparse.Namespace) -> int:
         quality = f", {low} frame{'' if low == 1 else 's'} of low confidence"
         jitter = performance.extra.get("smoothing", {}).get("jitter")
         if jitter:
-            raw, smoothed = np.array(jitter["raw"]), np.array(jitter["smoothed"])
-            units = slice(7, None)  # the action units, after pose and position
-            quality += (f", action-unit jitter {np.nanmean(raw[units]):.4f} -> "
-                        f"{np.nanmean(smoothed[units]):.4f} per frame")
+            raw, smoothed = (np.array(jitter[k][7:], dtype=float)  # the action units
+                             for k in ("raw", "smoothed"))
+            if np.isfinite(raw).any():
+                quality += (f", action-unit jitter {np.nanmean(raw):.4f} -> "
+                            f"{np.nanmean(smoothed):.4f} per frame")
     print(f"{args.input}: fitted {performance.n_fitted} of {performance.n_frames} frames "
           f"({performance.method} method), neutral frame{plural} {neutral_frames} "
           f"({performance.neutral_frame_chosen}), median residual {residual:.2f} px "

@@ -27,7 +27,8 @@ from .candide import CandideModel
 from .errors import InputError, NoFaceError
 from .performance import Performance
 
-__all__ = ["Target", "relative_actions", "ease_over", "fill_missing", "model_to_image"]
+__all__ = ["Target", "relative_actions", "ease_over", "ease_low_confidence", "fill_missing",
+           "model_to_image"]
 
 log = logging.getLogger(__name__)
 
@@ -168,14 +169,29 @@ class Target:
 
 
 def relative_actions(performance: Performance) -> np.ndarray:
-    """(n, K) action units minus those of the driver's neutral frame.
-
-    Frames the fit marks as of low confidence (``Performance.low_confidence``) are eased
-    over (:func:`ease_over`), so that a bad frame does not jerk the target.
-    """
+    """(n, K) action units minus those of the driver's neutral frame."""
     neutral = performance.actions[performance.neutral_frame]
-    relative = performance.actions - np.where(np.isfinite(neutral), neutral, 0.0)
-    return ease_over(relative, performance.low_confidence)
+    return performance.actions - np.where(np.isfinite(neutral), neutral, 0.0)
+
+
+def ease_low_confidence(performance: Performance) -> Performance:
+    """The performance with its frames of low confidence eased over.
+
+    Action units, rotation, scale and translation of the frames the fit marks
+    (``Performance.low_confidence``) are replaced by straight lines between the good
+    frames around them (:func:`ease_over`), so that a bad frame does not jerk a target
+    or an exported head; they stay marked. Animation and glTF export use this; the CSV
+    export keeps the fitted values, with their confidence, for analysis.
+    """
+    bad = performance.low_confidence
+    if not bad.any():
+        return performance
+    from dataclasses import replace
+
+    p = performance
+    return replace(p, actions=ease_over(p.actions, bad), rotation=ease_over(p.rotation, bad),
+                   translation=ease_over(p.translation, bad),
+                   scale=ease_over(p.scale[:, None], bad)[:, 0])
 
 
 def ease_over(values: np.ndarray, bad: np.ndarray) -> np.ndarray:

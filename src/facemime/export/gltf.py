@@ -29,7 +29,7 @@ from ..candide import CandideModel, rotation_matrix
 from ..errors import InputError, UsageError
 from ..io import PendingFile
 from ..performance import Performance
-from ..retarget import Target, fill_missing, relative_actions
+from ..retarget import Target, ease_low_confidence, fill_missing, relative_actions
 
 __all__ = ["GltfScene", "build_gltf", "write_gltf", "vertex_normals", "quaternions",
            "weight_track", "head_track", "texture_image", "glb_bytes", "to_pygltf"]
@@ -106,10 +106,14 @@ def weight_track(performance: Performance, *, relative: bool = False) -> np.ndar
     """(n, K) morph weights: the performance's action units, frames without a face filled.
 
     A missing frame holds the last fitted values for a second, then eases to zero (the
-    neutral face), as :func:`facemime.retarget.fill_missing` does for the animation.
-    With ``relative`` the driver's neutral frame is subtracted first, as ``animate`` does
+    neutral face), as :func:`facemime.retarget.fill_missing` does for the animation;
+    frames of low confidence are eased over
+    (:func:`facemime.retarget.ease_low_confidence`). With ``relative`` the driver's
+    neutral frame is subtracted first, as ``animate`` does
     (:func:`facemime.retarget.relative_actions`).
     """
+    if isinstance(performance, Performance):
+        performance = ease_low_confidence(performance)
     actions = relative_actions(performance) if relative else performance.actions
     return fill_missing(actions, performance.success, performance.time)
 
@@ -123,7 +127,8 @@ def head_track(performance: Performance) -> tuple[np.ndarray, np.ndarray, np.nda
     perspective, so coming nearer shows as the scale, the ratio of the frame's scale to
     the neutral frame's (the pose method's depth column is that same scale turned into
     millimetres, and is not applied twice). Frames without a face hold the last
-    pose for a second, then ease back to the neutral pose.
+    pose for a second, then ease back to the neutral pose; frames of low confidence are
+    eased over (:func:`facemime.retarget.ease_low_confidence`).
 
     Returns
     -------
@@ -134,7 +139,8 @@ def head_track(performance: Performance) -> tuple[np.ndarray, np.ndarray, np.nda
     scale : (n, 3) ndarray
         Uniform.
     """
-    p = performance
+    p = ease_low_confidence(performance) if isinstance(performance, Performance) \
+        else performance
     k = p.neutral_frame
     s0 = p.scale[k]
     t = np.asarray(p.translation, dtype=np.float64)

@@ -23,7 +23,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ..candide import CandideModel
+from ..candide import CandideModel, rotation_matrix
 from ..correspondence import Correspondences, load_correspondences
 from ..errors import NoFaceError, UsageError
 from ..landmarks import Track
@@ -54,7 +54,8 @@ from .pose import (
 )
 
 __all__ = ["fit", "fit_points", "fit_pose_points", "METHODS", "PAPER_ACTION_UNITS",
-           "paper_shape_units", "pose_observations", "mediapipe_rotation"]
+           "paper_shape_units", "pose_observations", "mediapipe_rotation",
+           "rotation_matrix_deg"]
 
 METHODS = ("pose", "paper")
 
@@ -234,6 +235,12 @@ MM_PER_UNIT = 90.0 / 0.94
 _OUTER_EYE_CORNERS = (LEFT_EYE_CORNERS[0], RIGHT_EYE_CORNERS[0])
 
 
+def rotation_matrix_deg(angles: np.ndarray) -> np.ndarray:
+    """(n, 3, 3) rotations from (n, 3) ``[yaw, pitch, roll]`` degrees."""
+    a = np.radians(np.asarray(angles, dtype=np.float64))
+    return rotation_matrix(a[..., 0], a[..., 1], a[..., 2])
+
+
 def pose_observations(landmarks: np.ndarray, table: Correspondences) -> np.ndarray:
     """(n, P, 3) points for the pose method from a track's (n, 478, 3) landmarks.
 
@@ -244,9 +251,11 @@ def pose_observations(landmarks: np.ndarray, table: Correspondences) -> np.ndarr
 
 
 def mediapipe_rotation(transform: np.ndarray) -> np.ndarray:
-    """(n, 3, 3) head rotations from MediaPipe's matrices, identity where missing.
+    """(n, 3, 3) head rotations from MediaPipe's matrices, to start the pose method.
 
-    The rotation part of each matrix, made orthonormal (nearest rotation by SVD).
+    The rotation part of each matrix, made orthonormal (nearest rotation by SVD); a frame
+    without a matrix takes the nearest frame's that has one, and the identity when none
+    has.
     MediaPipe's canonical face and CANDIDE-3's mean shape share their axes to within
     about 2 degrees (:func:`~.dense.similarity_fit`), so this starts the pose method.
     """
@@ -258,7 +267,21 @@ def mediapipe_rotation(transform: np.ndarray) -> np.ndarray:
         d = np.sign(np.linalg.det(u @ vt))
         u[:, :, 2] *= d[:, None]
         out[good] = u @ vt
+        # A frame without a matrix starts from the nearest frame that has one.
+        have = np.flatnonzero(good)
+        missing = np.flatnonzero(~good)
+        if len(missing):
+            right = np.clip(np.searchsorted(have, missing), 0, len(have) - 1)
+            left = np.clip(right - 1, 0, len(have) - 1)
+            nearer = np.where(np.abs(have[left] - missing) <= np.abs(have[right] - missing),
+                              have[left], have[right])
+            out[missing] = out[nearer]
     return out
+
+
+def _finite_or_none(values: np.ndarray) -> list[float | None]:
+    """JSON-ready floats: None where NaN (no two consecutive fitted frames)."""
+    return [float(x) if np.isfinite(x) else None for x in values]
 
 
 def _smooth_pose(rotation, translation, scale, actions, time, ok, unit_size, mode,
@@ -286,7 +309,7 @@ def fit_pose_points(
     neutral_frames: Sequence[int] = (0,),
     rotation: np.ndarray | None = None,
     units: UnitSet | None = None,
-    smoothing: str = "offline",
+    smoothing: str | None = None,
     time: np.ndarray | None = None,
     frame_size: tuple[int, int] = (0, 0),
     vertices: bool = False,
@@ -311,22 +334,31 @@ def fit_pose_points(
         Starting head rotation of each frame (default: frontal).
     units : UnitSet, optional
         Action units with bounds and penalties (default: ``data/pose_units.txt``).
-    smoothing : {'offline', 'causal', 'none'}
-        Temporal smoothing of the fitted channels.
+    smoothing : {'offline', 'causal', 'none'}, optional
+        Temporal smoothing of the fitted channels (default: ``offline`` when ``time`` is
+        given, else ``none``: the filters' cutoffs are in Hz).
     time : (n,) array_like, optional
-        Seconds (default: the frame index, as if at 1 frame a second).
+        Seconds, increasing (default: the frame index).
     frame_size : (int, int)
         Width and height of the frames, for the camera's focal length and the
         confidence (0: unknown).
     vertices : bool, default False
         Keep every fitted vertex in the image (``vertices_2d``).
     source : dict, optional
+        Recorded as the performance's source.
     neutral_frame_chosen : str
+        ``auto`` or ``given``, recorded.
 
     Returns
     -------
     Performance
         ``method`` ``pose``; ``translation`` ``[x, y, depth]`` (pixels, pixels, mm).
+
+    Raises
+    ------
+    UsageError
+        For neutral frames out of range or without a face, an unknown smoothing mode, or
+        action units the model lacks or the table's points cannot show.
     """
     table = (correspondences if correspondences is not None
              else load_correspondences("mediapipe_candide_dense"))
@@ -336,6 +368,8 @@ def fit_pose_points(
     n = len(obs)
     finite = np.isfinite(obs).all(axis=(1, 2))
     ok = finite if success is None else np.asarray(success, bool) & finite
+    if smoothing is None:
+        smoothing = "none" if time is None else "offline"
     if smoothing not in SMOOTHING_MODES:
         raise UsageError(f"unknown smoothing {smoothing!r}; expected one of "
                          f"{', '.join(SMOOTHING_MODES)}")
@@ -389,8 +423,8 @@ def fit_pose_points(
         channels = ("yaw", "pitch", "roll", "tx", "ty", "tz", "scale", *units.ids)
         (rotation_deg, position, scale, actions, before, after) = _smooth_pose(
             rotation_deg, position, scale, actions, t, ok, problem.size, smoothing, channels)
-        jitter_info = {"channels": list(channels),
-                       "raw": [float(x) for x in before], "smoothed": [float(x) for x in after]}
+        jitter_info = {"channels": list(channels), "raw": _finite_or_none(before),
+                       "smoothed": _finite_or_none(after)}
         # The residual of the mask as stored: the smoothed one.
         residual[ok] = reprojection_residual(
             obs[ok], problem, rotation_matrix_deg(rotation_deg[ok]), scale[ok], position[ok],
@@ -443,14 +477,6 @@ def fit_pose_points(
         extra=extra,
         confidence=confidence,
     )
-
-
-def rotation_matrix_deg(angles: np.ndarray) -> np.ndarray:
-    """(n, 3, 3) rotations from (n, 3) ``[yaw, pitch, roll]`` degrees."""
-    from ..candide import rotation_matrix
-
-    a = np.radians(np.asarray(angles, dtype=np.float64))
-    return rotation_matrix(a[..., 0], a[..., 1], a[..., 2])
 
 
 def fit(
@@ -506,6 +532,8 @@ def fit(
         raise NoFaceError(f"no face in any of the {track.n_frames} frames of {track.source!r}")
     if smoothing is not None and method != "pose":
         raise UsageError("smoothing is part of the pose method; the paper method has none")
+    if neutral_count < 1:
+        raise UsageError(f"neutral_count must be >= 1, got {neutral_count}")
     if neutral_frame == "auto":
         how = "auto"
         if method == "pose":

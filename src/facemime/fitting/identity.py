@@ -65,8 +65,10 @@ def choose_neutral_frames(
     Raises
     ------
     ValueError
-        If no frame has a face.
+        If no frame has a face, or ``count`` is below 1.
     """
+    if count < 1:
+        raise ValueError(f"count must be >= 1, got {count}")
     frontal, angles = frontal_frames(success, transform, max_angle_deg, at_least=count)
     score = expression_scores(blendshapes, names)
     score = np.where(np.isfinite(score), score, angles)  # no blendshapes: most frontal

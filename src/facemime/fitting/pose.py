@@ -77,8 +77,8 @@ class UnitSet:
         Bounds of each coefficient, CANDIDE's units.
     penalty : (K,) ndarray
         Weight of each unit's squared largest displacement in pixels.
-    reasons : tuple of str
-        Why each unit is in the set.
+    reasons : tuple of str, optional
+        Why each unit is in the set (empty strings if not given).
     """
 
     ids: tuple[str, ...]
@@ -95,6 +95,9 @@ class UnitSet:
             raise ValueError("lower, upper and penalty must have one value per unit")
         if np.any(self.lower > self.upper) or np.any(self.penalty < 0):
             raise ValueError("bounds must have lower <= upper and penalties must be >= 0")
+        object.__setattr__(self, "reasons", tuple(self.reasons) or ("",) * k)
+        if len(self.reasons) != k:
+            raise ValueError("reasons must have one entry per unit, or none")
 
     def subset(self, ids: tuple[str, ...] | list[str]) -> UnitSet:
         """The listed units; units not in this set get loose bounds and a small penalty."""
@@ -353,8 +356,8 @@ def _normal_equations(problem: PoseProblem, state: _State, observed: np.ndarray,
     blocks are summed over the nonzero (unit, point) pairs only.
     """
     n, k = len(observed), problem.n_units
-    dense = _dense_jacobian_t(state) * weight[:, None]  # W-weighted
     jt = _dense_jacobian_t(state)
+    dense = jt * weight[:, None]  # W-weighted
     residual = observed - state.pred
     hessian = np.zeros((n, 7 + k, 7 + k))
     gradient = np.zeros((n, 7 + k))
