@@ -202,7 +202,7 @@ def _composite(photo: np.ndarray, window: tuple[np.ndarray, np.ndarray, tuple[in
 
 
 def front_view(target: Target, g: np.ndarray, triangles: np.ndarray,
-               settings: ViewSettings, *, pose: tuple[float, float, np.ndarray] | None = None
+               settings: ViewSettings, *, pose: tuple[float, np.ndarray, np.ndarray] | None = None
                ) -> np.ndarray:
     """The target photo with its face replaced by the animated mask.
 
