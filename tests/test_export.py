@@ -16,7 +16,13 @@ from facemime.cli import main
 from facemime.errors import InputError, UsageError
 from facemime.export import export
 from facemime.export.csvfile import CSV_POSE_COLUMNS, csv_table, openface_rotation
-from facemime.export.gltf import build_gltf, head_track, quaternions, vertex_normals
+from facemime.export.gltf import (
+    build_gltf,
+    head_track,
+    normal_deltas,
+    quaternions,
+    vertex_normals,
+)
 from facemime.performance import Performance
 from facemime.retarget import Target, fill_missing
 from jstools import describe, validate_gltf
@@ -428,3 +434,36 @@ def test_cli_export_real_target(tmp_path, capsys, landmarker_path):
     assert report["issues"]["numErrors"] == 0 and report["issues"]["numWarnings"] == 0, \
         describe(report)
     assert report["info"]["hasTextures"] is True
+
+
+def test_morph_normals_follow_the_deformed_mask(candide):
+    """Base normals plus the weighted normal deltas (secants at a typical weight),
+    renormalised, follow the normals of the deformed mask at the weights a performance
+    takes, far better than the base normals alone (observed median error 7.4 -> 1.3
+    degrees over 20 random expressions)."""
+    from facemime.fitting.pose import load_unit_set
+
+    units = load_unit_set()
+    index = [candide.action_unit_index(u) for u in units.ids]
+    triangles = candide.oriented_triangles()
+    base = candide.deform()
+    top = np.minimum(units.upper, 1.0)
+    deltas = normal_deltas(base, candide.action_units[index], triangles, reach=0.3 * top)
+    n0 = vertex_normals(base, triangles)
+    rng = np.random.default_rng(5)
+    before, after = [], []
+    for _ in range(20):
+        weights = rng.uniform(0.0, 0.5, len(index)) * top
+        truth = vertex_normals(base + np.einsum("k,kvc->vc", weights,
+                                                candide.action_units[index]), triangles)
+        guess = n0 + np.einsum("k,kvc->vc", weights, deltas)
+        guess /= np.linalg.norm(guess, axis=1, keepdims=True)
+        moved = np.flatnonzero(np.linalg.norm(truth - n0, axis=1) > 0.05)
+        assert len(moved) >= 10
+        angle = lambda a, b: np.degrees(np.arccos(np.clip((a * b).sum(1), -1, 1)))  # noqa: E731
+        before.append(np.median(angle(truth[moved], n0[moved])))
+        after.append(np.median(angle(truth[moved], guess[moved])))
+    assert np.mean(after) < 0.25 * np.mean(before), (np.mean(before), np.mean(after))
+    zero = normal_deltas(base, candide.action_units[index], triangles, reach=np.zeros(21))
+    assert np.isfinite(zero).all()  # no reach: the NORMAL_STEP fallback
+

@@ -26,13 +26,15 @@ from pathlib import Path
 import numpy as np
 
 from ..candide import CandideModel, rotation_matrix
+from ..candide import vertex_normals as mask_normals
 from ..errors import InputError, UsageError
 from ..io import PendingFile
 from ..performance import Performance
 from ..retarget import Target, ease_low_confidence, fill_missing, relative_actions
 
-__all__ = ["GltfScene", "build_gltf", "write_gltf", "vertex_normals", "quaternions",
-           "weight_track", "head_track", "texture_image", "glb_bytes", "to_pygltf"]
+__all__ = ["GltfScene", "build_gltf", "write_gltf", "vertex_normals", "normal_deltas",
+           "quaternions", "weight_track", "head_track", "texture_image", "glb_bytes",
+           "to_pygltf"]
 
 _FLOAT, _USHORT, _UINT = 5126, 5123, 5125
 _ARRAY_BUFFER, _ELEMENT_ARRAY_BUFFER = 34962, 34963
@@ -43,7 +45,7 @@ MASK_COLOUR = (0.80, 0.62, 0.52, 1.0)
 
 
 def vertex_normals(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
-    """Unit vertex normals: the area-weighted sum of the faces around each vertex.
+    """Unit vertex normals for glTF (:func:`facemime.candide.vertex_normals`), float32.
 
     Parameters
     ----------
@@ -56,17 +58,51 @@ def vertex_normals(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
     (V, 3) ndarray of float32
         Unit length; vertices in no triangle (or only degenerate ones) get ``+z``.
     """
-    v = np.asarray(vertices, dtype=np.float64)
-    tri = np.asarray(triangles, dtype=np.int64)
-    face = np.cross(v[tri[:, 1]] - v[tri[:, 0]], v[tri[:, 2]] - v[tri[:, 0]])
-    normals = np.zeros_like(v)
-    for corner in range(3):
-        np.add.at(normals, tri[:, corner], face)
-    length = np.linalg.norm(normals, axis=1, keepdims=True)
-    normals = np.where(length > 1e-12, normals / np.maximum(length, 1e-300), [0.0, 0.0, 1.0])
-    normals = normals.astype(np.float32)
+    normals = mask_normals(vertices, triangles)
+    normals = np.where(np.linalg.norm(normals, axis=1, keepdims=True) > 1e-12, normals,
+                       [0.0, 0.0, 1.0]).astype(np.float32)
     # Renormalise in float32, so that the validator's unit-length check holds exactly.
     return normals / np.linalg.norm(normals, axis=1, keepdims=True)
+
+
+#: Displacement (model units) of a unit's largest-moving vertex at which its normals'
+#: change is taken when no weight is given for it (:func:`normal_deltas`).
+NORMAL_STEP = 0.01
+
+
+def normal_deltas(base: np.ndarray, units: np.ndarray, triangles: np.ndarray,
+                  reach: np.ndarray | None = None) -> np.ndarray:
+    """(K, V, 3) morph-target normal deltas: how the normals turn per unit of each weight.
+
+    Renderers show ``n(base) + sum_k w_k delta_k``, renormalised. Each delta is the
+    secant of the unit normals along its unit, from the neutral mask to the weight
+    ``reach[k]``, so that the morph is right where the animation goes; the mask bends
+    non-linearly, so a tangent at zero would miss at the larger weights.
+
+    Parameters
+    ----------
+    base : (V, 3) array_like
+        The neutral mask.
+    units : (K, V, 3) array_like
+        Action unit displacements.
+    triangles : (T, 3) array_like of int
+        Consistently wound.
+    reach : (K,) array_like, optional
+        The weight to take each secant at (e.g. a performance's typical magnitude);
+        zero or missing: where the unit's largest-moving vertex has moved
+        :data:`NORMAL_STEP` model units.
+    """
+    base = np.asarray(base, dtype=np.float64)
+    units = np.asarray(units, dtype=np.float64)
+    size = np.linalg.norm(units, axis=2).max(axis=1)
+    fallback = np.where(size > 0, NORMAL_STEP / np.maximum(size, 1e-12), 0.0)
+    step = fallback if reach is None else np.asarray(reach, dtype=np.float64)
+    step = np.where(np.isfinite(step) & (np.abs(step) * size > 1e-4), step, fallback)
+    moved = mask_normals(base + step[:, None, None] * units, triangles)
+    rest = mask_normals(base, triangles)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        deltas = (moved - rest) / step[:, None, None]
+    return np.where(step[:, None, None] != 0, deltas, 0.0)
 
 
 def quaternions(rotation: np.ndarray) -> np.ndarray:
@@ -324,9 +360,15 @@ def build_gltf(performance: Performance, model: CandideModel, *, target: Target 
     index_type = np.uint16 if model.n_vertices < 65536 else np.uint32
     indices = pack.accessor(triangles.astype(index_type), "SCALAR",
                             target=_ELEMENT_ARRAY_BUFFER)
+    with np.errstate(all="ignore"):  # a unit that never fits gives NaN: the fallback
+        typical = np.nanpercentile(np.where(performance.success[:, None],
+                                            performance.actions, np.nan), 90, axis=0)
+    turns = normal_deltas(base, model.action_units[units], triangles,
+                          reach=typical).astype(np.float32)
     morphs = [{"POSITION": pack.accessor(model.action_units[j].astype(np.float32), "VEC3",
                                          target=_ARRAY_BUFFER, bounds=True,
-                                         name=performance.action_unit_ids[i])}
+                                         name=performance.action_unit_ids[i]),
+               "NORMAL": pack.accessor(turns[i], "VEC3", target=_ARRAY_BUFFER)}
               for i, j in enumerate(units)]
     names = [f"{uid} {name}".strip() for uid, name in
              zip(performance.action_unit_ids, performance.action_unit_names, strict=True)]
