@@ -38,7 +38,7 @@ import numpy as np
 from ._arrays import readonly
 
 __all__ = ["CandideModel", "deform", "pose_vertices", "rotation_matrix", "oriented_triangles",
-           "vertex_normals"]
+           "vertex_normals", "rotation_matrix_degrees", "model_to_image"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -312,6 +312,41 @@ def rotation_matrix(yaw: np.ndarray, pitch: np.ndarray, roll: np.ndarray) -> np.
     ry = np.stack([cy, zero, sy, zero, one, zero, -sy, zero, cy], -1).reshape(cy.shape + (3, 3))
     rz = np.stack([cr, -sr, zero, sr, cr, zero, zero, zero, one], -1).reshape(cy.shape + (3, 3))
     return rz @ ry @ rx
+
+
+def rotation_matrix_degrees(angles: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) rotations from (..., 3) ``[yaw, pitch, roll]`` in degrees
+    (:func:`rotation_matrix`'s convention, the performances' order)."""
+    a = np.radians(np.asarray(angles, dtype=np.float64))
+    return rotation_matrix(a[..., 0], a[..., 1], a[..., 2])
+
+
+def model_to_image(g: np.ndarray, scale: np.ndarray, rotation_deg: np.ndarray,
+                   translation: np.ndarray) -> np.ndarray:
+    """Model coordinates to image pixels, the convention of the fits.
+
+    Parameters
+    ----------
+    g : (..., V, 3) array_like
+        Model coordinates (x to the subject's left, y up, z towards the camera).
+    scale : (...) array_like
+        Pixels per model unit.
+    rotation_deg : (..., 3) array_like
+        ``[yaw, pitch, roll]`` in degrees, ``R = Rz(roll) Ry(yaw) Rx(pitch)``.
+    translation : (..., 2) array_like
+        Image position of the model origin (further columns, such as a depth, unused).
+
+    Returns
+    -------
+    (..., V, 3) ndarray
+        x, y in pixels (y down), z in pixels towards the camera.
+    """
+    g = np.asarray(g, dtype=np.float64)
+    r = rotation_matrix_degrees(rotation_deg)
+    s = np.asarray(scale, dtype=np.float64)[..., None, None]
+    posed = s * (g @ np.swapaxes(r, -1, -2)) * np.array([1.0, -1.0, 1.0])
+    t = np.asarray(translation, dtype=np.float64)[..., :2]
+    return posed + np.concatenate([t, np.zeros(t.shape[:-1] + (1,))], axis=-1)[..., None, :]
 
 
 def pose_vertices(

@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from ._arrays import readonly
-from .candide import CandideModel
+from .candide import CandideModel, model_to_image
 from .errors import InputError, NoFaceError
 from .performance import Performance
 
@@ -256,36 +256,3 @@ def fill_missing(values: np.ndarray, success: np.ndarray, time: np.ndarray, *,
         x = np.clip((gap - hold_s) / max(ease_s, 1e-9), 0.0, 1.0)
         v[i] = last * (1.0 - (3 * x * x - 2 * x ** 3))  # smoothstep down to neutral
     return v
-
-
-
-
-def model_to_image(g: np.ndarray, scale: np.ndarray, rotation_deg: np.ndarray,
-                   translation: np.ndarray) -> np.ndarray:
-    """Model coordinates to image pixels, the convention of the fits.
-
-    Parameters
-    ----------
-    g : (..., V, 3) array_like
-        Model coordinates (x to the subject's left, y up, z towards the camera).
-    scale : (...) array_like
-        Pixels per model unit.
-    rotation_deg : (..., 3) array_like
-        ``[yaw, pitch, roll]`` in degrees, ``R = Rz(roll) Ry(yaw) Rx(pitch)``.
-    translation : (..., 2) array_like
-        Image position of the model origin (further columns, such as a depth, unused).
-
-    Returns
-    -------
-    (..., V, 3) ndarray
-        x, y in pixels (y down), z in pixels towards the camera.
-    """
-    from .candide import rotation_matrix
-
-    g = np.asarray(g, dtype=np.float64)
-    angles = np.radians(np.asarray(rotation_deg, dtype=np.float64))
-    r = rotation_matrix(angles[..., 0], angles[..., 1], angles[..., 2])
-    s = np.asarray(scale, dtype=np.float64)[..., None, None]
-    posed = s * (g @ np.swapaxes(r, -1, -2)) * np.array([1.0, -1.0, 1.0])
-    t = np.asarray(translation, dtype=np.float64)[..., :2]
-    return posed + np.concatenate([t, np.zeros(t.shape[:-1] + (1,))], axis=-1)[..., None, :]

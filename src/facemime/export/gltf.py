@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..candide import CandideModel, rotation_matrix
+from ..candide import CandideModel, rotation_matrix_degrees
 from ..candide import vertex_normals as mask_normals
 from ..errors import InputError, UsageError
 from ..io import PendingFile
@@ -186,9 +186,8 @@ def head_track(performance: Performance) -> tuple[np.ndarray, np.ndarray, np.nda
     angles = p.rotation - p.rotation[k]
     log_scale = np.log(p.scale / s0)[:, None]
     filled = fill_missing(np.column_stack([moved, angles, log_scale]), p.success, p.time)
-    yaw, pitch, roll = np.radians(filled[:, 3:6]).T
     scale = np.repeat(np.exp(filled[:, 6:7]), 3, axis=1)
-    return filled[:, :3], quaternions(rotation_matrix(yaw, pitch, roll)), scale
+    return filled[:, :3], quaternions(rotation_matrix_degrees(filled[:, 3:6])), scale
 
 
 def texture_image(target: Target, *, size: int = TEXTURE_SIZE) -> tuple[bytes, np.ndarray]:

@@ -23,7 +23,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from ..candide import CandideModel, rotation_matrix
+from ..candide import CandideModel, model_to_image, rotation_matrix_degrees
 from ..correspondence import Correspondences, load_correspondences
 from ..errors import NoFaceError, UsageError
 from ..landmarks import Track
@@ -54,8 +54,7 @@ from .pose import (
 )
 
 __all__ = ["fit", "fit_points", "fit_pose_points", "METHODS", "PAPER_ACTION_UNITS",
-           "paper_shape_units", "pose_observations", "mediapipe_rotation",
-           "rotation_matrix_deg"]
+           "paper_shape_units", "pose_observations", "mediapipe_rotation"]
 
 METHODS = ("pose", "paper")
 
@@ -235,12 +234,6 @@ MM_PER_UNIT = 90.0 / 0.94
 _OUTER_EYE_CORNERS = (LEFT_EYE_CORNERS[0], RIGHT_EYE_CORNERS[0])
 
 
-def rotation_matrix_deg(angles: np.ndarray) -> np.ndarray:
-    """(n, 3, 3) rotations from (n, 3) ``[yaw, pitch, roll]`` degrees."""
-    a = np.radians(np.asarray(angles, dtype=np.float64))
-    return rotation_matrix(a[..., 0], a[..., 1], a[..., 2])
-
-
 def pose_observations(landmarks: np.ndarray, table: Correspondences) -> np.ndarray:
     """(n, P, 3) points for the pose method from a track's (n, 478, 3) landmarks.
 
@@ -255,9 +248,8 @@ def mediapipe_rotation(transform: np.ndarray) -> np.ndarray:
 
     The rotation part of each matrix, made orthonormal (nearest rotation by SVD); a frame
     without a matrix takes the nearest frame's that has one, and the identity when none
-    has.
-    MediaPipe's canonical face and CANDIDE-3's mean shape share their axes to within
-    about 2 degrees (:func:`~.dense.similarity_fit`), so this starts the pose method.
+    has. MediaPipe's canonical face and CANDIDE-3's mean shape share their axes to within
+    about 2 degrees (:func:`~.dense.similarity_fit`).
     """
     m = np.asarray(transform, dtype=np.float64)[..., :3, :3]
     out = np.broadcast_to(np.eye(3), m.shape).copy()
@@ -427,7 +419,7 @@ def fit_pose_points(
                        "smoothed": _finite_or_none(after)}
         # The residual of the mask as stored: the smoothed one.
         residual[ok] = reprojection_residual(
-            obs[ok], problem, rotation_matrix_deg(rotation_deg[ok]), scale[ok], position[ok],
+            obs[ok], problem, rotation_matrix_degrees(rotation_deg[ok]), scale[ok], position[ok],
             actions[ok], point_weight=weight)
 
     width = frame_size[0]
@@ -438,9 +430,7 @@ def fit_pose_points(
     if vertices:
         vertices_2d = np.full((n, model.n_vertices, 2), np.nan)
         g = model.deform(sigma=sigma, alpha=model.full_alpha(units.ids, actions[ok]))
-        r = rotation_matrix_deg(rotation_deg[ok])
-        posed = scale[ok, None, None] * (g @ r.transpose(0, 2, 1))
-        vertices_2d[ok] = posed[..., :2] * np.array([1.0, -1.0]) + position[ok, None, :2]
+        vertices_2d[ok] = model_to_image(g, scale[ok], rotation_deg[ok], position[ok])[..., :2]
 
     extra = {
         "neutral_frames": neutral,

@@ -19,14 +19,13 @@ import numpy as np
 
 from ..candide import CandideModel
 from .neutral import expression_scores, frontal_frames
-from .pose import PoseFit, PoseProblem, solve_pose, visibility_weights
+from .pose import IMAGE_FLIP, PoseFit, PoseProblem, solve_pose, visibility_weights
 
 __all__ = ["SHAPE_PENALTY", "choose_neutral_frames", "fit_identity", "shape_step",
            "visible_shape_units"]
 
 #: Ridge weight of each shape unit's squared largest displacement in pixels, per frame.
 SHAPE_PENALTY = 0.5
-_FLIP = np.array([1.0, -1.0, 1.0])
 
 
 def choose_neutral_frames(
@@ -121,8 +120,8 @@ def shape_step(
     n_units = len(shapes)
     rt = fit.rotation.transpose(0, 2, 1)
     scale = fit.scale[:, None, None]
-    target = observed - (scale * (g0 @ rt)) * _FLIP  # what the mean shape leaves, + t
-    design = (scale[:, None] * (shapes[None] @ rt[:, None])) * _FLIP  # (m, L, P, 3)
+    target = observed - (scale * (g0 @ rt)) * IMAGE_FLIP  # what the mean shape leaves, + t
+    design = (scale[:, None] * (shapes[None] @ rt[:, None])) * IMAGE_FLIP  # (m, L, P, 3)
     # Eliminate each frame's translation: centre every coordinate on its weighted mean.
     total = weight.sum(axis=1, keepdims=True)
     target = target - (weight * target).sum(axis=1, keepdims=True) / total

@@ -43,6 +43,7 @@ from .._arrays import readonly
 from ..candide import CandideModel, vertex_normals
 
 __all__ = [
+    "IMAGE_FLIP",
     "Z_WEIGHT",
     "PoseFit",
     "PoseProblem",
@@ -62,7 +63,8 @@ Z_WEIGHT = 0.1
 VISIBILITY_RAMP = 0.35
 MIN_VISIBILITY = 0.05
 _CHUNK = 64
-_FLIP = np.array([1.0, -1.0, 1.0])
+#: ``F`` of the camera: model axes (y up) to image axes (y down), depth kept.
+IMAGE_FLIP = np.array([1.0, -1.0, 1.0])
 _UNIT_ROW = re.compile(r"^\s*(\S+)\s+(-?[\d.]+)\s+(-?[\d.]+)\s+([\d.]+)\s*#\s*(\S.*?)\s*$")
 
 
@@ -184,6 +186,12 @@ class PoseProblem:
     normals : (P, 3) ndarray
         Outward unit normals of the shaped mask at the points.
     z_weight : float
+
+    Derived on construction, for the sparse normal equations: ``nz_unit``, ``nz_point``
+    (nnz,) and ``nz_disp`` (nnz, 3), the nonzero (unit, point) displacements sorted by
+    unit, with ``unit_starts`` and ``unit_rows`` (their runs and Hessian rows);
+    ``pair_a``, ``pair_b`` (the nonzeros sharing a point), ``pair_starts`` and
+    ``pair_cells`` (their runs per (unit, unit) cell).
     """
 
     base: np.ndarray
@@ -285,7 +293,7 @@ class _State:
         self.v = u.reshape(n, n_points, 3) @ rt
         self.rm0 = problem.base @ rt
         self.rd = problem.nz_disp @ rt
-        self.pred = self.v * _FLIP + t[:, None, :]
+        self.pred = self.v * IMAGE_FLIP + t[:, None, :]
 
     def subset(self, where: np.ndarray) -> _State:
         out = _State.__new__(_State)
@@ -322,7 +330,7 @@ def _initial_scale(problem: PoseProblem, observed: np.ndarray, rotation: np.ndar
                    ) -> tuple[np.ndarray, np.ndarray]:
     """Scale and translation from the 2D spread of the points about their centroid."""
     rotated = problem.base @ rotation.transpose(0, 2, 1)
-    model_2d = (rotated * _FLIP)[..., :2]
+    model_2d = (rotated * IMAGE_FLIP)[..., :2]
     obs_2d = observed[..., :2]
     mc = model_2d - model_2d.mean(axis=1, keepdims=True)
     oc = obs_2d - obs_2d.mean(axis=1, keepdims=True)
@@ -341,7 +349,7 @@ def _dense_jacobian_t(state: _State) -> np.ndarray:
     jt[:, 0, :, 1], jt[:, 0, :, 2] = v[..., 2], v[..., 1]
     jt[:, 1, :, 0], jt[:, 1, :, 2] = v[..., 2], -v[..., 0]
     jt[:, 2, :, 0], jt[:, 2, :, 1] = -v[..., 1], -v[..., 0]
-    jt[:, 3] = state.rm0 * _FLIP
+    jt[:, 3] = state.rm0 * IMAGE_FLIP
     for axis in range(3):
         jt[:, 4 + axis, :, axis] = 1.0
     return jt
@@ -365,7 +373,7 @@ def _normal_equations(problem: PoseProblem, state: _State, observed: np.ndarray,
     hessian[:, :7, :7] = flat_w @ jt.reshape(n, 7, -1).transpose(0, 2, 1)
     gradient[:, :7] = (flat_w @ residual.reshape(n, -1, 1))[..., 0]
     if k:
-        jb = state.rd * _FLIP  # (n, nnz, 3): d pred[point] / d b[unit]
+        jb = state.rd * IMAGE_FLIP  # (n, nnz, 3): d pred[point] / d b[unit]
         wb = jb * weight[:, problem.nz_point]
         # b-b blocks: pairs of nonzeros on the same point, summed per (unit, unit).
         products = np.einsum("nqi,nqi->nq", wb[:, problem.pair_a], jb[:, problem.pair_b])
@@ -376,7 +384,7 @@ def _normal_equations(problem: PoseProblem, state: _State, observed: np.ndarray,
             problem.penalty * problem.size ** 2)
         # dense-b blocks and the b gradient, summed per unit.
         # wb . (column a of the dense Jacobian at the pair's point), written out.
-        v, rm0 = state.v[:, problem.nz_point], state.rm0[:, problem.nz_point] * _FLIP
+        v, rm0 = state.v[:, problem.nz_point], state.rm0[:, problem.nz_point] * IMAGE_FLIP
         cross = np.empty(wb.shape[:2] + (7,))
         cross[..., 0] = wb[..., 1] * v[..., 2] + wb[..., 2] * v[..., 1]
         cross[..., 1] = wb[..., 0] * v[..., 2] - wb[..., 2] * v[..., 0]
@@ -488,13 +496,21 @@ def solve_pose(
     Returns
     -------
     PoseFit
+
+    Raises
+    ------
+    ValueError
+        If the shapes disagree, or a point or a starting rotation is not finite.
     """
     obs = np.asarray(observed, dtype=np.float64)
     rot = np.asarray(rotation, dtype=np.float64)
-    n, n_points = obs.shape[:2]
-    if obs.shape != (n, len(problem.base), 3) or rot.shape != (n, 3, 3):
-        raise ValueError(f"observed must be (n, {len(problem.base)}, 3) and rotation "
+    n_points = len(problem.base)
+    n = len(obs)
+    if obs.shape != (n, n_points, 3) or rot.shape != (n, 3, 3):
+        raise ValueError(f"observed must be (n, {n_points}, 3) and rotation "
                          f"(n, 3, 3), got {obs.shape} and {rot.shape}")
+    if not (np.isfinite(obs).all() and np.isfinite(rot).all()):
+        raise ValueError("observed points and starting rotations must be finite")
     pw = np.broadcast_to(np.ones(n_points) if point_weight is None
                          else np.asarray(point_weight, dtype=np.float64), (n, n_points))
     out = [np.empty((n, 3, 3)), np.empty(n), np.empty((n, 3)), np.empty((n, problem.n_units)),
