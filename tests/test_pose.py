@@ -356,8 +356,10 @@ def test_fit_pose_method_on_a_track(candide, dense):
     assert (perf.confidence > 0.95).all() and not perf.low_confidence.any()
     auto = fit(track, candide, action_units=units.ids)
     assert auto.extra["smoothing"]["mode"] == "offline"
-    # half a second apart at 25 fps: three fit in 30 frames
-    assert len(auto.neutral_frames) == 3 and np.diff(sorted(auto.neutral_frames)).min() >= 12
+    # half a second apart at 25 fps: at most three fit in 30 frames; only frames at rest
+    # in every region are taken (the synthetic jaw drop parts the lips of the others)
+    assert 1 <= len(auto.neutral_frames) <= 3 and auto.neutrality["face"].ok
+    assert np.diff(sorted(auto.neutral_frames)).min(initial=12) >= 12
     turned = np.abs(truth["angles"][list(auto.neutral_frames), :2]).max(axis=1)
     assert (turned <= np.quantile(np.abs(truth["angles"][:, :2]).max(axis=1), 0.5)).all()
 
@@ -433,12 +435,14 @@ def test_cli_fit_pose_default(grid_npz, candide_path, tmp_path, capsys):
                  "--candide", str(candide_path), "-q"]) == 0
     summary = capsys.readouterr().out.strip()
     perf = Performance.load(out)
-    assert perf.method == "pose" and len(perf.action_unit_ids) == 21
-    assert "(pose method), neutral frames " in summary and "low confidence" in summary
+    assert perf.method == "pose" and perf.action_unit_ids == load_unit_set().ids
+    assert "(pose method), neutral frame" in summary and "low confidence" in summary
     raw, smoothed = (float(x) for x in summary.split("action-unit jitter ")[1]
                      .split(" per frame")[0].split(" -> "))
     assert smoothed < raw
-    assert perf.extra["smoothing"]["mode"] == "offline" and len(perf.neutral_frames) >= 2
+    # GRID's speaker rests in every region only in frames 59-70: one frame half a second
+    # apart from the others (docs/performance.md, Identity)
+    assert perf.extra["smoothing"]["mode"] == "offline" and len(perf.neutral_frames) >= 1
     header = table.read_text(encoding="utf-8").splitlines()[0].split(",")
     assert header[11] == "depth_mm" and header[12:] == list(perf.action_unit_ids)
     causal = tmp_path / "causal.json"

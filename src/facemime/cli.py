@@ -204,11 +204,13 @@ def build_parser() -> argparse.ArgumentParser:
                    help="pose: full 3D head pose and every action unit, smoothed (default); "
                         "paper: the report's frontal 2D least-squares method")
     p.add_argument("--neutral-frame", default="auto", metavar="N|auto",
-                   help="frame for the shape units (default auto: for pose, up to "
-                        "--neutral-count frontal frames with the least expression; for paper, "
-                        "the best one)")
+                   help="frame for the shape units and the neutral reference (default auto: "
+                        "for pose, up to --neutral-count frontal frames at rest in every "
+                        "region of the face, and each region's reference from its own rest "
+                        "frames; for paper, the frame with the least expression)")
     p.add_argument("--neutral-count", type=int, default=5, metavar="N",
                    help="pose method: most neutral frames to fit the shape units on (default 5)")
+    _neutral_from_option(p)
     p.add_argument("--actions", metavar="IDS",
                    help="comma-separated action unit ids (default: pose, the 21 units of "
                         "docs/performance.md; paper, AUV0,AUV11,AUV2,AUV3,AUV14,AUV5)")
@@ -238,6 +240,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--frames-dir", metavar="DIR", help="also write every frame as a PNG here")
     p.add_argument("--neutral-frame", default="auto", metavar="N|auto",
                    help="driver frame taken as neutral (default auto)")
+    _neutral_from_option(p)
     _tracking_options(p)
     p.set_defaults(run=_cmd_animate)
 
@@ -264,6 +267,41 @@ def build_parser() -> argparse.ArgumentParser:
     p.set_defaults(run=_cmd_models)
     _add_export_commands(sub, common)
     return parser
+
+
+def _neutral_from_option(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--neutral-from", metavar="PHOTO|PERF.json",
+                   help="pose method: calibrate from a separate neutral recording, as live "
+                        "trackers do: a photo (or video, or track .npz) of the same face at "
+                        "rest, tracked and fitted, or a PERF.json from 'fit'; its shape units "
+                        "become the identity and its neutral action units the reference")
+
+
+def _check_neutral_from(args: argparse.Namespace, method: str = "pose") -> None:
+    """Usage checks of --neutral-from, before any tracking."""
+    from .errors import InputError
+
+    if not getattr(args, "neutral_from", None):
+        return
+    if method != "pose":
+        raise UsageError("--neutral-from calibrates the pose method; the paper method fits "
+                         "its own neutral frame")
+    if args.neutral_frame.strip().lower() != "auto":
+        raise UsageError("give either --neutral-frame or --neutral-from, not both")
+    if not Path(args.neutral_from).is_file():
+        raise InputError(f"--neutral-from {args.neutral_from!r} does not exist")
+
+
+def _neutral_from(args: argparse.Namespace, model, action_units):
+    """What ``fit(neutral=...)`` takes for --neutral-from: a PERF.json's path (read by the
+    library, which records its name), or the fit of a photo, video or track."""
+    from .fitting import neutral_recording
+
+    source = getattr(args, "neutral_from", None)
+    if not source or source.lower().endswith(".json"):
+        return source or None
+    return neutral_recording(source, model, action_units=action_units,
+                             landmarker=args.landmarker)
 
 
 def _views(text: str) -> tuple[str, ...]:
@@ -370,6 +408,10 @@ def _cmd_animate(args: argparse.Namespace) -> int:
     for target in args.target:
         if target != "self" and not Path(target).is_file():
             raise UsageError(f"target photo {target!r} does not exist")
+    _check_neutral_from(args)
+    if args.neutral_from and args.input.lower().endswith(".json"):
+        raise UsageError("--neutral-from calibrates a fit: give the driver video or track, "
+                         "not a PERF.json (or fit it with --neutral-from first)")
     model = load_candide(args.candide)
     start = time.perf_counter()
     if args.input.lower().endswith(".json"):
@@ -380,9 +422,10 @@ def _cmd_animate(args: argparse.Namespace) -> int:
                         driver_path)
             driver_path = None
     else:
+        neutral = _neutral_from(args, model, None)
         tracked = _track_or_load(args)
         performance = fit(tracked, model, neutral_frame=_neutral_frame(args.neutral_frame),
-                          vertices=True)
+                          vertices=True, neutral=neutral)
         driver_path = tracked.source
     targets = []
     for name in args.target:
@@ -527,6 +570,7 @@ def _cmd_fit(args: argparse.Namespace) -> int:
         raise UsageError("--smooth is for the pose method; the paper method has no smoothing")
     if args.neutral_count < 1:
         raise UsageError(f"--neutral-count must be >= 1, got {args.neutral_count}")
+    _check_neutral_from(args, args.method)
     actions = None
     if args.actions:
         actions = [a.strip() for a in args.actions.split(",") if a.strip()]
@@ -534,10 +578,11 @@ def _cmd_fit(args: argparse.Namespace) -> int:
             raise UsageError("--actions lists no action unit")
     model = load_candide(args.candide)
     start = time.perf_counter()
+    calibration = _neutral_from(args, model, actions)
     result = _track_or_load(args)
     performance = fit(result, model, method=args.method, neutral_frame=neutral,
                       action_units=actions, vertices=args.vertices, smoothing=args.smooth,
-                      neutral_count=args.neutral_count)
+                      neutral_count=args.neutral_count, neutral=calibration)
     elapsed = time.perf_counter() - start
     performance.save(out)
     if csv_out is not None:
@@ -545,8 +590,9 @@ def _cmd_fit(args: argparse.Namespace) -> int:
     residual = float(np.nanmedian(performance.residual))
     relative = float(np.nanmedian(performance.normalised_residual()))
     extra = f" and {csv_out}" if csv_out is not None else ""
-    neutral_frames = ", ".join(str(f) for f in performance.neutral_frames)
-    plural = "s" if len(performance.neutral_frames) > 1 else ""
+    used = performance.neutral_frames or (performance.neutral_frame,)
+    neutral_frames = ", ".join(str(f) for f in used)
+    plural = "s" if len(used) > 1 else ""
     quality = ""
     if performance.method == "pose":
         low = int(performance.low_confidence.sum())

@@ -37,7 +37,7 @@ from ._arrays import readonly
 from .errors import InputError
 from .io import atomic_output
 
-__all__ = ["Performance", "PERFORMANCE_FORMAT"]
+__all__ = ["Performance", "PERFORMANCE_FORMAT", "RegionNeutrality"]
 
 PERFORMANCE_FORMAT = "facemime.performance/1"
 _FRAME_ARRAYS = ("time", "success", "scale", "rotation", "translation", "actions", "residual",
@@ -53,6 +53,62 @@ def _json_values(array: np.ndarray) -> list:
     return out.tolist()
 
 
+def _finite_or_none(value: float) -> float | None:
+    return float(value) if math.isfinite(value) else None
+
+
+@dataclass(frozen=True)
+class RegionNeutrality:
+    """How neutral the frames are that one region's neutral reference comes from.
+
+    Attributes
+    ----------
+    frames : tuple of int
+        The frames used, most neutral first.
+    scores : tuple of float
+        Each one's score in the region: the weighted excess of its expression cues over
+        the clip's own rest of them, 0 at rest (see :mod:`facemime.fitting.neutral`).
+    ok : bool
+        Whether every frame used rests in the region (every cue within its limit).
+    cue : str
+        The region's cue nearest its limit on those frames ("" if none has a limit).
+    value : float
+        That cue's median over the frames (a blendshape score, or a landmark cue).
+    limit : float
+        Its limit (inf: none).
+    """
+
+    frames: tuple[int, ...]
+    scores: tuple[float, ...]
+    ok: bool
+    cue: str = ""
+    value: float = float("nan")
+    limit: float = float("inf")
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "frames", tuple(int(f) for f in self.frames))
+        object.__setattr__(self, "scores", tuple(float(s) for s in self.scores))
+        if len(self.frames) != len(self.scores):
+            raise ValueError("a region's neutrality needs one score per frame")
+
+    def to_dict(self) -> dict:
+        """JSON-ready (NaN and inf as None)."""
+        return {"frames": list(self.frames),
+                "scores": [_finite_or_none(s) for s in self.scores], "ok": bool(self.ok),
+                "cue": self.cue, "value": _finite_or_none(self.value),
+                "limit": _finite_or_none(self.limit)}
+
+    @classmethod
+    def from_dict(cls, doc: dict) -> RegionNeutrality:
+        """Read what :meth:`to_dict` wrote."""
+        value, limit = doc.get("value"), doc.get("limit")
+        return cls(frames=tuple(doc["frames"]),
+                   scores=tuple(math.inf if s is None else s for s in doc["scores"]),
+                   ok=bool(doc["ok"]), cue=str(doc.get("cue", "")),
+                   value=math.nan if value is None else float(value),
+                   limit=math.inf if limit is None else float(limit))
+
+
 @dataclass(frozen=True, eq=False)
 class Performance:
     """Shape units once, pose and action units on every frame.
@@ -66,9 +122,12 @@ class Performance:
     method : str
         ``paper`` (the report's linear 2D method).
     neutral_frame : int
-        The frame the shape units were fitted on.
+        The frame the shape units were fitted on; for the pose method, the most neutral
+        of them (and, with the identity from another recording, the clip's most neutral
+        frame): the rest of the head pose in animation.
     neutral_frame_chosen : str
-        ``auto`` or ``given``.
+        ``auto``, ``given``, or ``from:<file>`` where the shape units and the neutral
+        reference came from another recording (``facemime fit --neutral-from``).
     shape_unit_ids, shape_unit_names : tuple of str, length L
         All the model's shape units.
     shape_units : (L,) ndarray
@@ -94,6 +153,13 @@ class Performance:
         The fitted mask's vertices in the image, pixels, when asked for.
     confidence : (n,) ndarray
         In [0, 1]; 0 on failed frames. Default: 1 on every fitted frame.
+    neutral_actions : (K,) ndarray or None
+        The neutral reference of each action unit, which animation subtracts
+        (:attr:`reference_actions`); the pose method takes each from its region's rest
+        frames. None (files written before it, the paper method): the neutral frame's.
+    neutrality : dict
+        Region name (``mouth``, ``eyes``, ``brows``; ``face`` for the identity frames) to
+        :class:`RegionNeutrality`: how neutral the frames are that each came from.
     extra : dict
         Other top-level keys of the document (the pose method's ``neutral_frames``,
         ``camera``, ``smoothing``, ...), kept as they are.
@@ -121,6 +187,8 @@ class Performance:
     vertices_2d: np.ndarray | None = None
     extra: dict = field(default_factory=dict)
     confidence: np.ndarray | None = None
+    neutral_actions: np.ndarray | None = None
+    neutrality: dict = field(default_factory=dict)
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -138,6 +206,12 @@ class Performance:
                                           if self.confidence is None else self.confidence,
                                           np.float64))
         set_(self, "extra", dict(self.extra))
+        set_(self, "neutrality", dict(self.neutrality))
+        if self.neutral_actions is not None:
+            set_(self, "neutral_actions", readonly(self.neutral_actions, np.float64))
+            if self.neutral_actions.shape != (k,):
+                raise ValueError(f"neutral_actions must have shape {(k,)}, "
+                                 f"got {self.neutral_actions.shape}")
         columns = self.translation.shape[1] if self.translation.ndim == 2 else 0
         expected = {"time": (n,), "scale": (n,), "rotation": (n, 3),
                     "translation": (n, 3 if columns == 3 else 2),
@@ -163,6 +237,20 @@ class Performance:
     def neutral_frames(self) -> tuple[int, ...]:
         """The frames the shape units were fitted on (the pose method uses several)."""
         return tuple(int(f) for f in self.extra.get("neutral_frames", (self.neutral_frame,)))
+
+    @property
+    def reference_actions(self) -> np.ndarray:
+        """(K,) the neutral reference of the action units, which animation subtracts.
+
+        :attr:`neutral_actions` where the fit gave them; otherwise (files written before
+        them, the paper method) the neutral frame's action units, 0 where not finite.
+        """
+        if self.neutral_actions is not None:
+            return self.neutral_actions
+        if not 0 <= self.neutral_frame < self.n_frames:
+            return np.zeros(len(self.action_unit_ids))
+        neutral = self.actions[self.neutral_frame]
+        return np.where(np.isfinite(neutral), neutral, 0.0)
 
     @property
     def low_confidence(self) -> np.ndarray:
@@ -206,6 +294,11 @@ class Performance:
                                           strict=True)),
             "frames": frames,
         }
+        if self.neutral_actions is not None:
+            doc["neutral_actions"] = dict(zip(self.action_unit_ids,
+                                              _json_values(self.neutral_actions), strict=True))
+        if self.neutrality:
+            doc["neutrality"] = {r: n.to_dict() for r, n in self.neutrality.items()}
         doc.update(self.extra)
         return doc
 
@@ -238,7 +331,12 @@ class Performance:
             vertices = frames.get("vertices_2d")
             known = {"format", "source", "model", "method", "neutral_frame",
                      "neutral_frame_chosen", "shape_units", "shape_unit_names",
-                     "shape_units_fitted", "action_units", "action_unit_names", "frames"}
+                     "shape_units_fitted", "action_units", "action_unit_names", "frames",
+                     "neutral_actions", "neutrality"}
+            reference = doc.get("neutral_actions")  # absent before: the neutral frame's
+            if reference is not None:
+                reference = np.array([np.nan if reference[u] is None else reference[u]
+                                      for u in action_ids], dtype=float)
             return cls(
                 source=dict(doc["source"]),
                 model=dict(doc["model"]),
@@ -255,6 +353,9 @@ class Performance:
                 extra={k: v for k, v in doc.items() if k not in known},
                 confidence=None if confidence is None else np.array(
                     [np.nan if c is None else c for c in confidence], dtype=float),
+                neutral_actions=reference,
+                neutrality={r: RegionNeutrality.from_dict(v)
+                            for r, v in doc.get("neutrality", {}).items()},
                 **arrays,
             )
         except (KeyError, TypeError, ValueError) as exc:

@@ -169,9 +169,14 @@ class Target:
 
 
 def relative_actions(performance: Performance) -> np.ndarray:
-    """(n, K) action units minus those of the driver's neutral frame."""
-    neutral = performance.actions[performance.neutral_frame]
-    return performance.actions - np.where(np.isfinite(neutral), neutral, 0.0)
+    """(n, K) action units minus the driver's neutral reference.
+
+    The reference is :attr:`Performance.reference_actions`: each unit's value at rest,
+    taken by the pose method from its region's rest frames (the mouth units from frames
+    where the mouth rests, the lids' from frames where the eyes do); for files written
+    before it, and the paper method, the neutral frame's action units.
+    """
+    return performance.actions - performance.reference_actions
 
 
 def ease_low_confidence(performance: Performance) -> Performance:

@@ -6,7 +6,9 @@
     3D head pose, scale and translation with every action unit of
     ``data/pose_units.txt`` (bounded, lightly penalised), by Gauss-Newton on the
     reprojection error of the dense correspondence table (:mod:`.pose`); the shape units
-    jointly over several automatic neutral frames (:mod:`.identity`); a per-frame
+    jointly over several automatic neutral frames (:mod:`.identity`), and each action
+    unit's neutral reference from the rest frames of its region of the face
+    (:mod:`.neutral`), or both from a separate neutral recording; a per-frame
     confidence (:mod:`.confidence`) and zero-lag smoothing (:mod:`facemime.smoothing`).
 ``paper`` (:func:`fit_points`)
     The report's method, exactly: on the neutral frame the observable shape units with
@@ -19,21 +21,32 @@ directly (synthetic data, other detectors).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import logging
+import os
+from collections.abc import Mapping, Sequence
+from pathlib import Path
 
 import numpy as np
 
 from ..candide import CandideModel, model_to_image, rotation_matrix_degrees
 from ..correspondence import Correspondences, load_correspondences
-from ..errors import NoFaceError, UsageError
+from ..errors import InputError, NoFaceError, UsageError
 from ..landmarks import Track
-from ..performance import Performance
+from ..performance import Performance, RegionNeutrality
 from ..smoothing import MODES as SMOOTHING_MODES
 from ..smoothing import channel_parameters, jitter, smooth
 from .confidence import LOW_CONFIDENCE, frame_confidence, inside_fraction
 from .dense import row_weights
-from .identity import choose_neutral_frames, fit_identity, visible_shape_units
-from .neutral import choose_neutral_frame
+from .identity import fit_identity, visible_shape_units
+from .neutral import (
+    NeutralEstimate,
+    choose_neutral_frame,
+    estimate_neutral,
+    given_neutral,
+    neutrality_problems,
+    occluded_frames,
+    reference_actions,
+)
 from .paper import (
     LEFT_EYE_CORNERS,
     PAPER_ACTION_UNITS,
@@ -54,9 +67,11 @@ from .pose import (
 )
 
 __all__ = ["fit", "fit_points", "fit_pose_points", "METHODS", "PAPER_ACTION_UNITS",
-           "paper_shape_units", "pose_observations", "mediapipe_rotation"]
+           "paper_shape_units", "pose_observations", "mediapipe_rotation", "neutral_recording"]
 
 METHODS = ("pose", "paper")
+
+log = logging.getLogger(__name__)
 
 
 def _action_indices(model: CandideModel, units: Sequence[str]) -> list[int]:
@@ -307,6 +322,10 @@ def fit_pose_points(
     vertices: bool = False,
     source: dict | None = None,
     neutral_frame_chosen: str = "given",
+    rest_frames: Mapping[str, Sequence[int]] | None = None,
+    shape_units: np.ndarray | None = None,
+    neutral_actions: np.ndarray | None = None,
+    neutrality: Mapping[str, RegionNeutrality] | None = None,
 ) -> Performance:
     """Fit CANDIDE-3 with full head pose to 3D points at the correspondences.
 
@@ -321,7 +340,9 @@ def fit_pose_points(
     success : (n,) array_like of bool, optional
         Frames with a face (default: frames without NaN).
     neutral_frames : sequence of int
-        Frames to fit the shape units on together (``alpha = 0`` there).
+        Frames to fit the shape units on together (``alpha = 0`` there), most neutral
+        first; with ``shape_units`` given, only the first counts: the performance's
+        ``neutral_frame``, the rest of the head pose in animation.
     rotation : (n, 3, 3) array_like, optional
         Starting head rotation of each frame (default: frontal).
     units : UnitSet, optional
@@ -339,12 +360,24 @@ def fit_pose_points(
     source : dict, optional
         Recorded as the performance's source.
     neutral_frame_chosen : str
-        ``auto`` or ``given``, recorded.
+        ``auto``, ``given`` or ``from:<file>``, recorded.
+    rest_frames : mapping, optional
+        Region name (``mouth``, ``eyes``, ``brows``: ``data/neutral_regions.txt``) to its
+        rest frames, whose median action units are the neutral reference of the region's
+        units (:func:`~.neutral.reference_actions`). Default: ``neutral_frames`` for
+        every region.
+    shape_units : (L,) array_like, optional
+        The identity, fitted elsewhere (a neutral photo): no identity fit here.
+    neutral_actions : (K,) array_like, optional
+        The neutral reference of the action units, given (NaN: from ``rest_frames``).
+    neutrality : mapping, optional
+        Region name to :class:`~facemime.performance.RegionNeutrality`, recorded.
 
     Returns
     -------
     Performance
-        ``method`` ``pose``; ``translation`` ``[x, y, depth]`` (pixels, pixels, mm).
+        ``method`` ``pose``; ``translation`` ``[x, y, depth]`` (pixels, pixels, mm);
+        ``neutral_actions`` the neutral reference.
 
     Raises
     ------
@@ -382,8 +415,13 @@ def fit_pose_points(
     t = np.arange(n, dtype=float) if time is None else np.asarray(time, dtype=float)
 
     weight = row_weights(table)
-    sigma, _ = fit_identity(obs[neutral], model, table.vertices, rot0[neutral],
-                            point_weight=weight)
+    if shape_units is None:
+        sigma, _ = fit_identity(obs[neutral], model, table.vertices, rot0[neutral],
+                                point_weight=weight)
+    else:
+        sigma = np.asarray(shape_units, dtype=np.float64)
+        if sigma.shape != (model.n_shape_units,):
+            raise ValueError(f"shape_units must be ({model.n_shape_units},), got {sigma.shape}")
     problem = PoseProblem.build(model, table.vertices, sigma, units)
     unseen = [u for u, moved in zip(units.ids, np.abs(problem.units).sum(axis=(1, 2)) > 0,
                                     strict=True) if not moved]
@@ -432,8 +470,13 @@ def fit_pose_points(
         g = model.deform(sigma=sigma, alpha=model.full_alpha(units.ids, actions[ok]))
         vertices_2d[ok] = model_to_image(g, scale[ok], rotation_deg[ok], position[ok])[..., :2]
 
+    rest = {r: [int(f) for f in frames] for r, frames in (rest_frames or {}).items()}
+    reference = reference_actions(actions, units.ids, rest, neutral)
+    if neutral_actions is not None:
+        given = np.asarray(neutral_actions, dtype=np.float64)
+        reference = np.where(np.isfinite(given), given, reference)
     extra = {
-        "neutral_frames": neutral,
+        "neutral_frames": neutral if shape_units is None else [],
         "low_confidence_threshold": LOW_CONFIDENCE,
         "camera": {"model": "weak perspective", "focal_px": None if not np.isfinite(focal)
                    else float(focal), "mm_per_model_unit": MM_PER_UNIT},
@@ -466,7 +509,149 @@ def fit_pose_points(
         vertices_2d=vertices_2d,
         extra=extra,
         confidence=confidence,
+        neutral_actions=reference,
+        neutrality=dict(neutrality or {}),
     )
+
+
+NeutralSource = Performance | Track | str | os.PathLike
+"""What ``fit(neutral=...)`` takes: a performance, a track, or a file (photo, video, .npz,
+PERF.json)."""
+
+
+def neutral_recording(
+    source: NeutralSource,
+    model: CandideModel,
+    *,
+    action_units: Sequence[str] | None = None,
+    landmarker: str | os.PathLike[str] | None = None,
+) -> Performance:
+    """The fit of a separate neutral recording, to calibrate a clip with.
+
+    As live trackers calibrate on a neutral face: its shape units become the clip's
+    identity and its neutral reference the clip's (``fit(..., neutral=...)``).
+
+    Parameters
+    ----------
+    source : Performance, Track, or path-like
+        A performance (returned as it is), a ``PERF.json`` (read), a track or a track
+        ``.npz``, or a photo or video (tracked: a single photo in IMAGE mode), fitted
+        by the pose method with its own neutral frames.
+    model : CandideModel
+    action_units : sequence of str, optional
+        Units to fit a recording with (the clip's).
+    landmarker : path-like, optional
+        The face landmarker, for a photo or video.
+
+    Returns
+    -------
+    Performance
+
+    Raises
+    ------
+    InputError
+        If the file is missing or unreadable, or shows no face.
+    """
+    if isinstance(source, Performance):
+        return source
+    if isinstance(source, Track):
+        tracked = source
+    else:
+        path = Path(source)
+        if not path.is_file():
+            raise InputError(f"neutral recording {str(path)!r} does not exist")
+        if path.suffix.lower() == ".json":
+            return Performance.load(path)
+        if path.suffix.lower() == ".npz":
+            tracked = Track.load(path)
+        else:
+            from ..tracker import track
+
+            try:
+                tracked = track(path, landmarker=landmarker)
+            except NoFaceError:
+                raise InputError(f"neutral recording {str(path)!r} shows no face") from None
+    if not tracked.success.any():
+        raise InputError(f"neutral recording {tracked.source!r} shows no face")
+    return fit(tracked, model, action_units=action_units)
+
+
+def _calibration(neutral: NeutralSource, model: CandideModel, unit_ids: tuple[str, ...]
+                 ) -> tuple[np.ndarray, np.ndarray, str]:
+    """Shape units, the neutral reference on ``unit_ids`` (NaN: not there) and a label."""
+    if isinstance(neutral, Performance):
+        label = str(neutral.source.get("path") or "a performance")
+    elif isinstance(neutral, Track):
+        label = str(neutral.source)
+    else:
+        label = str(neutral)
+    perf = neutral_recording(neutral, model, action_units=unit_ids)
+    if tuple(perf.shape_unit_ids) != tuple(model.shape_unit_ids):
+        raise InputError(f"the neutral recording {label!r} has shape units "
+                         f"{', '.join(perf.shape_unit_ids)}; the model has "
+                         f"{', '.join(model.shape_unit_ids)}")
+    if perf.model.get("sha256") and perf.model.get("sha256") != model.sha256:
+        log.warning("the neutral recording %s was fitted with another CANDIDE-3 file "
+                    "(sha256 %.12s, this one %.12s)", label, perf.model["sha256"], model.sha256)
+    ref = perf.reference_actions
+    index = {u: k for k, u in enumerate(perf.action_unit_ids)}
+    reference = np.array([ref[index[u]] if u in index else np.nan for u in unit_ids])
+    missing = [u for u in unit_ids if u not in index]
+    if missing:
+        log.warning("the neutral recording %s has no %s: their neutral reference comes "
+                    "from this clip's rest frames", label, ", ".join(missing))
+    return perf.shape_units, reference, label
+
+
+def _fit_pose_track(track: Track, model: CandideModel, table: Correspondences,
+                    units: UnitSet | None, given: list[int], neutral: NeutralSource | None,
+                    neutral_count: int, **options) -> Performance:
+    """The pose method on a track: neutral frames, identity, reference, then the fit.
+
+    The rest frames come from the blendshapes and landmarks first
+    (:func:`~.neutral.estimate_neutral`); frames the fit then finds occluded
+    (:func:`~.neutral.occluded_frames`) are left out and, if any was chosen, the
+    choice and the fit are made again.
+    """
+    names, n = track.blendshape_names, track.n_frames
+    for f in given:
+        if not 0 <= f < n:
+            raise UsageError(f"neutral frame {f} is out of range: there are {n} frames")
+    gap = max(1, int(round(0.5 * track.fps))) if track.fps > 0 else 1
+    unit_ids = (units or load_unit_set()).ids
+    sigma = reference = None
+    how = "given" if given else "auto"
+    if neutral is not None:
+        sigma, reference, label = _calibration(neutral, model, unit_ids)
+        how = f"from:{label}"
+    observed = pose_observations(track.landmarks, table)
+
+    def choose(exclude: np.ndarray | None = None) -> NeutralEstimate:
+        if given:
+            return given_neutral(given, n, track.blendshapes, names, track.landmarks)
+        return estimate_neutral(track.success, track.blendshapes, names, track.landmarks,
+                                track.transform, count=neutral_count, min_gap=gap,
+                                exclude=exclude)
+
+    def run(estimate: NeutralEstimate) -> Performance:
+        return fit_pose_points(observed, model, correspondences=table, units=units,
+                               neutral_frames=estimate.identity.tolist(),
+                               rest_frames=estimate.rest, shape_units=sigma,
+                               neutral_actions=reference, neutrality=estimate.report,
+                               neutral_frame_chosen=how, **options)
+
+    estimate = choose()
+    performance = run(estimate)
+    if not given:
+        occluded = occluded_frames(performance.normalised_residual(), performance.confidence)
+        used = np.concatenate([estimate.identity, *estimate.rest.values()])
+        if occluded[used].any():
+            estimate = choose(exclude=occluded)
+            performance = run(estimate)
+        if neutral is None:
+            for line in neutrality_problems(estimate.report):
+                log.warning("%s: %s", Path(track.source).name or "track", line)
+    return performance
 
 
 def fit(
@@ -475,10 +660,11 @@ def fit(
     *,
     method: str = "pose",
     neutral_frame: int | str = "auto",
-    action_units: Sequence[str] | None = None,
+    action_units: Sequence[str] | UnitSet | None = None,
     vertices: bool = False,
     smoothing: str | None = None,
     neutral_count: int = 5,
+    neutral: NeutralSource | None = None,
 ) -> Performance:
     """Fit CANDIDE-3 to a track: shape units once, pose and action units every frame.
 
@@ -490,19 +676,30 @@ def fit(
         ``pose``: full 3D head pose and every unit of ``data/pose_units.txt`` (default);
         ``paper``: the report's frontal 2D linear method, unchanged.
     neutral_frame : int or 'auto', default 'auto'
-        ``auto``: the pose method takes up to ``neutral_count`` frontal frames with the
-        least expression by the blendshape scores, at least half a second apart
-        (:func:`~.identity.choose_neutral_frames`); the paper method the best one
-        (:func:`~.neutral.choose_neutral_frame`). A number: that frame alone.
-    action_units : sequence of str, optional
+        ``auto``: the pose method judges each region of the face on its own
+        (:func:`~.neutral.estimate_neutral`): the shape units are fitted on up to
+        ``neutral_count`` frontal frames at rest in every region (or, where none is, the
+        most neutral, with a warning), at least half a second apart, and each action
+        unit's neutral reference is its median over its region's rest frames; a region
+        without a rest frame is named in a warning. The paper method takes the frame with
+        the least expression (:func:`~.neutral.choose_neutral_frame`). A number: that
+        frame alone, for everything.
+    action_units : sequence of str or UnitSet, optional
         Action unit ids (default: the method's set; for ``pose`` the listed units keep
-        their bounds from the default set, others get loose ones).
+        their bounds from the default set, others get loose ones), or for ``pose`` a
+        :class:`~.pose.UnitSet` with bounds and penalties of its own.
     vertices : bool, default False
         Keep every fitted vertex in the image (``Performance.vertices_2d``).
     smoothing : {'offline', 'causal', 'none'}, optional
         Pose method only. Default ``offline`` for videos, ``none`` for a still.
     neutral_count : int, default 5
-        Most neutral frames for the pose method's shape units.
+        Most neutral frames for the pose method's shape units (and per region).
+    neutral : Performance, Track or path-like, optional
+        Pose method only: a separate neutral recording to calibrate from
+        (:func:`neutral_recording`: a photo, video, track or ``PERF.json``). Its shape
+        units are the identity (no identity fit on the clip) and its neutral reference
+        the clip's; ``neutral_frame_chosen`` records ``from:<file>``, and
+        ``neutral_frame`` is the clip's most neutral frame.
 
     Returns
     -------
@@ -513,8 +710,10 @@ def fit(
     NoFaceError
         If no frame of the track has a face.
     UsageError
-        For an unknown method or action unit, or a neutral frame out of range or
-        without a face.
+        For an unknown method or action unit, a neutral frame out of range or without a
+        face, or ``neutral`` with the paper method or a given ``neutral_frame``.
+    InputError
+        If the neutral recording is missing, unreadable or shows no face.
     """
     if method not in METHODS:
         raise UsageError(f"unknown fitting method {method!r}; expected one of {', '.join(METHODS)}")
@@ -524,16 +723,16 @@ def fit(
         raise UsageError("smoothing is part of the pose method; the paper method has none")
     if neutral_count < 1:
         raise UsageError(f"neutral_count must be >= 1, got {neutral_count}")
+    if neutral is not None and method != "pose":
+        raise UsageError("a neutral recording calibrates the pose method; the paper method "
+                         "fits its own neutral frame")
+    if neutral is not None and neutral_frame != "auto":
+        raise UsageError("give either a neutral frame or a neutral recording, not both")
     if neutral_frame == "auto":
         how = "auto"
-        if method == "pose":
-            gap = max(1, int(round(0.5 * track.fps))) if track.fps > 0 else 1
-            chosen = choose_neutral_frames(track.success, track.blendshapes,
-                                           track.blendshape_names, track.transform,
-                                           count=neutral_count, min_gap=gap).tolist()
-        else:
-            chosen = [choose_neutral_frame(track.success, track.blendshapes,
-                                           track.blendshape_names, track.transform)]
+        chosen = [] if method == "pose" else [
+            choose_neutral_frame(track.success, track.blendshapes, track.blendshape_names,
+                                 track.transform)]
     else:
         try:
             chosen = [int(neutral_frame)]
@@ -545,28 +744,26 @@ def fit(
               "width": track.width, "height": track.height}
     if method == "pose":
         table = load_correspondences("mediapipe_candide_dense")
-        units = None
-        if action_units is not None:
+        units = action_units if isinstance(action_units, UnitSet) else None
+        if action_units is not None and units is None:
             for unit in action_units:
                 _action_indices(model, [unit])
             units = load_unit_set().subset(
                 tuple(model.action_unit_ids[model.action_unit_index(u)] for u in action_units))
         still = track.n_frames == 1 or track.fps <= 0
-        return fit_pose_points(
-            pose_observations(track.landmarks, table),
-            model,
-            correspondences=table,
+        return _fit_pose_track(
+            track, model, table, units, chosen, neutral, neutral_count,
             success=track.success,
-            neutral_frames=chosen,
             rotation=mediapipe_rotation(track.transform),
-            units=units,
             smoothing=smoothing or ("none" if still else "offline"),
             time=track.time,
             frame_size=(track.width, track.height),
             vertices=vertices,
             source=source,
-            neutral_frame_chosen=how,
         )
+    if isinstance(action_units, UnitSet):
+        raise UsageError("bounds and penalties of action units are the pose method's; the "
+                         "paper method takes unit ids")
     table = load_correspondences("mediapipe_candide_paper")
     return fit_points(
         track.landmarks[:, table.landmarks, :2],

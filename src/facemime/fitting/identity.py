@@ -1,9 +1,11 @@
 """Identity from several frames: shape units fitted jointly over neutral, frontal frames.
 
 The shape units ``sigma`` say who the person is. The pose method fits them on several
-automatically chosen neutral frames at once (:func:`choose_neutral_frames`), not one,
-so that no single frame's blink, half-smile or tracking error becomes the person's
-face. With ``alpha = 0`` on those frames it alternates
+automatically chosen neutral frames at once, not one, so that no single frame's blink,
+half-smile or tracking error becomes the person's face: frontal frames at rest in every
+region of the face (:func:`~.neutral.estimate_neutral`, which also gives each region's
+rest frames for the action units' neutral reference). With ``alpha = 0`` on those frames
+it alternates
 
 1. each frame's pose, scale and translation with ``sigma`` fixed
    (:func:`~facemime.fitting.pose.solve_pose` with no action units), and
@@ -40,6 +42,8 @@ def choose_neutral_frames(
 ) -> np.ndarray:
     """Up to ``count`` frames to fit the identity on: frontal, least expression, apart.
 
+    The ranking of earlier versions, by the sum of the blendshape scores alone; the pose
+    method now judges the face region by region (:func:`~.neutral.estimate_neutral`).
     Frames within ``max_angle_deg`` of frontal (yaw and pitch, by MediaPipe's matrix)
     are ranked by :func:`~.neutral.expression_scores`; the best are taken in turn,
     skipping any within ``min_gap`` frames of one already taken. If fewer than
