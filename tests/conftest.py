@@ -76,3 +76,23 @@ def landmarker_path() -> Path:
 def video_default() -> Path:
     """OpenFace's default.wmv: 288 frames, 15 fps, 640x480, one man talking."""
     return shared_file("data", "videos", "default.wmv")
+
+
+@pytest.fixture(scope="session")
+def shared_track(landmarker_path):
+    """``shared_track("grid/bbaf2n.mpg")``: a shared video tracked once a session.
+
+    Skips where the video is missing. Tests that only read a track share it instead of
+    running the landmarker over the same clip again.
+    """
+    from facemime.tracker import track
+
+    tracks: dict[str, object] = {}
+
+    def get(clip: str):
+        if clip not in tracks:
+            tracks[clip] = track(shared_file("data", "videos", *clip.split("/")),
+                                 landmarker=landmarker_path)
+        return tracks[clip]
+
+    return get

@@ -464,6 +464,6 @@ def test_morph_normals_follow_the_deformed_mask(candide):
         before.append(np.median(angle(truth[moved], n0[moved])))
         after.append(np.median(angle(truth[moved], guess[moved])))
     assert np.mean(after) < 0.25 * np.mean(before), (np.mean(before), np.mean(after))
-    zero = normal_deltas(base, candide.action_units[index], triangles, reach=np.zeros(21))
+    zero = normal_deltas(base, candide.action_units[index], triangles, reach=np.zeros(len(index)))
     assert np.isfinite(zero).all()  # no reach: the NORMAL_STEP fallback
 

@@ -50,6 +50,7 @@ __all__ = [
     "UnitSet",
     "euler_degrees",
     "load_unit_set",
+    "parse_unit_set",
     "reprojection_residual",
     "rotate_small",
     "solve_pose",
@@ -118,13 +119,24 @@ class UnitSet:
 def load_unit_set(name: str = "pose_units") -> UnitSet:
     """Read a unit set shipped in ``facemime/data`` (default: the pose method's)."""
     text = resources.files("facemime.data").joinpath(f"{name}.txt").read_text("utf-8")
+    return parse_unit_set(text, f"{name}.txt")
+
+
+def parse_unit_set(text: str, where: str = "<units>") -> UnitSet:
+    """A unit set from the text of a file like ``data/pose_units.txt``.
+
+    Raises
+    ------
+    ValueError
+        Naming the line that is not ``id lower upper penalty  # why``.
+    """
     ids, lower, upper, penalty, reasons = [], [], [], [], []
     for number, line in enumerate(text.splitlines(), start=1):
         if not line.strip() or line.lstrip().startswith("#"):
             continue
         m = _UNIT_ROW.match(line)
         if not m:
-            raise ValueError(f"{name}.txt:{number}: expected 'id lower upper penalty  # why'")
+            raise ValueError(f"{where}:{number}: expected 'id lower upper penalty  # why'")
         ids.append(m.group(1))
         lower.append(float(m.group(2)))
         upper.append(float(m.group(3)))
@@ -400,6 +412,35 @@ def _normal_equations(problem: PoseProblem, state: _State, observed: np.ndarray,
     return hessian, gradient
 
 
+def _hold_bound_units(hessian: np.ndarray, gradient: np.ndarray, state: _State,
+                      problem: PoseProblem) -> None:
+    """Take the units held at a bound out of the step (in place): an active set.
+
+    A unit at its lower bound whose descent direction points further down (or at its
+    upper bound, up) keeps its value this step: its row and column of ``J'WJ`` become
+    those of the identity and its gradient zero. Clipping the full step instead leaves
+    the other units' steps computed for a move that did not happen, so every step is
+    rejected and the solver stalls with the units beside a pinned one unfitted (a smile
+    with the corner depressor at its bound left the outer corners' raise at -0.01
+    where 0.01 costs less).
+    """
+    k = problem.n_units
+    if not k:
+        return
+    alpha = state.b / state.scale[:, None]
+    span = np.maximum(problem.upper - problem.lower, 1e-12) * 1e-6
+    g = gradient[:, 7:]
+    held = (((alpha <= problem.lower + span) & (g < 0))
+            | ((alpha >= problem.upper - span) & (g > 0)))
+    if not held.any():
+        return
+    rows = np.nonzero(held)
+    hessian[rows[0], 7 + rows[1], :] = 0.0
+    hessian[rows[0], :, 7 + rows[1]] = 0.0
+    hessian[rows[0], 7 + rows[1], 7 + rows[1]] = 1.0
+    gradient[rows[0], 7 + rows[1]] = 0.0
+
+
 def _solve_chunk(problem: PoseProblem, observed: np.ndarray, rotation: np.ndarray,
                  point_weight: np.ndarray, iterations: int, tolerance: float):
     n, k = len(observed), problem.n_units
@@ -418,6 +459,7 @@ def _solve_chunk(problem: PoseProblem, observed: np.ndarray, rotation: np.ndarra
             cost = _cost(problem, observed - state.pred, weight, state.b)
         sub, obs, w = state.subset(active), observed[active], weight[active]
         hessian, gradient = _normal_equations(problem, sub, obs, w)
+        _hold_bound_units(hessian, gradient, sub, problem)
         hessian[:, diagonal, diagonal] *= 1.0 + damping[active, None]
         hessian[:, diagonal, diagonal] += 1e-9
         delta = np.linalg.solve(hessian, gradient[..., None])[..., 0]
