@@ -186,3 +186,50 @@ def test_released_renderer_refuses_work(gl):
     other.release()
     with pytest.raises(RuntimeError, match="released"):
         other.render_window(_screen(v, 64), tri, uv, _checker(), 64, 64)
+
+
+def _shut(candide, target, amount=1.2):
+    alpha = target.rest_alpha.copy()
+    alpha[candide.action_unit_index("AUV6")] += amount
+    return candide.deform(sigma=target.shape_units, alpha=alpha)
+
+
+@pytest.mark.parametrize("amount", [0.6, 1.2])
+def test_gl_matches_cpu_on_closing_eyes(gl, candide, audrey, amount):
+    """Eyes half and fully shut (the eyeball layer under the lids, the lash line): the two
+    renderers agree as closely as on the plain views, in both views."""
+    from facemime.render.compose import ViewSettings, front_view, profile_frame, profile_view
+
+    rest = candide.deform(sigma=audrey.shape_units, alpha=audrey.rest_alpha)
+    g = _shut(candide, audrey, amount)
+    tri = candide.oriented_triangles()
+    framing = profile_frame(rest, 70, 256)
+    views = {}
+    for name in ("cpu", "gl"):
+        settings = ViewSettings(size=256, renderer=name)
+        views[name] = (front_view(audrey, g, tri, settings, rest=rest).astype(int),
+                       profile_view(audrey, g, tri, settings, framing, rest=rest).astype(int))
+    for cpu_view, gl_view in zip(views["cpu"], views["gl"], strict=True):
+        d = np.abs(cpu_view - gl_view)
+        assert d.mean() < 0.5 and np.percentile(d, 99) <= 2
+
+
+def test_shader_composite_matches_the_numpy_one_with_closing_eyes(gl, candide, audrey,
+                                                                  monkeypatch):
+    """The layered eyes and lash lines come out the same through the shader composite as
+    through numpy's (the lash lines are blended after either)."""
+    from types import SimpleNamespace
+
+    import facemime.render.compose as compose
+
+    rest = candide.deform(sigma=audrey.shape_units, alpha=audrey.rest_alpha)
+    g = _shut(candide, audrey, 0.9)
+    tri = candide.oriented_triangles()
+    settings = compose.ViewSettings(size=320, renderer="gl")
+    monkeypatch.setattr(gl, "composite_in_shaders", True)
+    shader = compose.front_view(audrey, g, tri, settings, rest=rest).astype(int)
+    window_only = SimpleNamespace(name="gl", render_window=gl.render_window)
+    monkeypatch.setattr(compose, "get_renderer", lambda name: window_only)
+    by_numpy = compose.front_view(audrey, g, tri, settings, rest=rest).astype(int)
+    d = np.abs(shader - by_numpy)
+    assert d.max() <= 1 and (d > 0).mean() < 1e-3

@@ -17,6 +17,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .candide import CandideModel
+from .contacts import contact_alpha
 from .draw import draw_mesh
 from .performance import Performance
 from .render import get_renderer
@@ -60,6 +61,8 @@ class AnimationOptions:
     head_motion : bool
         Move the targets' heads with the driver's (rotation, scale, translation) in the
         front view.
+    contacts : bool
+        Carry closures over as closures (:func:`target_meshes`).
     """
 
     views: tuple[str, ...] = VIEWS
@@ -67,22 +70,46 @@ class AnimationOptions:
     driver: bool = True
     overlay: bool = True
     head_motion: bool = False
+    contacts: bool = True
 
 
-def target_meshes(performance: Performance, model: CandideModel, target: Target
-                  ) -> np.ndarray:
-    """Per-frame target masks (Eq. 5).
+def target_meshes(performance: Performance, model: CandideModel, target: Target, *,
+                  contacts: bool = True) -> np.ndarray:
+    """Per-frame target masks (Eq. 5), with the contacts carried over.
+
+    Parameters
+    ----------
+    performance : Performance
+    model : CandideModel
+    target : Target
+    contacts : bool, default True
+        Transfer the eyes' closure fractions, the lips' touching and the corners' lift
+        in proportion to the mouth (:func:`facemime.contacts.contact_alpha`) instead of
+        the bare displacements.
 
     Returns
     -------
     (n, V, 3) ndarray
         ``g0 + S sigma_target + A alpha``, with ``alpha`` the target photo's own action
-        units plus the driver's relative to its neutral frame; frames without a face
-        hold the last expression for a second, then ease back to neutral.
+        units plus the driver's relative to its neutral, and the contact corrections;
+        frames without a face hold the last expression for a second, then ease back to
+        neutral.
     """
-    actions = fill_missing(relative_actions(performance), performance.success,
-                           performance.time)
+    relative = relative_actions(performance)
+    actions = fill_missing(relative, performance.success, performance.time)
     alpha = target.rest_alpha + model.full_alpha(performance.action_unit_ids, actions)
+    g = model.deform(sigma=target.shape_units, alpha=alpha)
+    if not contacts or not performance.success.any():
+        return g
+    first = int(np.flatnonzero(performance.success)[0])
+    neutral = np.nan_to_num(performance.actions[first] - relative[first])
+    ids = performance.action_unit_ids
+    driver_rest = model.deform(sigma=performance.shape_units,
+                               alpha=model.full_alpha(ids, neutral))
+    driver = model.deform(sigma=performance.shape_units,
+                          alpha=model.full_alpha(ids, neutral + actions))
+    rest = model.deform(sigma=target.shape_units, alpha=target.rest_alpha)
+    alpha = alpha + contact_alpha(model, g, rest, driver, driver_rest)
     return model.deform(sigma=target.shape_units, alpha=alpha)
 
 
@@ -157,9 +184,9 @@ def animation_frames(
     settings = options.settings
     triangles = model.oriented_triangles()
     performance = ease_low_confidence(performance)
-    meshes = [target_meshes(performance, model, t) for t in targets]
-    framing = [profile_frame(model.deform(sigma=t.shape_units, alpha=t.rest_alpha), settings.yaw,
-                             settings.size) for t in targets]
+    meshes = [target_meshes(performance, model, t, contacts=options.contacts) for t in targets]
+    rests = [model.deform(sigma=t.shape_units, alpha=t.rest_alpha) for t in targets]
+    framing = [profile_frame(rest, settings.yaw, settings.size) for rest in rests]
     show_driver = options.driver and driver_images is not None
     driver_mesh = _driver_vertices(performance, model) if show_driver and options.overlay \
         else None
@@ -183,9 +210,11 @@ def animation_frames(
             for view in options.views:
                 if view == "front":
                     pose = _head_pose(performance, target, i) if options.head_motion else None
-                    cells.append(front_view(target, g[i], triangles, settings, pose=pose))
+                    cells.append(front_view(target, g[i], triangles, settings, pose=pose,
+                                            rest=rests[t]))
                 else:
-                    cells.append(profile_view(target, g[i], triangles, settings, framing[t]))
+                    cells.append(profile_view(target, g[i], triangles, settings, framing[t],
+                                              rest=rests[t]))
                 labels.append(f"{target.name} {view}" + (" (no driver face)" if missing else ""))
         return grid(cells, labels)
 

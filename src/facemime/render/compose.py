@@ -7,6 +7,12 @@
 ``profile``
     The textured mask turned by a yaw angle on a plain background, lit.
 
+Given the target's rest mask (``rest``), both views draw the eyes as an eyeball layer
+under lids that slide over it, with a lash line along a closing lid
+(:mod:`facemime.render.eyes`): the renderers see one mesh and the z-buffer resolves the
+layers; the lash lines are blended into the finished view by the same numpy code
+whichever renderer drew it.
+
 All functions take the mask in model coordinates (``g0 + S sigma + A alpha``) and
 return new uint8 images, drawn by the renderer :class:`ViewSettings` names. Where the
 renderer can composite too (the GL one: ``render_over`` for the profile's background,
@@ -25,6 +31,7 @@ from ..candide import rotation_matrix, vertex_normals
 from ..retarget import Target, model_to_image
 from . import get_renderer
 from .cpu import coverage_mask, mesh_window
+from .eyes import EyeLayers, eye_layers, lash_colour, lash_overlays, lid_skin, push_behind
 
 __all__ = ["ViewSettings", "front_view", "profile_view", "profile_frame", "grid", "fit_into",
            "plain", "MOUTH_LOOP"]
@@ -106,6 +113,36 @@ def _canvas_at(target: Target, width: int, height: int, size: int, x0: int, y0: 
 @lru_cache(maxsize=16)
 def _texture(target: Target) -> np.ndarray:
     return np.asarray(target.image, dtype=np.float32)
+
+
+@lru_cache(maxsize=16)
+def _eyes_of(target: Target) -> tuple[np.ndarray, np.ndarray]:
+    """Where the photo's lid skin starts (:func:`~facemime.render.eyes.lid_skin`) and its
+    lash colour (:func:`~facemime.render.eyes.lash_colour`): found once a target."""
+    return lid_skin(target.image, target.uv), lash_colour(target.image, target.uv)
+
+
+def _layered(target: Target, g: np.ndarray, triangles: np.ndarray, rest: np.ndarray | None
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, EyeLayers | None]:
+    """(vertices, triangles, uv, layers) to draw: the eyes layered where ``rest`` is given."""
+    if rest is None:
+        return np.asarray(g, dtype=np.float64), triangles, target.uv, None
+    layers = eye_layers(g, rest, triangles, target.uv, _eyes_of(target)[0])
+    return layers.vertices, layers.triangles, layers.uv, layers
+
+
+def _blend_lashes(image: np.ndarray, screen: np.ndarray, target: Target,
+                  layers: EyeLayers | None) -> None:
+    """Blend the lash lines of closing eyes into ``image``, a view's own (h, w, 3) uint8
+    canvas, in place; ``screen`` is the layered mesh in its pixels."""
+    if layers is None or not (layers.closure > 0).any():
+        return
+    h, w = image.shape[:2]
+    colour = _eyes_of(target)[1].astype(np.float32)
+    for alpha, box in lash_overlays(screen, layers, w, h):
+        a = alpha[..., None].astype(np.float32)
+        part = image[box].astype(np.float32) * (1 - a) + colour * a
+        image[box] = np.clip(np.rint(part), 0, 255).astype(np.uint8)
 
 
 def _box_blur(mask: np.ndarray, radius: int) -> np.ndarray:
@@ -202,8 +239,8 @@ def _composite(photo: np.ndarray, window: tuple[np.ndarray, np.ndarray, tuple[in
 
 
 def front_view(target: Target, g: np.ndarray, triangles: np.ndarray,
-               settings: ViewSettings, *, pose: tuple[float, np.ndarray, np.ndarray] | None = None
-               ) -> np.ndarray:
+               settings: ViewSettings, *, pose: tuple[float, np.ndarray, np.ndarray] | None = None,
+               rest: np.ndarray | None = None) -> np.ndarray:
     """The target photo with its face replaced by the animated mask.
 
     Parameters
@@ -216,6 +253,10 @@ def front_view(target: Target, g: np.ndarray, triangles: np.ndarray,
     settings : ViewSettings
     pose : (scale, rotation, translation), optional
         The head's pose in the photo (default: the target's own).
+    rest : (V, 3) array_like, optional
+        The target's rest mask (``g0 + S sigma + A alpha_rest``), model coordinates:
+        the eyes are then drawn as the photo's eyeball under lids that close over it
+        (:mod:`facemime.render.eyes`). Without it the eye openings deform with the mask.
 
     Returns
     -------
@@ -227,12 +268,15 @@ def front_view(target: Target, g: np.ndarray, triangles: np.ndarray,
     cw, ch = max(1, round(w * f)), max(1, round(h * f))
     photo = _photo_at(target, cw, ch)
     scale, rotation, translation = pose or (target.scale, target.rotation, target.translation)
-    screen = model_to_image(g, scale, rotation, translation)
+    vertices, triangles, uv, layers = _layered(target, g, triangles, rest)
+    screen = model_to_image(vertices, scale, rotation, translation)
     screen[:, :2] *= f
     screen[:, 2] *= f
-    uv = target.uv * f
+    if layers is not None:
+        screen = push_behind(screen, layers)
+    uv = uv * f
     renderer = get_renderer(settings.renderer)
-    face_px = max(4.0, float(np.ptp(screen[:, 0])))
+    face_px = max(4.0, float(np.ptp(screen[:len(g), 0])))
     radius = max(1, int(face_px * 0.02))
     y0, x0 = int(round(oy)), int(round(ox))
     canvas = _canvas_at(target, cw, ch, size, x0, y0).copy()
@@ -257,6 +301,7 @@ def front_view(target: Target, g: np.ndarray, triangles: np.ndarray,
                 screen, triangles, uv, photo, cw, ch, supersample=k)
             out[win] = _composite(photo[win], (colour, coverage, (rx0 - wx0, ry0 - wy0)),
                                   radius, mouth, box)
+        _blend_lashes(out, screen, target, layers)
     return canvas
 
 
@@ -270,7 +315,8 @@ def profile_frame(g_neutral: np.ndarray, yaw: float, size: int) -> tuple[float, 
 
 
 def profile_view(target: Target, g: np.ndarray, triangles: np.ndarray,
-                 settings: ViewSettings, framing: tuple[float, np.ndarray]) -> np.ndarray:
+                 settings: ViewSettings, framing: tuple[float, np.ndarray], *,
+                 rest: np.ndarray | None = None) -> np.ndarray:
     """The textured mask turned by ``settings.yaw`` on a plain background.
 
     Parameters
@@ -283,6 +329,9 @@ def profile_view(target: Target, g: np.ndarray, triangles: np.ndarray,
     settings : ViewSettings
     framing : (scale, centre)
         From :func:`profile_frame` of the neutral mask, so the view holds still.
+    rest : (V, 3) array_like, optional
+        The target's rest mask, model coordinates: the eyes close as in
+        :func:`front_view`.
 
     Returns
     -------
@@ -290,13 +339,22 @@ def profile_view(target: Target, g: np.ndarray, triangles: np.ndarray,
     """
     size = settings.size
     r = rotation_matrix(np.radians(settings.yaw), 0.0, 0.0)
-    p = np.asarray(g, dtype=np.float64) @ r.T
+    vertices, drawn, uv, layers = _layered(target, g, triangles, rest)
+    p = vertices @ r.T
     scale, centre = framing
     screen = np.stack([(p[:, 0] - centre[0]) * scale + size / 2,
                        -(p[:, 1] - centre[1]) * scale + size / 2, p[:, 2] * scale], axis=1)
+    if layers is not None:
+        screen = push_behind(screen, layers)
     shading = None
     if settings.light:
-        normals = vertex_normals(p, triangles)
+        # The whole masks' normals: the eyeball layer is lit as the rest eye would be.
+        normals = vertex_normals(p[:len(g)], triangles)
+        if layers is not None:
+            rest_normals = vertex_normals(np.asarray(rest, dtype=np.float64) @ r.T, triangles)
+            extra = np.where(layers.eyeball[:, None], rest_normals[layers.source],
+                             normals[layers.source])
+            normals = np.concatenate([normals, extra])
         light = np.array([-0.35, 0.45, 0.82])
         light /= np.linalg.norm(light)
         shading = 0.45 + 0.55 * np.clip(normals @ light, 0.0, 1.0)
@@ -305,16 +363,17 @@ def profile_view(target: Target, g: np.ndarray, triangles: np.ndarray,
     out = plain(size, size).copy()  # outside the window nothing is covered
     if hasattr(renderer, "render_over"):  # the background kept by the resolve itself
         window, (x0, y0) = renderer.render_over(
-            screen, triangles, target.uv, _texture(target), size, size,
+            screen, drawn, uv, _texture(target), size, size,
             background=BACKGROUND, shading=shading, supersample=settings.supersample)
     else:
         colour, coverage, (x0, y0) = renderer.render_window(
-            screen, triangles, target.uv, _texture(target), size, size, shading=shading,
+            screen, drawn, uv, _texture(target), size, size, shading=shading,
             supersample=settings.supersample)
         part = colour + np.array(BACKGROUND, dtype=np.float32) * (1 - coverage[..., None])
         window = np.clip(np.rint(part), 0, 255).astype(np.uint8)
     h, w = window.shape[:2]
     out[y0:y0 + h, x0:x0 + w] = window
+    _blend_lashes(out, screen, target, layers)
     return out
 
 

@@ -1,0 +1,196 @@
+"""Retargeting with contacts: closures carry over as closures, whatever the two faces.
+
+Adding the driver's action units to a target (``g = g0 + S sigma_t + A alpha``) moves the
+target's vertices by the driver's displacements. That is right for most of a face, and
+wrong where two parts of it meet. A blink closes the driver's lids; the same lid travel on
+a target with taller eyes leaves them half open, and on smaller eyes pushes the upper lid
+through the lower. Lips that touch on the driver stay apart on a target whose photo was
+fitted with parted lips, or cross. A smile lifts the corners by the driver's millimetres,
+not in proportion to the target's mouth.
+
+So three measures are transferred as what they are, not as displacements, each from the
+driver's fitted mask to the target's, both in model coordinates (y up, frontal):
+
+eyes
+    The **closure fraction** of each eye, ``c = 1 - aperture / rest aperture`` (the mean
+    gap between the upper and lower lid margins over three vertex pairs), relative to the
+    driver's own neutral. The target's upper lid is then placed so that its aperture is
+    ``(1 - c)`` times its own rest aperture, never negative: a closed driver eye closes the
+    target's, a wide one opens it by the same fraction.
+lips
+    The **inner-lip gap** at three pairs along the mouth (the midline and either side).
+    Beyond a touch threshold the driver's gap is transferred as a displacement (mouth
+    openings are of a size on all faces); within it the target's lips touch exactly, and
+    they never cross. The correction moves the target's lower inner-lip vertex of each pair.
+corners
+    The **lift of each lip corner** above the lips' midline, relative to the driver's
+    neutral, scaled by the ratio of the two mouths' widths.
+
+Each correction is exact because it uses a unit that moves only the measured vertices in
+y (the upper lids' FAP19/FAP20, the lower inner lip's FAP5/FAP10/FAP11, the outer corners'
+FAP59/FAP60), added on top of the driver's units: the rest of the face keeps the driver's
+motion.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .candide import CandideModel
+
+__all__ = ["ContactGeometry", "EYES", "LIP_PAIRS", "CORNERS", "TOUCH", "contact_geometry",
+           "eye_apertures", "lip_gaps", "corner_lifts", "mouth_width", "contact_alpha"]
+
+#: Per eye (the subject's left, right): the upper-lid unit and the (upper, lower) lid
+#: margin vertex pairs whose mean gap is the aperture.
+EYES = (
+    ("FAP19", ((21, 22), (97, 99), (105, 107))),
+    ("FAP20", ((54, 55), (98, 100), (106, 108))),
+)
+#: Inner-lip (upper, lower) vertex pairs, each with the unit raising its lower vertex.
+LIP_PAIRS = (((87, 40), "FAP5"), ((81, 83), "FAP10"), ((82, 84), "FAP11"))
+#: The outer lip corners (the subject's left, right), each with its raising unit.
+CORNERS = ((31, "FAP59"), (64, "FAP60"))
+#: Inner-lip gap (model units, about 0.03 of the eye-corner distance) at or below which
+#: the driver's lips count as touching.
+TOUCH = 0.03
+#: Rest apertures below this (model units) are taken as an eye shut at rest: no transfer.
+MIN_APERTURE = 0.01
+
+
+def eye_apertures(g: np.ndarray) -> np.ndarray:
+    """(..., 2) mean lid gap of each eye (left, right), model units (y up).
+
+    Parameters
+    ----------
+    g : (..., V, 3) array_like
+        Masks in model coordinates.
+    """
+    g = np.asarray(g, dtype=np.float64)
+    out = [np.mean([g[..., up, 1] - g[..., low, 1] for up, low in pairs], axis=0)
+           for _, pairs in EYES]
+    return np.stack(out, axis=-1)
+
+
+def lip_gaps(g: np.ndarray) -> np.ndarray:
+    """(..., 3) inner-lip gap at each of :data:`LIP_PAIRS`, model units (negative: crossed)."""
+    g = np.asarray(g, dtype=np.float64)
+    return np.stack([g[..., up, 1] - g[..., low, 1] for (up, low), _ in LIP_PAIRS], axis=-1)
+
+
+def corner_lifts(g: np.ndarray) -> np.ndarray:
+    """(..., 2) height of each outer lip corner above the inner lips' midline, model units."""
+    g = np.asarray(g, dtype=np.float64)
+    middle = 0.5 * (g[..., 87, 1] + g[..., 40, 1])
+    return np.stack([g[..., v, 1] - middle for v, _ in CORNERS], axis=-1)
+
+
+def mouth_width(g: np.ndarray) -> np.ndarray:
+    """(...) distance between the outer lip corners, model units."""
+    g = np.asarray(g, dtype=np.float64)
+    return np.linalg.norm(g[..., CORNERS[0][0], :] - g[..., CORNERS[1][0], :], axis=-1)
+
+
+@dataclass(frozen=True)
+class ContactGeometry:
+    """How much each correcting unit moves its measure, per unit of coefficient.
+
+    Attributes
+    ----------
+    eye : (2,) ndarray
+        Change of each eye's aperture per unit of its upper-lid unit (negative: closing).
+    lip : (3,) ndarray
+        Change of each lip pair's gap per unit of its lower-lip unit.
+    corner : (2,) ndarray
+        Change of each corner's lift per unit of its raising unit.
+    """
+
+    eye: np.ndarray
+    lip: np.ndarray
+    corner: np.ndarray
+
+
+def contact_geometry(model: CandideModel) -> ContactGeometry:
+    """The measures' derivatives in the correcting units (they are linear in alpha)."""
+    def unit(uid: str) -> np.ndarray:
+        return model.action_units[model.action_unit_index(uid)]
+
+    eye = np.array([eye_apertures(unit(uid))[i] for i, (uid, _) in enumerate(EYES)])
+    lip = np.array([lip_gaps(unit(uid))[i] for i, (_, uid) in enumerate(LIP_PAIRS)])
+    corner = np.array([corner_lifts(unit(uid))[i] for i, (_, uid) in enumerate(CORNERS)])
+    if np.any(np.abs(eye) < 1e-9) or np.any(np.abs(lip) < 1e-9) or np.any(
+            np.abs(corner) < 1e-9):
+        raise ValueError("the model's contact units do not move the contact vertices")
+    return ContactGeometry(eye, lip, corner)
+
+
+def _touching_gap(driver_gap: np.ndarray, driver_rest: np.ndarray, target_rest: np.ndarray
+                  ) -> np.ndarray:
+    """The target's lip gaps: touching within :data:`TOUCH`, a displacement beyond it.
+
+    ``open = max(0, gap - TOUCH)`` of the driver; the target's gap is ``open_d + (rest_t -
+    open_d_rest) * min(1, open_d / TOUCH)``, never negative: zero while the driver's lips
+    touch, the driver's opening added to the target's own rest gap once they are apart,
+    continuous between.
+    """
+    opened = np.maximum(driver_gap - TOUCH, 0.0)
+    opened_rest = np.maximum(driver_rest - TOUCH, 0.0)
+    ramp = np.minimum(opened / TOUCH, 1.0)
+    return np.maximum(opened + (target_rest - opened_rest) * ramp, 0.0)
+
+
+def contact_alpha(model: CandideModel, target_g: np.ndarray, target_rest: np.ndarray,
+                  driver_g: np.ndarray, driver_rest: np.ndarray) -> np.ndarray:
+    """Corrections to the target's action units that carry the contacts over.
+
+    Parameters
+    ----------
+    model : CandideModel
+    target_g : (n, V, 3) array_like
+        The target's masks with the driver's (relative) units added, model coordinates.
+    target_rest : (V, 3) array_like
+        The target's rest mask (its photo's fit).
+    driver_g : (n, V, 3) array_like
+        The driver's fitted masks (its shape units and its units), model coordinates.
+    driver_rest : (V, 3) array_like
+        The driver's neutral mask (its shape units and its neutral reference units).
+
+    Returns
+    -------
+    (n, K) ndarray
+        To add to the target's alpha over all the model's units (nonzero only on the
+        correcting units): its lids at the driver's closure fraction, its lips touching
+        where the driver's touch and never crossed, its corners lifted in proportion to
+        its mouth width.
+    """
+    geo = contact_geometry(model)
+    tg, tr = np.asarray(target_g, np.float64), np.asarray(target_rest, np.float64)
+    dg, dr = np.asarray(driver_g, np.float64), np.asarray(driver_rest, np.float64)
+    out = np.zeros((len(tg), model.n_action_units))
+
+    d_rest = eye_apertures(dr)
+    t_rest = eye_apertures(tr)
+    closure = 1.0 - eye_apertures(dg) / np.where(d_rest > MIN_APERTURE, d_rest, np.nan)
+    wanted = np.maximum((1.0 - np.clip(closure, -1.0, 1.0)) * t_rest, 0.0)
+    shift = (wanted - eye_apertures(tg)) / geo.eye
+    for i, (uid, _) in enumerate(EYES):
+        ok = np.isfinite(shift[:, i]) & (d_rest[i] > MIN_APERTURE) & (t_rest[i] > MIN_APERTURE)
+        out[ok, model.action_unit_index(uid)] += shift[ok, i]
+
+    wanted = _touching_gap(lip_gaps(dg), lip_gaps(dr), lip_gaps(tr))
+    shift = (wanted - lip_gaps(tg)) / geo.lip
+    for i, (_, uid) in enumerate(LIP_PAIRS):
+        out[:, model.action_unit_index(uid)] += np.nan_to_num(shift[:, i])
+
+    # The lips' correction moved the midline the lifts are measured from: measure them
+    # on the mask as corrected so far.
+    moved = np.flatnonzero(np.any(out, axis=0))
+    tg = tg + np.einsum("nk,kvc->nvc", out[:, moved], model.action_units[moved])
+    ratio = float(mouth_width(tr) / max(float(mouth_width(dr)), 1e-9))
+    wanted = corner_lifts(tr) + (corner_lifts(dg) - corner_lifts(dr)) * ratio
+    shift = (wanted - corner_lifts(tg)) / geo.corner
+    for i, (_, uid) in enumerate(CORNERS):
+        out[:, model.action_unit_index(uid)] += np.nan_to_num(shift[:, i])
+    return out

@@ -1,0 +1,611 @@
+"""Eyelids that close: the eyeball as a layer under lids that slide over it.
+
+CANDIDE-3 fills each eye opening with triangles between the lid margins and a quad of
+eyeball vertices (``data/eyes.txt``). Textured from a photo, those triangles hold its
+iris and sclera; when the upper margin moves down ("Eyes closed" AUV6, FAP19/20) they
+are squashed, the iris and lashes drag into streaks and the eye still looks open. The
+views draw the eyes in three parts instead:
+
+1. **The eyeball layer** (:func:`eye_layers`). The eye-opening triangles (those using an
+   eyeball vertex) are taken from the target's rest mask and textured with the rest
+   coordinates: the photo's own eye, undistorted. They are posed like the animated
+   face and pushed behind the lids in depth (:func:`push_behind`); the animated mask
+   is drawn without them, so where a lid moves over the opening the z-buffer shows the
+   lid. Where a margin opens wider than at rest (AUV10), the layer's margin follows it
+   and no hole opens. The upper margin stops at the lower one (:func:`shut_lids`).
+2. **Lid skin** (:func:`lid_uv`). With the closure of each eye
+
+       c = clip(1 - a / a_rest, 0, 1),   a = mean over columns of (y_upper - y_lower)
+
+   (:func:`closure`; model units, the columns of ``data/eyes.txt``), the texture of
+   the upper lid slides up the photo: its crease and corners by ``c t`` skin bands
+   (``b = uv_crease - uv_upper``, the band at rest), to where the photo's skin starts
+   above its lashes (:func:`lid_skin`), its margin (eased, ``c ** 2`` of the way) to
+   ``t + LID_STRIP`` bands. A shut lid shows the photo's lid skin, never its lashes
+   and iris stretched, and no dark line is left where the photo's lashes were.
+3. **The lash line** (:func:`lash_overlays`). A thin dark line along the current upper
+   margin, corner to corner, thickest in the middle, of opacity ``LASH_OPACITY * c``,
+   in the colour of the darkest pixels of the photo's own lash line
+   (:func:`lash_colour`), antialiased by its distance to each pixel centre; the slit
+   left between the margins darkens with it as the lids meet (``c ** SLIT_POWER``).
+   Drawn only where the eye is the nearest surface, and blended into the finished view
+   by numpy, whichever renderer drew the mesh.
+
+Positions are model coordinates (x to the subject's left, y up, z towards the camera)
+unless said otherwise; screen positions are pixels, y down, z towards the viewer (the
+larger z is nearer, in both renderers).
+"""
+
+from __future__ import annotations
+
+import re
+from dataclasses import dataclass
+from functools import cache
+from importlib import resources
+
+import numpy as np
+
+from .cpu import coverage_mask, rasterize, sample_bilinear, sample_positions
+
+__all__ = ["Eye", "EyeLayers", "load_eyes", "aperture", "closure", "shut_lids",
+           "eyeball_triangles", "lid_skin", "lid_uv", "eye_layers", "push_behind",
+           "lash_colour", "lash_overlays", "SKIN_REACH", "SKIN_LEVEL", "SKIN_DEFAULT",
+           "LID_STRIP", "MARGIN_EASE", "LOWER_DROP", "DEPTH_GAP", "LASH_HALF_WIDTH",
+           "LASH_TAPER", "LASH_OPACITY", "SLIT_POWER"]
+
+#: How far above the crease :func:`lid_skin` looks for the photo's lid skin, in skin
+#: bands (``b = uv_crease - uv_upper`` at rest; the brow lies about 5 to 6 above).
+SKIN_REACH = 4.0
+#: The share of the way from the darkest (lashes, fold) to the brightest point of that
+#: search at which the skin is taken to start.
+SKIN_LEVEL = 0.85
+#: Where the skin starts when the photo is not searched, in skin bands above the crease.
+SKIN_DEFAULT = 1.0
+#: How tall a strip of the photo's skin, in skin bands, a shut lid's band shows.
+LID_STRIP = 1.0
+#: The upper margin's texture slides ``c ** MARGIN_EASE`` of its way (the crease's ``c``).
+MARGIN_EASE = 2.0
+#: How far the lower margin's texture slides down as the eye shuts, as a fraction of the
+#: lower lid's band (lower margin to the row below it): its pale rim tucks under.
+LOWER_DROP = 0.6
+#: How far behind the farthest vertex of its lids the (flat) eyeball layer lies, as a
+#: fraction of the eye's width (screen units).
+DEPTH_GAP = 0.05
+#: Half the lash line's width in the middle of the eye, as a fraction of the eye's width
+#: (corner to corner, in screen pixels).
+LASH_HALF_WIDTH = 0.04
+#: Half-width at the corners, as a fraction of that in the middle (the line tapers).
+LASH_TAPER = 0.3
+#: Opacity of the lash line on a shut eye (``c = 1``); it is ``LASH_OPACITY * c``.
+LASH_OPACITY = 0.9
+#: The slit of a nearly shut eye (between the margins) takes the lash colour with opacity
+#: ``LASH_OPACITY * c ** SLIT_POWER``: in shadow, and behind the lashes, as the lids meet,
+#: while a half-open eye (``0.9 ** 6 = 0.53``, ``0.5 ** 6 = 0.016``) shows its iris.
+SLIT_POWER = 6.0
+
+_ROW = re.compile(r"^\s*(left|right)\s+([a-z]+)\s*:\s*([\d\s]+?)\s*#\s*(\S.*?)\s*$")
+_PARTS = ("corners", "upper", "lower", "crease", "below", "eyeball")
+_LUMA = np.array([0.299, 0.587, 0.114])
+
+
+@dataclass(frozen=True)
+class Eye:
+    """The vertices of one eye of CANDIDE-3 (see ``data/eyes.txt``).
+
+    Attributes
+    ----------
+    side : str
+        ``left`` or ``right``, the subject's own.
+    outer, inner : int
+        The corners.
+    upper, lower, crease, below : tuple of int
+        Upper-lid margin, lower-lid margin, lid crease and the lower lid band's lower
+        edge, one vertex a column, outer to inner.
+    eyeball : tuple of int
+        The eyeball quad behind the margins.
+    """
+
+    side: str
+    outer: int
+    inner: int
+    upper: tuple[int, ...]
+    lower: tuple[int, ...]
+    crease: tuple[int, ...]
+    below: tuple[int, ...]
+    eyeball: tuple[int, ...]
+
+    @property
+    def margin(self) -> tuple[int, ...]:
+        """The upper lid's edge from corner to corner: outer, upper margin, inner."""
+        return (self.outer, *self.upper, self.inner)
+
+    @property
+    def fold(self) -> tuple[int, ...]:
+        """The crease from corner to corner: outer, crease, inner."""
+        return (self.outer, *self.crease, self.inner)
+
+
+@cache
+def load_eyes() -> tuple[Eye, Eye]:
+    """The two eyes of ``data/eyes.txt``: (left, right)."""
+    text = resources.files("facemime.data").joinpath("eyes.txt").read_text("utf-8")
+    parts: dict[tuple[str, str], tuple[int, ...]] = {}
+    for number, line in enumerate(text.splitlines(), start=1):
+        if not line.strip() or line.lstrip().startswith("#"):
+            continue
+        m = _ROW.match(line)
+        if not m or m.group(2) not in _PARTS:
+            raise ValueError(f"eyes.txt:{number}: expected 'left|right part: vertices  # what'"
+                             f" with part one of {', '.join(_PARTS)}")
+        parts[m.group(1), m.group(2)] = tuple(int(x) for x in m.group(3).split())
+    eyes = []
+    for side in ("left", "right"):
+        missing = [p for p in _PARTS if (side, p) not in parts]
+        if missing:
+            raise ValueError(f"eyes.txt: the {side} eye lacks {', '.join(missing)}")
+        corners, upper, lower, crease, below, eyeball = (parts[side, p] for p in _PARTS)
+        if len(corners) != 2 or not len(upper) == len(lower) == len(crease) == len(below):
+            raise ValueError(f"eyes.txt: the {side} eye needs two corners and one vertex a "
+                             "column in each of its upper, lower, crease and below rows")
+        eyes.append(Eye(side, *corners, upper, lower, crease, below, eyeball))
+    return eyes[0], eyes[1]
+
+
+def aperture(g: np.ndarray, eye: Eye) -> np.ndarray:
+    """How open an eye is: upper minus lower margin y, averaged over its columns.
+
+    Parameters
+    ----------
+    g : (..., V, 3) array_like
+        Masks, model coordinates.
+    eye : Eye
+
+    Returns
+    -------
+    (...) ndarray
+        Model units (0.082 on the neutral CANDIDE-3; 0 when shut).
+    """
+    g = np.asarray(g, dtype=np.float64)
+    return (g[..., list(eye.upper), 1] - g[..., list(eye.lower), 1]).mean(axis=-1)
+
+
+def closure(g: np.ndarray, rest: np.ndarray) -> np.ndarray:
+    """Closure of each eye, ``c = clip(1 - a / a_rest, 0, 1)`` (0 open as at rest, 1 shut).
+
+    Parameters
+    ----------
+    g : (..., V, 3) array_like
+        Animated masks, model coordinates.
+    rest : (V, 3) array_like
+        The target's rest mask. An eye shut at rest (``a_rest <= 0``) counts as open.
+
+    Returns
+    -------
+    (..., 2) ndarray
+        Left eye, right eye.
+    """
+    out = []
+    for eye in load_eyes():
+        a, a0 = aperture(g, eye), float(aperture(rest, eye))
+        c = 1.0 - a / a0 if a0 > 1e-9 else np.zeros_like(a)
+        out.append(np.clip(c, 0.0, 1.0))
+    return np.stack(out, axis=-1)
+
+
+def shut_lids(g: np.ndarray) -> np.ndarray:
+    """The masks with no upper margin below its lower one (a shut eye shuts, no more).
+
+    Parameters
+    ----------
+    g : (..., V, 3) array_like
+
+    Returns
+    -------
+    (..., V, 3) ndarray
+        A copy: ``y_upper = max(y_upper, y_lower)`` column by column.
+    """
+    out = np.array(g, dtype=np.float64)
+    for eye in load_eyes():
+        up, lo = list(eye.upper), list(eye.lower)
+        out[..., up, 1] = np.maximum(out[..., up, 1], out[..., lo, 1])
+    return out
+
+
+def eyeball_triangles(triangles: np.ndarray) -> np.ndarray:
+    """(T,) bool: the triangles of the eye openings, those using an eyeball vertex."""
+    tri = np.asarray(triangles, dtype=np.int64)
+    return np.isin(tri, [v for eye in load_eyes() for v in eye.eyeball]).any(axis=1)
+
+
+def lid_skin(image: np.ndarray, uv: np.ndarray, *, reach: float = SKIN_REACH,
+             level: float = SKIN_LEVEL) -> np.ndarray:
+    """Where the photo's lid skin starts above each eye's crease, in skin bands.
+
+    The fitted upper margin often lies a little inside the photo's lashes and the crease
+    row on them (on audrey.jpg it does), so a shut lid cannot take its skin from a fixed
+    distance above them. Along each column, ``uv_crease + t b`` for ``t`` in ``[0,
+    reach]`` (``b = uv_crease - uv_upper``), the luminance (averaged over half a band
+    across) falls over the lashes and the fold and rises on the skin above; the skin
+    starts where it first climbs ``level`` of the way from its darkest to its brightest.
+    An eye takes the highest of its columns, so that none of them reaches into lashes.
+
+    Parameters
+    ----------
+    image : (H, W, 3) array_like
+        The photo.
+    uv : (V, 2) array_like
+        The fitted vertices in it, pixels.
+
+    Returns
+    -------
+    (2,) ndarray
+        ``t`` of the left and the right eye.
+    """
+    uv = np.asarray(uv, dtype=np.float64)
+    t = np.linspace(0.0, reach, int(round(reach * 10)) + 1)
+    across = np.array([-0.25, 0.0, 0.25])
+    out = []
+    for eye in load_eyes():
+        k = uv[list(eye.crease)]  # (n, 2)
+        b = k - uv[list(eye.upper)]
+        side = np.stack([b[:, 1], -b[:, 0]], axis=1)  # across the column, as long as b
+        points = (k[:, None, None] + t[None, :, None, None] * b[:, None, None]
+                  + across[None, None, :, None] * side[:, None, None])  # (n, t, 3, 2)
+        rgb = sample_bilinear(np.asarray(image), points.reshape(-1, 2)).astype(np.float64)
+        luma = (rgb @ _LUMA).reshape(points.shape[:3]).mean(axis=2)  # (n, t)
+        starts = []
+        for lum in luma:
+            top = int(lum.argmax())
+            low = int(lum[:top + 1].argmin())
+            goal = lum[low] + level * (lum[top] - lum[low])
+            starts.append(t[low + int(np.argmax(lum[low:top + 1] >= goal))])
+        out.append(max(starts))
+    return np.array(out)
+
+
+def lid_uv(uv: np.ndarray, c: np.ndarray, skin: np.ndarray | float = SKIN_DEFAULT, *,
+           strip: float = LID_STRIP, ease: float = MARGIN_EASE,
+           lower_drop: float = LOWER_DROP) -> tuple[np.ndarray, np.ndarray]:
+    """Texture coordinates of the lids, slid into the photo's skin as the eyes shut.
+
+    With ``b = uv_crease - uv_upper`` (the upper lid's skin band at rest, per column)
+    and ``t`` where the photo's lid skin starts (:func:`lid_skin`): the crease goes
+    ``c`` of the way to ``uv_crease + t b`` and the upper lid's corners to ``uv_corner
+    + t b`` of their columns; the upper margin ``c ** ease`` of the way to ``uv_crease +
+    (t + strip) b``, a strip of skin mirrored so that it joins the skin above the
+    crease. Eased, the margin keeps the photo's lashes while the lid is half down (the
+    band stays upright, lashes at its edge) and turns to skin as the lash line takes
+    over. The lower margin goes ``c`` of the way to ``uv_lower + lower_drop (uv_below -
+    uv_lower)``, so its pale rim tucks under the upper lid.
+
+    Parameters
+    ----------
+    uv : (V, 2) array_like
+        Rest texture coordinates, texture pixels.
+    c : (2,) array_like
+        Closure of the left and right eye (:func:`closure`).
+    skin : (2,) array_like or float
+        ``t`` of each eye, skin bands above the crease.
+    strip, ease, lower_drop : float
+        See :data:`LID_STRIP`, :data:`MARGIN_EASE`, :data:`LOWER_DROP`.
+
+    Returns
+    -------
+    uv : (V, 2) ndarray
+        A copy, margins and crease slid; equal to the rest ones at ``c = 0``.
+    corners : (2, 2, 2) ndarray
+        The upper lid's own outer and inner corner of each eye (the other triangles at
+        the corners keep the rest ones).
+    """
+    uv = np.asarray(uv, dtype=np.float64)
+    out = uv.copy()
+    corners = np.zeros((2, 2, 2))
+    skin = np.broadcast_to(np.asarray(skin, dtype=np.float64), (2,))
+    for e, eye in enumerate(load_eyes()):
+        ce, t = float(np.asarray(c)[e]), float(skin[e])
+        up, cr, lo, be = list(eye.upper), list(eye.crease), list(eye.lower), list(eye.below)
+        band = uv[cr] - uv[up]
+        out[cr] = uv[cr] + ce * t * band
+        out[up] = uv[up] + ce ** ease * (uv[cr] + (t + strip) * band - uv[up])
+        out[lo] = uv[lo] + ce * lower_drop * (uv[be] - uv[lo])
+        corners[e] = uv[[eye.outer, eye.inner]] + ce * t * band[[0, -1]]
+    return out, corners
+
+
+@dataclass(frozen=True, eq=False)
+class EyeLayers:
+    """The animated mask with its eye openings drawn as a layer of their own.
+
+    The first ``V`` vertices are the animated mask's (lids shut at most, see
+    :func:`shut_lids`), then ``E`` extra ones: copies of rest-mask vertices for the
+    eyeball layer, then of the animated corners for the upper lids (the same places,
+    texture coordinates of their own).
+
+    Attributes
+    ----------
+    vertices : (V + E, 3) ndarray
+        Model coordinates.
+    triangles : (T, 3) ndarray of int64
+        The mask's triangles, as many: the eye openings on the eyeball copies, the
+        upper lids' (those at a corner with a margin or crease vertex) on their own
+        corners.
+    uv : (V + E, 2) ndarray
+        Texture pixels, slid by :func:`lid_uv`; the eyeball's at rest.
+    source : (E,) ndarray of int64
+        The mask vertex each extra vertex is a copy of.
+    eyeball : (E,) ndarray of bool
+        Whether it is in the eyeball layer (else an upper lid's corner).
+    copy_eye : (E,) ndarray of int64
+        The eye of each extra vertex: 0 left, 1 right.
+    triangle_eye : (T,) ndarray of int64
+        0 or 1 for the triangles of an eye (those with a margin, crease or eyeball
+        vertex), -1 for the others.
+    closure : (2,) ndarray
+        ``c`` of the left and right eye.
+    """
+
+    vertices: np.ndarray
+    triangles: np.ndarray
+    uv: np.ndarray
+    source: np.ndarray
+    eyeball: np.ndarray
+    copy_eye: np.ndarray
+    triangle_eye: np.ndarray
+    closure: np.ndarray
+
+    @property
+    def n_mask(self) -> int:
+        """``V``: how many vertices are the animated mask's."""
+        return len(self.vertices) - len(self.source)
+
+
+def _outline(g: np.ndarray, rest: np.ndarray) -> np.ndarray:
+    """(V, 3) the rest mask, but for margin vertices that the animated mask opens wider."""
+    opens = np.zeros(len(rest))  # +1: opening moves it up; -1: down
+    for eye in load_eyes():
+        opens[list(eye.upper)] = 1.0
+        opens[list(eye.lower)] = -1.0
+    wider = opens * (g[:, 1] - rest[:, 1]) > 0
+    return np.where(wider[:, None], g, rest)
+
+
+def eye_layers(g: np.ndarray, rest: np.ndarray, triangles: np.ndarray, uv: np.ndarray,
+               skin: np.ndarray | float = SKIN_DEFAULT) -> EyeLayers:
+    """The animated mask and the eyeball layer under its lids, as one mesh.
+
+    Parameters
+    ----------
+    g : (V, 3) array_like
+        The animated mask, model coordinates.
+    rest : (V, 3) array_like
+        The target's rest mask (``g0 + S sigma + A alpha_rest``), model coordinates.
+    triangles : (T, 3) array_like of int
+        Consistently wound.
+    uv : (V, 2) array_like
+        The rest texture coordinates (the target's fitted vertices), texture pixels.
+    skin : (2,) array_like or float
+        Where the photo's lid skin starts above each eye's crease (:func:`lid_skin`).
+
+    Returns
+    -------
+    EyeLayers
+        Its depths still the model's: see :func:`push_behind`.
+    """
+    rest = np.asarray(rest, dtype=np.float64)
+    g = shut_lids(g)
+    tri = np.asarray(triangles, dtype=np.int64)
+    n = len(g)
+    eyes = load_eyes()
+    c = closure(g, rest)
+    mask_uv, corner_uv = lid_uv(uv, c, skin)
+    # The eyeball layer: the eye openings' vertices, copied from the rest mask.
+    ball = eyeball_triangles(tri)
+    ball_source = np.unique(tri[ball])
+    label = np.full(n, -1, dtype=np.int64)  # all but the corners, which others share
+    ball_eye = np.full(len(ball_source), -1, dtype=np.int64)
+    for e, eye in enumerate(eyes):
+        label[list(eye.upper + eye.lower + eye.crease + eye.eyeball)] = e
+        ball_eye[np.isin(ball_source, (eye.outer, eye.inner, *eye.upper, *eye.lower,
+                                       *eye.eyeball))] = e
+    assert (ball_eye >= 0).all(), "an eye-opening triangle uses a vertex of no eye"
+    ball_of = np.full(n, -1, dtype=np.int64)
+    ball_of[ball_source] = n + np.arange(len(ball_source))
+    # The upper lids' triangles at the corners (with an upper-margin or crease vertex)
+    # on copies of the corners, after the eyeball's.
+    corner_source = np.array([[eye.outer, eye.inner] for eye in eyes]).ravel()
+    corner_of = np.arange(n)
+    corner_of[corner_source] = n + len(ball_source) + np.arange(len(corner_source))
+    lid = ~ball & np.isin(tri, [v for eye in eyes for v in eye.upper + eye.crease]).any(axis=1)
+    triangles_out = np.where(lid[:, None], corner_of[tri], tri)
+    triangles_out[ball] = ball_of[tri[ball]]
+    source = np.concatenate([ball_source, corner_source])
+    copy_eye = np.concatenate([ball_eye, np.repeat([0, 1], 2)])
+    return EyeLayers(
+        vertices=np.concatenate([g, _outline(g, rest)[ball_source], g[corner_source]]),
+        triangles=triangles_out,
+        uv=np.concatenate([mask_uv, np.asarray(uv, dtype=np.float64)[ball_source],
+                           corner_uv.reshape(-1, 2)]),
+        source=source,
+        eyeball=np.arange(len(source)) < len(ball_source),
+        copy_eye=copy_eye,
+        triangle_eye=np.concatenate([label, copy_eye])[triangles_out].max(axis=1),
+        closure=c,
+    )
+
+
+def _eye_width(screen: np.ndarray, e: int) -> float:
+    """Corner-to-corner distance of eye ``e`` in screen units (x, y and z)."""
+    eye = load_eyes()[e]
+    return float(np.linalg.norm(screen[eye.outer] - screen[eye.inner]))
+
+
+def push_behind(screen: np.ndarray, layers: EyeLayers, *, gap: float = DEPTH_GAP
+                ) -> np.ndarray:
+    """The eyeball layer moved behind the lids: flat, a little behind their farthest point.
+
+    Projection is orthographic, so a vertex's depth changes only what the z-buffer
+    keeps, never where it is drawn.
+
+    Parameters
+    ----------
+    screen : (V + E, 3) array_like
+        :attr:`EyeLayers.vertices` projected: pixels, y down, z towards the viewer.
+    layers : EyeLayers
+    gap : float
+        How far behind, as a fraction of the eye's width.
+
+    Returns
+    -------
+    (V + E, 3) ndarray
+        A copy, the eyeball copies' z set to ``min z of the eye's triangles - gap *
+        width``.
+    """
+    out = np.array(screen, dtype=np.float64)
+    n = layers.n_mask
+    for e in (0, 1):
+        used = np.unique(layers.triangles[layers.triangle_eye == e])
+        if used.size == 0:
+            continue
+        out[n + np.flatnonzero(layers.eyeball & (layers.copy_eye == e)), 2] = (
+            out[used, 2].min() - gap * _eye_width(out, e))
+    return out
+
+
+def lash_colour(image: np.ndarray, uv: np.ndarray) -> np.ndarray:
+    """The colour of a photo's lash lines: the darkest tenth of the pixels around them.
+
+    Sampled over both eyes between the upper margin and one and a half skin bands above
+    it (the fit's margin can lie a little inside the lashes, or below them), from corner
+    to corner.
+
+    Parameters
+    ----------
+    image : (H, W, 3) array_like
+        The photo.
+    uv : (V, 2) array_like
+        The fitted vertices in it, pixels.
+
+    Returns
+    -------
+    (3,) ndarray of float64
+        RGB, 0..255.
+    """
+    uv = np.asarray(uv, dtype=np.float64)
+    s = np.linspace(0.0, 1.0, 25)
+    t = np.linspace(0.0, 1.5, 7)[None, :, None]
+    points = []
+    for eye in load_eyes():
+        margin, fold = (_along(uv[list(ids)], s) for ids in (eye.margin, eye.fold))
+        points.append((margin[:, None] + t * (fold - margin)[:, None]).reshape(-1, 2))
+    rgb = sample_bilinear(np.asarray(image), np.concatenate(points)).astype(np.float64)
+    luma = rgb @ _LUMA
+    return rgb[luma <= np.quantile(luma, 0.1)].mean(axis=0)
+
+
+def _along(points: np.ndarray, s: np.ndarray) -> np.ndarray:
+    """(len(s), 2) points at fractions ``s`` of a polyline, segment by segment."""
+    k = len(points) - 1
+    x = np.clip(s, 0.0, 1.0) * k
+    i = np.minimum(x.astype(np.int64), k - 1)
+    f = (x - i)[:, None]
+    return points[i] * (1 - f) + points[i + 1] * f
+
+
+def _polyline_distance(points: np.ndarray, height: int, width: int
+                       ) -> tuple[np.ndarray, np.ndarray]:
+    """Distance of each pixel centre to a polyline, and where along it the nearest point is.
+
+    Returns
+    -------
+    d : (height, width) ndarray
+        Pixels.
+    s : (height, width) ndarray
+        The nearest point's place along the polyline, segment by segment: ``j / m`` at
+        its point ``j`` of ``m + 1``.
+    """
+    yy, xx = np.mgrid[0:height, 0:width] + 0.5
+    p = np.stack([xx, yy], axis=-1)[None]  # (1, h, w, 2)
+    a, b = points[:-1, None, None], points[1:, None, None]  # (m, 1, 1, 2)
+    ab = b - a
+    u = np.clip(((p - a) * ab).sum(-1) / np.maximum((ab * ab).sum(-1), 1e-12), 0.0, 1.0)
+    d = np.linalg.norm(p - (a + u[..., None] * ab), axis=-1)  # (m, h, w)
+    near = d.argmin(axis=0)[None]
+    return (np.take_along_axis(d, near, 0)[0],
+            (near[0] + np.take_along_axis(u, near, 0)[0]) / len(ab))
+
+
+def _slit_coverage(upper: np.ndarray, lower: np.ndarray, height: int, width: int,
+                   k: int) -> np.ndarray:
+    """(height, width) coverage of the opening between two polylines that share their end
+    points (corner to corner), on the renderers' ``k x k`` samples a pixel."""
+    n = len(upper)
+    pts = np.column_stack([np.concatenate([upper, lower]), np.zeros(2 * n)])
+    j = np.arange(n - 1)
+    tris = np.concatenate([np.stack([j, j + 1, n + j + 1], axis=1),
+                           np.stack([j, n + j + 1, n + j], axis=1)])
+    cov = np.zeros((height, width))
+    for ox, oy in sample_positions(k):
+        cov += coverage_mask(pts + [0.5 - ox, 0.5 - oy, 0.0], tris, width, height,
+                             cull_back=False)
+    return cov / len(sample_positions(k))
+
+
+def lash_overlays(screen: np.ndarray, layers: EyeLayers, width: int, height: int, *,
+                  half_width: float = LASH_HALF_WIDTH, taper: float = LASH_TAPER,
+                  opacity: float = LASH_OPACITY, slit_power: float = SLIT_POWER,
+                  supersample: int = 2) -> list[tuple[np.ndarray, tuple[slice, slice]]]:
+    """The lash lines of the closing eyes, as opacities to blend their colour with.
+
+    For an eye of closure ``c > 0``: a line along its current upper margin
+    (:attr:`Eye.margin`, corner to corner), ``half_width`` of the eye's width wide on
+    each side in the middle and ``taper`` of that at the corners (``w(s) = half_width
+    (taper + (1 - taper) sin(pi s))`` at ``s`` of the way), of opacity ``opacity * c *
+    clip(w - d + 1/2, 0, 1)`` for a pixel centre ``d`` pixels away: an edge antialiased
+    over one pixel. The slit left between the margins takes ``opacity * c **
+    slit_power`` of its coverage (``supersample`` squared samples a pixel). Pixels whose
+    nearest surface, at their centre, is not the eye's own (the nose, in a profile) get
+    none.
+
+    Parameters
+    ----------
+    screen : (V + E, 3) array_like
+        The layered mesh in the pixels of a ``width x height`` image (y down), z towards
+        the viewer, the eyeball layer pushed behind (:func:`push_behind`).
+    layers : EyeLayers
+    width, height : int
+    half_width, taper, opacity, slit_power : float
+        See :data:`LASH_HALF_WIDTH`, :data:`LASH_TAPER`, :data:`LASH_OPACITY`,
+        :data:`SLIT_POWER`.
+    supersample : int
+
+    Returns
+    -------
+    list of (alpha, (rows, columns))
+        For each eye with ``c > 0`` whose line falls in the image: ``(h, w)`` opacities
+        in [0, 1] and the box of the image they cover.
+    """
+    s = np.asarray(screen, dtype=np.float64)
+    out = []
+    for e, c in enumerate(layers.closure):
+        if c <= 0:
+            continue
+        eye = load_eyes()[e]
+        line = s[list(eye.margin), :2]
+        opening = s[[eye.outer, *eye.lower, eye.inner], :2]
+        w = max(half_width * _eye_width(s, e), 0.5)
+        ends = np.concatenate([line, opening])
+        x0, y0 = (int(max(0, np.floor(ends[:, i].min() - w - 2))) for i in (0, 1))
+        x1 = int(min(width, np.ceil(ends[:, 0].max() + w + 2)))
+        y1 = int(min(height, np.ceil(ends[:, 1].max() + w + 2)))
+        if x1 <= x0 or y1 <= y0:
+            continue
+        d, along = _polyline_distance(line - [x0, y0], y1 - y0, x1 - x0)
+        half = w * (taper + (1.0 - taper) * np.sin(np.pi * along))
+        slit = _slit_coverage(line - [x0, y0], opening - [x0, y0], y1 - y0, x1 - x0,
+                              supersample)
+        owner = rasterize(s - [x0, y0, 0.0], layers.triangles, x1 - x0, y1 - y0).triangle
+        mine = (owner >= 0) & (layers.triangle_eye[np.maximum(owner, 0)] == e)
+        alpha = opacity * np.maximum(c * np.clip(half - d + 0.5, 0.0, 1.0),
+                                     c ** slit_power * slit) * mine
+        out.append((alpha, (slice(y0, y1), slice(x0, x1))))
+    return out

@@ -1,0 +1,178 @@
+"""Retargeting with contacts: eyes close, lips touch and never cross, smiles scale."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from conftest import shared_file
+from facemime.animate import target_meshes
+from facemime.contacts import (
+    TOUCH,
+    contact_alpha,
+    contact_geometry,
+    corner_lifts,
+    eye_apertures,
+    lip_gaps,
+    mouth_width,
+)
+from facemime.performance import Performance
+from facemime.retarget import Target
+
+
+def scripted(model, units: tuple[str, ...], actions: np.ndarray, sigma: np.ndarray
+             ) -> Performance:
+    """A driver performance with the given units (frame 0 is its neutral)."""
+    n = len(actions)
+    return Performance(
+        source={"path": "test", "frames": n, "fps": 25.0, "width": 0, "height": 0},
+        model={"name": "CANDIDE-3", "version": model.version, "sha256": model.sha256},
+        method="script", neutral_frame=0, neutral_frame_chosen="given",
+        shape_unit_ids=model.shape_unit_ids, shape_unit_names=model.shape_unit_names,
+        shape_units=sigma, shape_units_fitted=(), action_unit_ids=units,
+        action_unit_names=tuple(model.action_unit_names[model.action_unit_index(u)]
+                                for u in units),
+        time=np.arange(n) / 25.0, success=np.ones(n, bool), scale=np.ones(n),
+        rotation=np.zeros((n, 3)), translation=np.zeros((n, 2)), actions=actions,
+        residual=np.zeros(n), eye_distance=np.ones(n))
+
+
+def synthetic_target(model, sigma: np.ndarray, rest: dict[str, float] | None = None
+                     ) -> Target:
+    rest_alpha = model.full_alpha(tuple(rest or ()), np.array(list((rest or {}).values())))
+    return Target("synthetic", np.zeros((8, 8, 3), np.uint8), sigma, 100.0, np.zeros(3),
+                  np.zeros(2), np.zeros((model.n_vertices, 2)), rest_alpha)
+
+
+def sigma_of(model, **units: float) -> np.ndarray:
+    sigma = np.zeros(model.n_shape_units)
+    for name, value in units.items():
+        sigma[model.shape_unit_ids.index(name)] = value
+    return sigma
+
+
+def test_measures_are_linear_and_the_geometry_is_the_units_own(candide):
+    """The measures are linear in alpha, so one unit step moves each by its geometry."""
+    geo = contact_geometry(candide)
+    rest = candide.deform()
+    for uid, index, measure, expected in (("FAP19", 0, eye_apertures, geo.eye[0]),
+                                          ("FAP10", 1, lip_gaps, geo.lip[1]),
+                                          ("FAP60", 1, corner_lifts, geo.corner[1])):
+        moved = candide.deform(alpha=candide.full_alpha([uid], np.array([0.01])))
+        assert (measure(moved) - measure(rest))[index] == pytest.approx(0.01 * expected)
+    assert np.all(geo.eye < 0) and np.all(geo.lip < 0) and np.all(geo.corner > 0)
+    # The mean mask: eyes open, lips closed.
+    assert np.all(eye_apertures(rest) > 0.05) and np.allclose(lip_gaps(rest), 0.0)
+
+
+def test_a_closed_driver_eye_closes_a_taller_target_eye(candide):
+    """A driver with small eyes blinks fully; the target's eyes are much taller (SU4):
+    its lids close by the same fraction, exactly, instead of by the same travel."""
+    small = sigma_of(candide, SU4=-0.3)
+    per_unit = eye_apertures(candide.action_units[candide.action_unit_index("AUV6")])[0]
+    shut = -eye_apertures(candide.deform(sigma=small))[0] / per_unit
+    driver = scripted(candide, ("AUV6", "FAP19"),
+                      np.array([[0.0, 0.0], [0.5 * shut, 0.0], [shut, 0.0], [0.0, 0.03]]),
+                      small)
+    target = synthetic_target(candide, sigma_of(candide, SU4=0.6))
+    d = candide.deform(sigma=driver.shape_units,
+                       alpha=candide.full_alpha(driver.action_unit_ids, driver.actions))
+    closure = 1 - eye_apertures(d) / eye_apertures(d[0])
+    assert closure[2] == pytest.approx([1.0, 1.0], abs=1e-9)  # the driver's blink
+    plain = target_meshes(driver, candide, target, contacts=False)
+    fixed = target_meshes(driver, candide, target)
+    rest = eye_apertures(fixed[0])
+    assert np.all(1 - eye_apertures(plain[2]) / rest < 0.5)  # the bare travel: half open
+    np.testing.assert_allclose(1 - eye_apertures(fixed) / rest, np.clip(closure, 0, None),
+                               atol=1e-9)
+    # A wink: one eye only, and the other stays at rest.
+    assert closure[3, 0] > 0.2 and abs(closure[3, 1]) < 1e-9
+    np.testing.assert_allclose(eye_apertures(fixed[3]), [(1 - closure[3, 0]) * rest[0],
+                                                         rest[1]], atol=1e-9)
+
+
+def test_lips_touch_where_the_drivers_touch_and_never_cross(candide):
+    """Whatever the driver does to its lips, the target's inner lips never cross; where
+    the driver's touch (gap within TOUCH) the target's touch exactly, even when its
+    photo was fitted with parted lips; open, the gap follows the driver's."""
+    rng = np.random.default_rng(3)
+    units = ("AUV11", "AUV0", "AUV9", "FAP4", "FAP5", "AUV2")
+    actions = np.vstack([np.zeros(len(units)),
+                         rng.uniform([-0.4, -0.3, -0.5, -0.03, -0.01, -0.5],
+                                     [1.0, 1.0, 0.5, 0.04, 0.03, 1.0], (200, len(units)))])
+    driver = scripted(candide, units, actions, np.zeros(candide.n_shape_units))
+    target = synthetic_target(candide, sigma_of(candide, SU11=0.4), {"AUV11": 0.12})
+    g = target_meshes(driver, candide, target)
+    d = candide.deform(alpha=candide.full_alpha(units, actions))
+    gap_t, gap_d = lip_gaps(g), lip_gaps(d)
+    assert gap_t.min() >= -1e-12
+    plain = lip_gaps(target_meshes(driver, candide, target, contacts=False))
+    assert (plain < -0.01).any()  # without contacts the lips would cross
+    touching = gap_d <= TOUCH
+    assert touching.sum() > 50
+    np.testing.assert_allclose(gap_t[touching], 0.0, atol=1e-12)
+    # The driver's neutral lips touch, so the target's do, though its photo's are apart;
+    # opened, the target's gap is its photo's plus the driver's opening past a touch.
+    assert lip_gaps(g[0]) == pytest.approx(0.0, abs=1e-12)
+    photo = lip_gaps(candide.deform(sigma=target.shape_units, alpha=target.rest_alpha))
+    assert np.all(photo > 0.02)
+    wide = gap_d >= 2 * TOUCH
+    np.testing.assert_allclose(gap_t[wide], (gap_d - TOUCH + photo)[wide], atol=1e-9)
+
+
+def test_a_smile_lifts_the_corners_in_proportion_to_the_mouth(candide):
+    """The corner lift over the mouth width is the driver's, on a wider target mouth."""
+    driver = scripted(candide, ("AUV14", "AUV2", "FAP59"),
+                      np.array([[0.0, 0.0, 0.0], [-0.6, 0.5, 0.01], [-0.3, 0.2, 0.0]]),
+                      sigma_of(candide, SU11=-0.3))
+    target = synthetic_target(candide, sigma_of(candide, SU11=0.5))
+    g = target_meshes(driver, candide, target)
+    d = candide.deform(sigma=driver.shape_units,
+                       alpha=candide.full_alpha(driver.action_unit_ids, driver.actions))
+    lift_d = (corner_lifts(d) - corner_lifts(d[0])) / mouth_width(d[0])
+    lift_t = (corner_lifts(g) - corner_lifts(g[0])) / mouth_width(g[0])
+    assert lift_d[1].min() > 0.05
+    np.testing.assert_allclose(lift_t, lift_d, atol=1e-9)
+    plain = target_meshes(driver, candide, target, contacts=False)
+    lift_p = (corner_lifts(plain) - corner_lifts(plain[0])) / mouth_width(plain[0])
+    assert np.all(lift_p[1] < 0.8 * lift_d[1])  # the bare travel: less on a wider mouth
+
+
+def test_corrections_touch_only_their_units(candide):
+    """The contact corrections change the correcting units only, and nothing at rest."""
+    g = candide.deform()
+    out = contact_alpha(candide, g[None], g, g[None], g)
+    assert np.allclose(out, 0.0)
+    moved = candide.deform(alpha=candide.full_alpha(["AUV6", "AUV11"], np.array([0.7, -0.3])))
+    out = contact_alpha(candide, moved[None], g, g[None], g)
+    used = {candide.action_unit_ids[k] for k in np.flatnonzero(np.abs(out[0]) > 1e-12)}
+    assert used <= {"FAP19", "FAP20", "FAP5", "FAP10", "FAP11", "FAP59", "FAP60"}
+    assert {"FAP19", "FAP20", "FAP5"} <= used
+
+
+def test_real_driver_onto_a_photo(candide, landmarker_path):
+    """A real driver (GRID bbaf2n: blinks and speech) onto audrey.jpg: the target's eyes
+    close where the driver's tracked eyes do and its lips never cross (bounds measured:
+    closure at the driver's closed frames 0.89, without contacts 0.70; 40 crossed
+    frames without contacts, none with them)."""
+    from facemime.fitting import fit
+    from facemime.tracker import track
+
+    clip = shared_file("data", "videos", "grid", "bbaf2n.mpg")
+    photo = shared_file("data", "images", "audrey.jpg")
+    tracked = track(clip, landmarker=landmarker_path)
+    perf = fit(tracked, candide)
+    target = Target.from_photo(photo, candide, landmarker=landmarker_path)
+    rest = candide.deform(sigma=target.shape_units, alpha=target.rest_alpha)
+    lm = tracked.landmarks
+    aperture = ((lm[:, 374, 1] - lm[:, 386, 1]) + (lm[:, 145, 1] - lm[:, 159, 1])) / 2
+    closed = 1 - aperture / np.median(aperture) > 0.6
+    assert closed.sum() >= 5
+    results = {}
+    for contacts in (False, True):
+        g = target_meshes(perf, candide, target, contacts=contacts)
+        closure = 1 - eye_apertures(g).mean(axis=1) / eye_apertures(rest).mean()
+        results[contacts] = (np.median(closure[closed]), int((lip_gaps(g) < -1e-9).any(
+            axis=1).sum()))
+    assert results[True][0] > 0.8 and results[True][0] > results[False][0] + 0.1, results
+    assert results[True][1] == 0 and results[False][1] > 0, results
