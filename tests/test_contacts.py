@@ -8,7 +8,7 @@ import pytest
 from conftest import shared_file
 from facemime.animate import target_meshes
 from facemime.contacts import (
-    TOUCH,
+    TOUCH_MARGIN,
     contact_alpha,
     contact_geometry,
     corner_lifts,
@@ -93,8 +93,9 @@ def test_a_closed_driver_eye_closes_a_taller_target_eye(candide):
 
 def test_lips_touch_where_the_drivers_touch_and_never_cross(candide):
     """Whatever the driver does to its lips, the target's inner lips never cross; where
-    the driver's touch (gap within TOUCH) the target's touch exactly, even when its
-    photo was fitted with parted lips; open, the gap follows the driver's."""
+    the driver's touch (within TOUCH_MARGIN of its neutral's closed lips) the target's
+    touch exactly, even when its photo was fitted with parted lips; open, the gap follows
+    the driver's."""
     rng = np.random.default_rng(3)
     units = ("AUV11", "AUV0", "AUV9", "FAP4", "FAP5", "AUV2")
     actions = np.vstack([np.zeros(len(units)),
@@ -108,7 +109,7 @@ def test_lips_touch_where_the_drivers_touch_and_never_cross(candide):
     assert gap_t.min() >= -1e-12
     plain = lip_gaps(target_meshes(driver, candide, target, contacts=False))
     assert (plain < -0.01).any()  # without contacts the lips would cross
-    touching = gap_d <= TOUCH
+    touching = gap_d <= TOUCH_MARGIN  # the driver's neutral lips are closed (gap 0)
     assert touching.sum() > 50
     np.testing.assert_allclose(gap_t[touching], 0.0, atol=1e-12)
     # The driver's neutral lips touch, so the target's do, though its photo's are apart;
@@ -116,8 +117,8 @@ def test_lips_touch_where_the_drivers_touch_and_never_cross(candide):
     assert lip_gaps(g[0]) == pytest.approx(0.0, abs=1e-12)
     photo = lip_gaps(candide.deform(sigma=target.shape_units, alpha=target.rest_alpha))
     assert np.all(photo > 0.02)
-    wide = gap_d >= 2 * TOUCH
-    np.testing.assert_allclose(gap_t[wide], (gap_d - TOUCH + photo)[wide], atol=1e-9)
+    wide = gap_d >= 2 * TOUCH_MARGIN
+    np.testing.assert_allclose(gap_t[wide], (gap_d - TOUCH_MARGIN + photo)[wide], atol=1e-9)
 
 
 def test_a_smile_lifts_the_corners_in_proportion_to_the_mouth(candide):

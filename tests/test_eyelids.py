@@ -13,6 +13,7 @@ from conftest import shared_file
 from facemime.render.compose import ViewSettings, front_view, profile_frame, profile_view
 from facemime.render.cpu import rasterize
 from facemime.render.eyes import (
+    TEXTURE_EASE,
     aperture,
     closure,
     eye_layers,
@@ -94,10 +95,12 @@ def test_lid_texture_slides_with_closure(candide):
     np.testing.assert_allclose(moved[list(left.crease)], uv[list(left.crease)] + 2.0 * band)
     untouched = np.setdiff1d(np.arange(113), left.upper + left.crease + left.lower)
     np.testing.assert_array_equal(moved[untouched], uv[untouched])
-    # Half way: the crease half its way, the margin (eased) a quarter of its own.
-    half, _ = lid_uv(uv, [0.5, 0.0], [2.0, 1.5], strip=1.0)
-    np.testing.assert_allclose(half[list(left.crease)], uv[list(left.crease)] + 1.0 * band)
-    np.testing.assert_allclose(half[list(left.upper)], uv[list(left.upper)] + 0.25 * (
+    # Part way, c = 0.25: the texture k = c ** TEXTURE_EASE = 0.5 of its way (early: the
+    # photo's lashes stretched over a lid read as open), the margin (eased) k ** 2.
+    k = 0.25 ** TEXTURE_EASE
+    part, _ = lid_uv(uv, [0.25, 0.0], [2.0, 1.5], strip=1.0)
+    np.testing.assert_allclose(part[list(left.crease)], uv[list(left.crease)] + 2 * k * band)
+    np.testing.assert_allclose(part[list(left.upper)], uv[list(left.upper)] + k ** 2 * (
         uv[list(left.crease)] + 3.0 * band - uv[list(left.upper)]))
 
 

@@ -19,9 +19,10 @@ eyes
     target's, a wide one opens it by the same fraction.
 lips
     The **inner-lip gap** at three pairs along the mouth (the midline and either side).
-    Beyond a touch threshold the driver's gap is transferred as a displacement (mouth
-    openings are of a size on all faces); within it the target's lips touch exactly, and
-    they never cross. The correction moves the target's lower inner-lip vertex of each pair.
+    Beyond the driver's own closed level (its neutral's gap) and a margin, the driver's
+    opening is transferred as a displacement (mouth openings are of a size on all
+    faces); within it the target's lips touch exactly, and they never cross. The
+    correction moves the target's lower inner-lip vertex of each pair.
 corners
     The **lift of each lip corner** above the lips' midline, relative to the driver's
     neutral, scaled by the ratio of the two mouths' widths.
@@ -40,8 +41,9 @@ import numpy as np
 
 from .candide import CandideModel
 
-__all__ = ["ContactGeometry", "EYES", "LIP_PAIRS", "CORNERS", "TOUCH", "contact_geometry",
-           "eye_apertures", "lip_gaps", "corner_lifts", "mouth_width", "contact_alpha"]
+__all__ = ["ContactGeometry", "EYES", "LIP_PAIRS", "CORNERS", "TOUCH", "TOUCH_MARGIN",
+           "contact_geometry", "eye_apertures", "lip_gaps", "corner_lifts", "mouth_width",
+           "contact_alpha"]
 
 #: Per eye (the subject's left, right): the upper-lid unit and the (upper, lower) lid
 #: margin vertex pairs whose mean gap is the aperture.
@@ -53,9 +55,14 @@ EYES = (
 LIP_PAIRS = (((87, 40), "FAP5"), ((81, 83), "FAP10"), ((82, 84), "FAP11"))
 #: The outer lip corners (the subject's left, right), each with its raising unit.
 CORNERS = ((31, "FAP59"), (64, "FAP60"))
-#: Inner-lip gap (model units, about 0.03 of the eye-corner distance) at or below which
-#: the driver's lips count as touching.
+#: Largest inner-lip gap (model units, about 0.03 of the eye-corner distance) of a
+#: driver's lips at rest that still counts as closed: the fitted mask's lips stay this far
+#: apart at most where the tracked lips touch (the 90th percentile on the shared clips).
 TOUCH = 0.03
+#: How far past its closed level (its neutral's gap, up to :data:`TOUCH`) a driver's
+#: inner-lip gap may be and the lips still count as touching (model units): the fit's
+#: frame-to-frame noise there.
+TOUCH_MARGIN = 0.01
 #: Rest apertures below this (model units) are taken as an eye shut at rest: no transfer.
 MIN_APERTURE = 0.01
 
@@ -128,17 +135,19 @@ def contact_geometry(model: CandideModel) -> ContactGeometry:
 
 def _touching_gap(driver_gap: np.ndarray, driver_rest: np.ndarray, target_rest: np.ndarray
                   ) -> np.ndarray:
-    """The target's lip gaps: touching within :data:`TOUCH`, a displacement beyond it.
+    """The target's lip gaps: touching where the driver's touch, its opening beyond.
 
-    ``open = max(0, gap - TOUCH)`` of the driver; the target's gap is ``open_d + (rest_t -
-    open_d_rest) * min(1, open_d / TOUCH)``, never negative: zero while the driver's lips
-    touch, the driver's opening added to the target's own rest gap once they are apart,
-    continuous between.
+    The driver's lips are closed at ``closed = clip(driver_rest, 0, TOUCH)`` (its
+    neutral's gap: the mouth's rest frames are chosen closed) and open by ``open =
+    max(0, gap - closed - TOUCH_MARGIN)``; the target's gap is ``open + rest_t * min(1,
+    open / TOUCH_MARGIN)``, never negative: zero while the driver's lips touch, the
+    driver's opening added to the target photo's own gap once they are apart (so the
+    opening transfers at a gain of 1), continuous between.
     """
-    opened = np.maximum(driver_gap - TOUCH, 0.0)
-    opened_rest = np.maximum(driver_rest - TOUCH, 0.0)
-    ramp = np.minimum(opened / TOUCH, 1.0)
-    return np.maximum(opened + (target_rest - opened_rest) * ramp, 0.0)
+    closed = np.clip(driver_rest, 0.0, TOUCH)
+    opened = np.maximum(driver_gap - closed - TOUCH_MARGIN, 0.0)
+    ramp = np.minimum(opened / TOUCH_MARGIN, 1.0)
+    return np.maximum(opened + target_rest * ramp, 0.0)
 
 
 def contact_alpha(model: CandideModel, target_g: np.ndarray, target_rest: np.ndarray,

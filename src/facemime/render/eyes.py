@@ -18,13 +18,15 @@ views draw the eyes in three parts instead:
        c = clip(1 - a / a_rest, 0, 1),   a = mean over columns of (y_upper - y_lower)
 
    (:func:`closure`; model units, the columns of ``data/eyes.txt``), the texture of
-   the upper lid slides up the photo: its crease and corners by ``c t`` skin bands
-   (``b = uv_crease - uv_upper``, the band at rest), to where the photo's skin starts
-   above its lashes (:func:`lid_skin`), its margin (eased, ``c ** 2`` of the way) to
-   ``t + LID_STRIP`` bands. A shut lid shows the photo's lid skin, never its lashes
-   and iris stretched, and no dark line is left where the photo's lashes were.
+   the upper lid slides up the photo, by ``k = c ** TEXTURE_EASE``: its crease and
+   corners by ``k t`` skin bands (``b = uv_crease - uv_upper``, the band at rest), to
+   where the photo's skin starts above its lashes (:func:`lid_skin`), its margin
+   (eased, ``k ** MARGIN_EASE`` of the way) to ``t + LID_STRIP`` bands. A shut lid
+   shows the photo's lid skin, never its lashes and iris stretched, and no dark line is
+   left where the photo's lashes were.
 3. **The lash line** (:func:`lash_overlays`). A thin dark line along the current upper
-   margin, corner to corner, thickest in the middle, of opacity ``LASH_OPACITY * c``,
+   margin, corner to corner, thickest in the middle, of opacity
+   ``LASH_OPACITY * c ** LASH_EASE``,
    in the colour of the darkest pixels of the photo's own lash line
    (:func:`lash_colour`), antialiased by its distance to each pixel centre; the slit
    left between the margins darkens with it as the lids meet (``c ** SLIT_POWER``).
@@ -63,8 +65,16 @@ SKIN_LEVEL = 0.85
 SKIN_DEFAULT = 1.0
 #: How tall a strip of the photo's skin, in skin bands, a shut lid's band shows.
 LID_STRIP = 1.0
-#: The upper margin's texture slides ``c ** MARGIN_EASE`` of its way (the crease's ``c``).
+#: The upper margin's texture slides ``k ** MARGIN_EASE`` of its way (the crease's ``k``).
 MARGIN_EASE = 2.0
+#: The lid's texture slides by ``k = c ** TEXTURE_EASE`` of a closure ``c``: early, since
+#: the photo's lashes and eyeliner, stretched over a lid half down, read as part of the
+#: opening (MediaPipe on a rendered audrey.jpg saw a lid at closure 0.5 as 0.25 closed
+#: with ``k = c``, 0.30 with this).
+TEXTURE_EASE = 0.5
+#: The lash line's opacity rises as ``c ** LASH_EASE``: it carries the lid's edge as
+#: soon as the photo's own lashes slide away.
+LASH_EASE = 0.5
 #: How far the lower margin's texture slides down as the eye shuts, as a fraction of the
 #: lower lid's band (lower margin to the row below it): its pale rim tucks under.
 LOWER_DROP = 0.6
@@ -268,15 +278,16 @@ def lid_uv(uv: np.ndarray, c: np.ndarray, skin: np.ndarray | float = SKIN_DEFAUL
            lower_drop: float = LOWER_DROP) -> tuple[np.ndarray, np.ndarray]:
     """Texture coordinates of the lids, slid into the photo's skin as the eyes shut.
 
-    With ``b = uv_crease - uv_upper`` (the upper lid's skin band at rest, per column)
-    and ``t`` where the photo's lid skin starts (:func:`lid_skin`): the crease goes
-    ``c`` of the way to ``uv_crease + t b`` and the upper lid's corners to ``uv_corner
-    + t b`` of their columns; the upper margin ``c ** ease`` of the way to ``uv_crease +
-    (t + strip) b``, a strip of skin mirrored so that it joins the skin above the
-    crease. Eased, the margin keeps the photo's lashes while the lid is half down (the
-    band stays upright, lashes at its edge) and turns to skin as the lash line takes
-    over. The lower margin goes ``c`` of the way to ``uv_lower + lower_drop (uv_below -
-    uv_lower)``, so its pale rim tucks under the upper lid.
+    With ``b = uv_crease - uv_upper`` (the upper lid's skin band at rest, per column),
+    ``t`` where the photo's lid skin starts (:func:`lid_skin`) and ``k = c **
+    TEXTURE_EASE``: the crease goes ``k`` of the way to ``uv_crease + t b`` and the
+    upper lid's corners to ``uv_corner + t b`` of their columns; the upper margin
+    ``k ** ease`` of the way to ``uv_crease + (t + strip) b``, a strip of skin mirrored
+    so that it joins the skin above the crease. Eased, the margin keeps the photo's
+    lashes while the lid is part way down (the band stays upright, lashes at its edge)
+    and turns to skin as the lash line takes over. The lower margin goes ``k`` of the
+    way to ``uv_lower + lower_drop (uv_below - uv_lower)``, so its pale rim tucks under
+    the upper lid.
 
     Parameters
     ----------
@@ -302,7 +313,7 @@ def lid_uv(uv: np.ndarray, c: np.ndarray, skin: np.ndarray | float = SKIN_DEFAUL
     corners = np.zeros((2, 2, 2))
     skin = np.broadcast_to(np.asarray(skin, dtype=np.float64), (2,))
     for e, eye in enumerate(load_eyes()):
-        ce, t = float(np.asarray(c)[e]), float(skin[e])
+        ce, t = float(np.asarray(c)[e]) ** TEXTURE_EASE, float(skin[e])
         up, cr, lo, be = list(eye.upper), list(eye.crease), list(eye.lower), list(eye.below)
         band = uv[cr] - uv[up]
         out[cr] = uv[cr] + ce * t * band
@@ -559,9 +570,9 @@ def lash_overlays(screen: np.ndarray, layers: EyeLayers, width: int, height: int
     For an eye of closure ``c > 0``: a line along its current upper margin
     (:attr:`Eye.margin`, corner to corner), ``half_width`` of the eye's width wide on
     each side in the middle and ``taper`` of that at the corners (``w(s) = half_width
-    (taper + (1 - taper) sin(pi s))`` at ``s`` of the way), of opacity ``opacity * c *
-    clip(w - d + 1/2, 0, 1)`` for a pixel centre ``d`` pixels away: an edge antialiased
-    over one pixel. The slit left between the margins takes ``opacity * c **
+    (taper + (1 - taper) sin(pi s))`` at ``s`` of the way), of opacity ``opacity *
+    c ** LASH_EASE * clip(w - d + 1/2, 0, 1)`` for a pixel centre ``d`` pixels away: an
+    edge antialiased over one pixel. The slit left between the margins takes ``opacity * c **
     slit_power`` of its coverage (``supersample`` squared samples a pixel). Pixels whose
     nearest surface, at their centre, is not the eye's own (the nose, in a profile) get
     none.
@@ -605,7 +616,7 @@ def lash_overlays(screen: np.ndarray, layers: EyeLayers, width: int, height: int
                               supersample)
         owner = rasterize(s - [x0, y0, 0.0], layers.triangles, x1 - x0, y1 - y0).triangle
         mine = (owner >= 0) & (layers.triangle_eye[np.maximum(owner, 0)] == e)
-        alpha = opacity * np.maximum(c * np.clip(half - d + 0.5, 0.0, 1.0),
+        alpha = opacity * np.maximum(c ** LASH_EASE * np.clip(half - d + 0.5, 0.0, 1.0),
                                      c ** slit_power * slit) * mine
         out.append((alpha, (slice(y0, y1), slice(x0, x1))))
     return out
