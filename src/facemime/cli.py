@@ -212,7 +212,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="pose method: most neutral frames to fit the shape units on (default 5)")
     _neutral_from_option(p)
     p.add_argument("--actions", metavar="IDS",
-                   help="comma-separated action unit ids (default: pose, the 21 units of "
+                   help="comma-separated action unit ids (default: pose, the 23 units of "
                         "docs/performance.md; paper, AUV0,AUV11,AUV2,AUV3,AUV14,AUV5)")
     p.add_argument("--smooth", choices=("offline", "causal", "none"), default=None,
                    help="pose method: offline zero-lag smoothing (default for video), causal "
