@@ -177,3 +177,24 @@ def test_real_driver_onto_a_photo(candide, landmarker_path):
             axis=1).sum()))
     assert results[True][0] > 0.8 and results[True][0] > results[False][0] + 0.1, results
     assert results[True][1] == 0 and results[False][1] > 0, results
+
+
+def test_self_target_takes_a_closed_mouth_frame(candide):
+    """--target self animates the driver's own frame: one of the mouth's rest frames (lips
+    closed) that the eyes rest in too, else the mouth's first, else the neutral frame."""
+    import dataclasses
+
+    from facemime.performance import RegionNeutrality
+    from facemime.retarget import self_frame
+
+    perf = dataclasses.replace(
+        scripted(candide, ("AUV11",), np.zeros((10, 1)), np.zeros(candide.n_shape_units)),
+        neutral_frame=2)
+    assert self_frame(perf) == 2  # no report: the neutral frame
+    mouth = RegionNeutrality(frames=(7, 5, 4), scores=(0.1, 0.2, 0.3), ok=True)
+    eyes = RegionNeutrality(frames=(4, 5), scores=(0.0, 0.1), ok=True)
+    assert self_frame(dataclasses.replace(perf, neutrality={"mouth": mouth,
+                                                            "eyes": eyes})) == 5
+    assert self_frame(dataclasses.replace(perf, neutrality={"mouth": mouth})) == 7
+    open_mouth = dataclasses.replace(mouth, ok=False)
+    assert self_frame(dataclasses.replace(perf, neutrality={"mouth": open_mouth})) == 2

@@ -30,10 +30,10 @@ VIDEOS = ROOT.parent / "shared" / "data" / "videos"
 CELL = 220
 
 
-def peaks(track: Track) -> dict[str, int]:
-    """Frame index of each peak expression of a track."""
+def peaks(track: Track, frames: int) -> dict[str, int]:
+    """Frame index of each peak expression of a track, among its first ``frames``."""
     m = track_measures(track)
-    ok = m.success
+    ok = m.success & (np.arange(track.n_frames) < frames)
 
     def best(score: np.ndarray) -> int:
         return int(np.nanargmax(np.where(ok, score, -np.inf)))
@@ -75,14 +75,16 @@ def label(picture: Image.Image, text: str) -> Image.Image:
 def sheet(judge_dir: Path, driver: str, targets: list[str]) -> Image.Image:
     stem = Path(driver).stem
     track = Track.load(judge_dir / "tracks" / f"{stem}.npz")
+    rendered = {t: Track.load(judge_dir / f"{stem}__{t}.npz") for t in targets}
+    frames = min(r.n_frames for r in rendered.values())  # --max-frames cuts the renders
     rows = []
-    for name, index in peaks(track).items():
+    for name, index in peaks(track, frames).items():
         cells = [label(face_crop(frame_at(VIDEOS / driver, index), track.landmarks[index]),
                        f"{stem} {index}: {name}")]
         for target in targets:
             video = judge_dir / f"{stem}__{target}.mp4"
-            rendered = Track.load(judge_dir / f"{stem}__{target}.npz")
-            points = rendered.landmarks[index] if rendered.success[index] else None
+            again = rendered[target]
+            points = again.landmarks[index] if again.success[index] else None
             cells.append(label(face_crop(frame_at(video, index), points), target))
         rows.append(cells)
     out = Image.new("RGB", (CELL * len(rows[0]), CELL * len(rows)))

@@ -391,7 +391,7 @@ def _cmd_animate(args: argparse.Namespace) -> int:
     from .io import check_writable
     from .models import load_candide
     from .performance import Performance
-    from .retarget import Target
+    from .retarget import Target, self_frame
 
     out = check_writable(args.output)
     suffix = out.suffix.lower()
@@ -434,7 +434,7 @@ def _cmd_animate(args: argparse.Namespace) -> int:
                 raise UsageError("--target self needs the driver's frames")
             if performance.vertices_2d is None:
                 raise UsageError("--target self needs a driver fitted with --vertices")
-            k = performance.neutral_frame
+            k = self_frame(performance)
             from .frames import open_frames
 
             image = next(f.image for f in open_frames(driver_path) if f.index == k)

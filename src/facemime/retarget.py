@@ -27,8 +27,8 @@ from .candide import CandideModel, model_to_image
 from .errors import InputError, NoFaceError
 from .performance import Performance
 
-__all__ = ["Target", "relative_actions", "ease_over", "ease_low_confidence", "fill_missing",
-           "model_to_image"]
+__all__ = ["Target", "self_frame", "relative_actions", "ease_over", "ease_low_confidence",
+           "fill_missing", "model_to_image"]
 
 log = logging.getLogger(__name__)
 
@@ -166,6 +166,30 @@ class Target:
                         "expression", path.name, channel, score)
         performance = fit(tracked, model, neutral_frame=0, vertices=True)
         return cls.from_performance(performance, image, 0, path.name, model)
+
+
+def self_frame(performance: Performance) -> int:
+    """The driver's own frame to animate as a target (``--target self``).
+
+    Its texture is the face every frame shows, so its lips should be closed and its eyes
+    open: the first of the mouth's rest frames that is also one of the eyes' (the
+    neutrality report of the pose method), else the mouth's first, else the neutral
+    frame. The identity frames may have parted lips where a clip rests nowhere (Bill
+    Clinton's most neutral frame is open by 0.12 model units): closing that mouth would
+    still show the dark inside the photo's lips.
+    """
+    report = performance.neutrality
+    mouth = report.get("mouth")
+    if mouth is None or not mouth.ok or not mouth.frames:
+        return performance.neutral_frame
+    eyes = report.get("eyes")
+    rested = set(eyes.frames) if eyes is not None and eyes.ok else set()
+    usable = [f for f in mouth.frames if 0 <= f < performance.n_frames
+              and performance.success[f]]
+    if not usable:
+        return performance.neutral_frame
+    both = [f for f in usable if f in rested]
+    return both[0] if both else usable[0]
 
 
 def relative_actions(performance: Performance) -> np.ndarray:
