@@ -117,8 +117,11 @@ def test_lips_touch_where_the_drivers_touch_and_never_cross(candide):
     assert lip_gaps(g[0]) == pytest.approx(0.0, abs=1e-12)
     photo = lip_gaps(candide.deform(sigma=target.shape_units, alpha=target.rest_alpha))
     assert np.all(photo > 0.02)
-    wide = gap_d >= 2 * TOUCH_MARGIN
+    wide = gap_d >= TOUCH_MARGIN + photo  # past the ramp of the photo's own gap
+    assert wide.sum() > 50
     np.testing.assert_allclose(gap_t[wide], (gap_d - TOUCH_MARGIN + photo)[wide], atol=1e-9)
+    ramp = (gap_d > TOUCH_MARGIN) & ~wide  # continuous, at most twice the driver's slope
+    assert np.all(gap_t[ramp] <= 2 * (gap_d - TOUCH_MARGIN)[ramp] + 1e-12)
 
 
 def test_a_smile_lifts_the_corners_in_proportion_to_the_mouth(candide):

@@ -140,14 +140,17 @@ def _touching_gap(driver_gap: np.ndarray, driver_rest: np.ndarray, target_rest: 
     The driver's lips are closed at ``closed = clip(driver_rest, 0, TOUCH)`` (its
     neutral's gap: the mouth's rest frames are chosen closed) and open by ``open =
     max(0, gap - closed - TOUCH_MARGIN)``; the target's gap is ``open + rest_t * min(1,
-    open / TOUCH_MARGIN)``, never negative: zero while the driver's lips touch, the
-    driver's opening added to the target photo's own gap once they are apart (so the
-    opening transfers at a gain of 1), continuous between.
+    open / w)``, ``w = max(TOUCH_MARGIN, rest_t)``, never negative: zero while the
+    driver's lips touch, the driver's opening added to the target photo's own gap once
+    they are apart (so the opening transfers at a gain of 1), continuous between, and
+    at most twice as steep there (a photo with parted lips, say teeth in a smile, opens
+    over as much driver opening as its own gap).
     """
     closed = np.clip(driver_rest, 0.0, TOUCH)
     opened = np.maximum(driver_gap - closed - TOUCH_MARGIN, 0.0)
-    ramp = np.minimum(opened / TOUCH_MARGIN, 1.0)
-    return np.maximum(opened + target_rest * ramp, 0.0)
+    rest = np.maximum(target_rest, 0.0)
+    ramp = np.minimum(opened / np.maximum(rest, TOUCH_MARGIN), 1.0)
+    return np.maximum(opened + rest * ramp, 0.0)
 
 
 def contact_alpha(model: CandideModel, target_g: np.ndarray, target_rest: np.ndarray,
