@@ -201,3 +201,32 @@ def test_self_target_takes_a_closed_mouth_frame(candide):
     assert self_frame(dataclasses.replace(perf, neutrality={"mouth": mouth})) == 7
     open_mouth = dataclasses.replace(mouth, ok=False)
     assert self_frame(dataclasses.replace(perf, neutrality={"mouth": open_mouth})) == 2
+
+
+def test_lids_close_by_the_fraction_of_what_is_seen(candide):
+    """A photo whose visible lids (MediaPipe's) open 1.25 times as wide as its mask's: the
+    ratio is measured from the landmarks and the fitted vertices, and the mask closes by
+    the driver's fraction of the visible opening, so it is shut from c = 0.8 on."""
+    from facemime.contacts import EYES, lid_ratio
+    from facemime.landmarks import LEFT_LIDS, RIGHT_LIDS
+
+    rng = np.random.default_rng(11)
+    vertices = rng.uniform(0, 400, (candide.n_vertices, 2))
+    landmarks = np.full((478, 3), 200.0)
+    for (_, pairs), lids, r in zip(EYES, (LEFT_LIDS, RIGHT_LIDS), (1.25, 1.6), strict=True):
+        for (up, low), (lm_up, lm_low) in zip(pairs, lids, strict=True):
+            landmarks[lm_up, :2] = vertices[up]
+            landmarks[lm_low, :2] = vertices[up] + r * (vertices[low] - vertices[up])
+    np.testing.assert_allclose(lid_ratio(landmarks, vertices), [1.25, 1.6])
+    assert lid_ratio(np.full((478, 3), np.nan), vertices).tolist() == [1.0, 1.0]
+
+    rest = candide.deform()
+    per_unit = eye_apertures(candide.action_units[candide.action_unit_index("AUV6")])[0]
+    for c in (0.4, 0.8, 0.95):
+        shut = candide.deform(alpha=candide.full_alpha(
+            ["AUV6"], np.array([-c * eye_apertures(rest)[0] / per_unit])))
+        alpha = contact_alpha(candide, rest[None], rest, shut[None], rest,
+                              target_lids=np.array([1.25, 1.25]))
+        seen = eye_apertures(rest + np.einsum("k,kvc->vc", alpha[0], candide.action_units))
+        np.testing.assert_allclose(seen, max(0.0, 1 - 1.25 * c) * eye_apertures(rest),
+                                   atol=1e-9)

@@ -13,6 +13,7 @@ from conftest import shared_file
 from facemime.render.compose import ViewSettings, front_view, profile_frame, profile_view
 from facemime.render.cpu import rasterize
 from facemime.render.eyes import (
+    LASH_STRIP,
     TEXTURE_EASE,
     aperture,
     closure,
@@ -105,8 +106,9 @@ def test_lid_texture_slides_with_closure(candide):
 
 
 def test_layered_mesh_counts_indices_and_depth(candide):
-    """The combined mesh: the mask's vertices, then the eyeball copies at rest and the upper
-    lids' corners; as many triangles, the eye openings on the copies; at rest the same
+    """The combined mesh: the mask's vertices, then the eyeball copies at rest, the upper
+    lids' corners and the lash strips' rows; the mask's triangles (the eye openings on
+    the copies, the lids' bands on the rows) and six more a strip; at rest the same
     surface as the mask's; the eyeball pushed behind every lid triangle of its eye."""
     tri = candide.oriented_triangles()
     rest = candide.vertices
@@ -116,8 +118,9 @@ def test_layered_mesh_counts_indices_and_depth(candide):
     ball = eyeball_triangles(tri)
     ball_vertices = np.unique(tri[ball])
     n = candide.n_vertices
-    assert layers.n_mask == n and len(layers.source) == len(ball_vertices) + 4
-    assert layers.triangles.shape == tri.shape and layers.triangles.max() < len(layers.vertices)
+    assert layers.n_mask == n and len(layers.source) == len(ball_vertices) + 4 + 6
+    assert layers.triangles.shape == (len(tri) + 12, 3)
+    assert layers.triangles.max() < len(layers.vertices)
     np.testing.assert_array_equal(layers.vertices[:n], shut_lids(g))
     np.testing.assert_array_equal(layers.source[layers.eyeball], ball_vertices)
     np.testing.assert_array_equal(layers.vertices[n:][layers.eyeball], rest[ball_vertices])
@@ -130,10 +133,30 @@ def test_layered_mesh_counts_indices_and_depth(candide):
     eyeball = [v for eye in load_eyes() for v in eye.eyeball]
     assert not np.isin(layers.triangles, eyeball).any()
     np.testing.assert_allclose(layers.closure, [1, 1])
-    # At rest: the same triangles, point for point and texel for texel.
+    # At rest: the triangles away from the lids' bands are the mask's, point for point
+    # and texel for texel; the strips' rows lie on their columns, LASH_STRIP of the way
+    # to the crease, in place and in texture; the bands and strips cover what the bands
+    # covered.
     still = eye_layers(rest, rest, tri, uv, 1.5)
-    np.testing.assert_array_equal(still.vertices[still.triangles], rest[tri])
-    np.testing.assert_array_equal(still.uv[still.triangles], uv[tri])
+    strip = still.blend > 0
+    assert strip.sum() == 6 and (still.toward[strip] >= 0).all()
+    src, dst = still.source[strip], still.toward[strip]
+    np.testing.assert_allclose(still.vertices[n:][strip],
+                               rest[src] + LASH_STRIP * (rest[dst] - rest[src]))
+    np.testing.assert_allclose(still.uv[n:][strip], uv[src] + LASH_STRIP * (uv[dst] - uv[src]))
+    rows = n + np.flatnonzero(strip)
+    moved = np.isin(still.triangles[:len(tri)], rows).any(axis=1)
+    np.testing.assert_array_equal(still.vertices[still.triangles[:len(tri)][~moved]],
+                                  rest[tri[~moved]])
+    np.testing.assert_array_equal(still.uv[still.triangles[:len(tri)][~moved]], uv[tri[~moved]])
+
+    def area(points, triangles):
+        a, b, c = (points[triangles[:, i], :2] for i in range(3))
+        u, v = b - a, c - a
+        return np.abs(u[:, 0] * v[:, 1] - u[:, 1] * v[:, 0]).sum() / 2
+
+    new = np.concatenate([still.triangles[:len(tri)][moved], still.triangles[len(tri):]])
+    assert area(still.vertices, new) == pytest.approx(area(rest, tri[moved]), rel=1e-9)
     # Depth (z towards the viewer): every copy lies behind every vertex of the lid
     # triangles of its eye, by the gap; x, y unchanged.
     screen = _front_screen(layers.vertices)
@@ -266,7 +289,9 @@ def test_shut_eyes_read_as_shut(audrey, candide, renderer, tmp_path, landmarker_
 
 def test_views_at_rest_are_unchanged_by_the_layers(audrey, candide, renderer):
     """With the rest mask and no expression the front view is the one drawn without it,
-    pixel for pixel, and the profile all but a few pixels (only depths changed)."""
+    pixel for pixel, and the profile all but a few pixels: depths changed, and the upper
+    lids' band is split by the lash strip's row, so its (not flat) surface is drawn by
+    other triangles (measured: 26 to 29 pixels of 65,536, at most 7 grey levels)."""
     tri = candide.oriented_triangles()
     rest = candide.deform(sigma=audrey.shape_units, alpha=audrey.rest_alpha)
     settings = ViewSettings(size=256, renderer=renderer)
@@ -275,4 +300,5 @@ def test_views_at_rest_are_unchanged_by_the_layers(audrey, candide, renderer):
     framing = profile_frame(rest, settings.yaw, settings.size)
     d = np.abs(profile_view(audrey, rest, tri, settings, framing, rest=rest).astype(int)
                - profile_view(audrey, rest, tri, settings, framing).astype(int))
-    assert (d.max(axis=2) > 0).sum() < 20
+    assert (d.max(axis=2) > 0).sum() < 60 and d.max() <= 12, (int((d.max(axis=2) > 0).sum()),
+                                                              int(d.max()))

@@ -109,7 +109,8 @@ def target_meshes(performance: Performance, model: CandideModel, target: Target,
     driver = model.deform(sigma=performance.shape_units,
                           alpha=model.full_alpha(ids, neutral + actions))
     rest = model.deform(sigma=target.shape_units, alpha=target.rest_alpha)
-    alpha = alpha + contact_alpha(model, g, rest, driver, driver_rest)
+    alpha = alpha + contact_alpha(model, g, rest, driver, driver_rest,
+                                  target_lids=target.lid_ratio)
     return model.deform(sigma=target.shape_units, alpha=alpha)
 
 

@@ -414,6 +414,7 @@ def _cmd_animate(args: argparse.Namespace) -> int:
                          "not a PERF.json (or fit it with --neutral-from first)")
     model = load_candide(args.candide)
     start = time.perf_counter()
+    landmarks = None  # the driver's MediaPipe landmarks, where it was tracked here
     if args.input.lower().endswith(".json"):
         performance = Performance.load(args.input)
         driver_path = performance.source.get("path") or None
@@ -427,6 +428,7 @@ def _cmd_animate(args: argparse.Namespace) -> int:
         performance = fit(tracked, model, neutral_frame=_neutral_frame(args.neutral_frame),
                           vertices=True, neutral=neutral)
         driver_path = tracked.source
+        landmarks = tracked.landmarks
     targets = []
     for name in args.target:
         if name == "self":
@@ -438,7 +440,9 @@ def _cmd_animate(args: argparse.Namespace) -> int:
             from .frames import open_frames
 
             image = next(f.image for f in open_frames(driver_path) if f.index == k)
-            targets.append(Target.from_performance(performance, image, k, "self", model))
+            targets.append(Target.from_performance(
+                performance, image, k, "self", model,
+                landmarks=None if landmarks is None else landmarks[k]))
         else:
             targets.append(Target.from_photo(name, model, landmarker=args.landmarker))
     _write_animation(args, performance, targets, model, driver_path, out, still=args.still,

@@ -40,10 +40,11 @@ from dataclasses import dataclass
 import numpy as np
 
 from .candide import CandideModel
+from .landmarks import LEFT_LIDS, RIGHT_LIDS
 
 __all__ = ["ContactGeometry", "EYES", "LIP_PAIRS", "CORNERS", "TOUCH", "TOUCH_MARGIN",
            "contact_geometry", "eye_apertures", "lip_gaps", "corner_lifts", "mouth_width",
-           "contact_alpha"]
+           "lid_ratio", "contact_alpha"]
 
 #: Per eye (the subject's left, right): the upper-lid unit and the (upper, lower) lid
 #: margin vertex pairs whose mean gap is the aperture.
@@ -153,8 +154,41 @@ def _touching_gap(driver_gap: np.ndarray, driver_rest: np.ndarray, target_rest: 
     return np.maximum(opened + rest * ramp, 0.0)
 
 
+def lid_ratio(landmarks: np.ndarray, vertices: np.ndarray) -> np.ndarray:
+    """(2,) how much wider each eye opens in a photo than its fitted mask's lids.
+
+    The mask's lid vertices sit a little inside the visible opening (on the shared
+    target photos MediaPipe's lids are 1.15 to 1.3 times as far apart), so closing the
+    mask by the driver's fraction of the *mask's* aperture leaves the visible eye open
+    by that much more. Both in the photo's pixels, so the head's pose cancels.
+
+    Parameters
+    ----------
+    landmarks : (478, 2 or 3) array_like
+        MediaPipe's landmarks in the photo, pixels.
+    vertices : (V, 2) array_like
+        The fitted mask's vertices in the photo (a target's ``uv``), pixels.
+
+    Returns
+    -------
+    (2,) ndarray
+        Left eye, right eye: MediaPipe's mean lid gap over the mask's, clipped to [1, 2];
+        1 where either is degenerate.
+    """
+    lm = np.asarray(landmarks, dtype=np.float64)[:, :2]
+    v = np.asarray(vertices, dtype=np.float64)[:, :2]
+    out = np.ones(2)
+    for i, ((_, pairs), lids) in enumerate(zip(EYES, (LEFT_LIDS, RIGHT_LIDS), strict=True)):
+        seen = np.mean([np.linalg.norm(lm[up] - lm[low]) for up, low in lids])
+        fitted = np.mean([np.linalg.norm(v[up] - v[low]) for up, low in pairs])
+        if np.isfinite(seen) and np.isfinite(fitted) and fitted > 1e-6:
+            out[i] = float(np.clip(seen / fitted, 1.0, 2.0))
+    return out
+
+
 def contact_alpha(model: CandideModel, target_g: np.ndarray, target_rest: np.ndarray,
-                  driver_g: np.ndarray, driver_rest: np.ndarray) -> np.ndarray:
+                  driver_g: np.ndarray, driver_rest: np.ndarray, *,
+                  target_lids: np.ndarray | None = None) -> np.ndarray:
     """Corrections to the target's action units that carry the contacts over.
 
     Parameters
@@ -168,6 +202,10 @@ def contact_alpha(model: CandideModel, target_g: np.ndarray, target_rest: np.nda
         The driver's fitted masks (its shape units and its units), model coordinates.
     driver_rest : (V, 3) array_like
         The driver's neutral mask (its shape units and its neutral reference units).
+    target_lids : (2,) array_like, optional
+        The target photo's visible lid gap over its mask's (:func:`lid_ratio`, default
+        1): the lids close by the driver's fraction of the *visible* aperture, ``a_rest
+        - c * ratio * a_rest``, shut from ``c = 1 / ratio`` on.
 
     Returns
     -------
@@ -185,7 +223,8 @@ def contact_alpha(model: CandideModel, target_g: np.ndarray, target_rest: np.nda
     d_rest = eye_apertures(dr)
     t_rest = eye_apertures(tr)
     closure = 1.0 - eye_apertures(dg) / np.where(d_rest > MIN_APERTURE, d_rest, np.nan)
-    wanted = np.maximum((1.0 - np.clip(closure, -1.0, 1.0)) * t_rest, 0.0)
+    ratio = np.ones(2) if target_lids is None else np.asarray(target_lids, np.float64)
+    wanted = np.maximum((1.0 - np.clip(closure, -1.0, 1.0) * ratio) * t_rest, 0.0)
     shift = (wanted - eye_apertures(tg)) / geo.eye
     for i, (uid, _) in enumerate(EYES):
         ok = np.isfinite(shift[:, i]) & (d_rest[i] > MIN_APERTURE) & (t_rest[i] > MIN_APERTURE)

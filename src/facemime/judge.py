@@ -66,7 +66,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._arrays import readonly
-from .landmarks import N_LANDMARKS, Track
+from .landmarks import LEFT_LIDS, N_LANDMARKS, RIGHT_LIDS, Track
 
 __all__ = [
     "MEASURES",
@@ -97,8 +97,6 @@ __all__ = [
 EYE_LINE = (33, 263)  # outer corners of the right and left eye: the face's horizontal
 RIGHT_EYE_CORNERS = (33, 133)  # outer, inner
 LEFT_EYE_CORNERS = (362, 263)  # inner, outer
-RIGHT_LIDS = ((159, 145), (158, 153), (160, 144))  # (upper, lower): middle, inner, outer
-LEFT_LIDS = ((386, 374), (385, 380), (387, 373))  # (upper, lower): middle, inner, outer
 INNER_LIPS = (13, 14)  # upper and lower inner-lip midpoints
 LIP_CORNERS = (61, 291)  # the mouth's corners, right and left
 

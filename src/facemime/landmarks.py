@@ -27,11 +27,16 @@ from ._arrays import readonly
 from .errors import InputError
 from .io import atomic_output
 
-__all__ = ["Track", "N_LANDMARKS", "N_BLENDSHAPES", "TRACK_FORMAT"]
+__all__ = ["Track", "N_LANDMARKS", "N_BLENDSHAPES", "TRACK_FORMAT", "LEFT_LIDS", "RIGHT_LIDS"]
 
 N_LANDMARKS = 478
 N_BLENDSHAPES = 52
 TRACK_FORMAT = "facemime.track/1"
+#: MediaPipe's lid landmarks, (upper, lower) pairs over the middle, inner and outer
+#: thirds of each eye; left and right are the subject's own (the right eye on the
+#: image's left).
+RIGHT_LIDS = ((159, 145), (158, 153), (160, 144))
+LEFT_LIDS = ((386, 374), (385, 380), (387, 373))
 
 
 @dataclass(frozen=True, eq=False)

@@ -24,6 +24,7 @@ import numpy as np
 
 from ._arrays import readonly
 from .candide import CandideModel, model_to_image
+from .contacts import lid_ratio
 from .errors import InputError, NoFaceError
 from .performance import Performance
 
@@ -66,6 +67,10 @@ class Target:
         The action units fitted on the photo itself (its own expression), over all the
         model's units: the animation adds the driver's to these, so that at rest the
         mask lies exactly on the photo.
+    lid_ratio : (2,) ndarray
+        The photo's visible lid gap over its mask's, left and right eye
+        (:func:`facemime.contacts.lid_ratio`; 1 where the photo's landmarks are not
+        known): eyes close by the driver's fraction of what is seen.
     """
 
     name: str
@@ -76,8 +81,13 @@ class Target:
     translation: np.ndarray
     uv: np.ndarray
     rest_alpha: np.ndarray
+    lid_ratio: np.ndarray | None = None
 
     def __post_init__(self) -> None:
+        ratio = np.ones(2) if self.lid_ratio is None else self.lid_ratio
+        object.__setattr__(self, "lid_ratio", readonly(ratio, np.float64))
+        if self.lid_ratio.shape != (2,):
+            raise ValueError(f"lid_ratio must be (left, right), got {self.lid_ratio.shape}")
         object.__setattr__(self, "rest_alpha", readonly(self.rest_alpha, np.float64))
         object.__setattr__(self, "image", readonly(self.image, np.uint8))
         object.__setattr__(self, "shape_units", readonly(self.shape_units, np.float64))
@@ -90,10 +100,17 @@ class Target:
 
     @classmethod
     def from_performance(cls, performance: Performance, image: np.ndarray, frame: int,
-                         name: str, model: CandideModel) -> Target:
-        """A target from one fitted frame (``vertices_2d`` needed) and its image."""
+                         name: str, model: CandideModel, *,
+                         landmarks: np.ndarray | None = None) -> Target:
+        """A target from one fitted frame (``vertices_2d`` needed) and its image.
+
+        ``landmarks`` (478, 2 or 3), MediaPipe's in that frame, give the lids' ratio.
+        """
         if performance.vertices_2d is None or not performance.success[frame]:
             raise ValueError(f"frame {frame} of the performance has no fitted vertices")
+        ratio = None
+        if landmarks is not None and np.isfinite(landmarks).all():
+            ratio = lid_ratio(landmarks, performance.vertices_2d[frame])
         return cls(
             name=name,
             image=image,
@@ -104,6 +121,7 @@ class Target:
             uv=performance.vertices_2d[frame],
             rest_alpha=model.full_alpha(performance.action_unit_ids,
                                         performance.actions[frame]),
+            lid_ratio=ratio,
         )
 
     @classmethod
@@ -119,7 +137,7 @@ class Target:
             Image.fromarray(np.asarray(image, dtype=np.uint8)).save(path)
             target = cls.from_photo(path, model, landmarker=landmarker)
         return Target(name, target.image, target.shape_units, target.scale, target.rotation,
-                      target.translation, target.uv, target.rest_alpha)
+                      target.translation, target.uv, target.rest_alpha, target.lid_ratio)
 
     @classmethod
     def from_photo(cls, path: str | os.PathLike[str], model: CandideModel, *,
@@ -165,7 +183,8 @@ class Target:
             log.warning("%s does not look neutral (%s %.2f): the animation starts from its "
                         "expression", path.name, channel, score)
         performance = fit(tracked, model, neutral_frame=0, vertices=True)
-        return cls.from_performance(performance, image, 0, path.name, model)
+        return cls.from_performance(performance, image, 0, path.name, model,
+                                    landmarks=tracked.landmarks[0])
 
 
 def self_frame(performance: Performance) -> int:

@@ -354,6 +354,9 @@ def profile_view(target: Target, g: np.ndarray, triangles: np.ndarray,
             rest_normals = vertex_normals(np.asarray(rest, dtype=np.float64) @ r.T, triangles)
             extra = np.where(layers.eyeball[:, None], rest_normals[layers.source],
                              normals[layers.source])
+            w = layers.blend[:, None]  # the lash strip's row: between its column's two
+            extra = (1 - w) * extra + w * normals[np.maximum(layers.toward, 0)]
+            extra /= np.maximum(np.linalg.norm(extra, axis=1, keepdims=True), 1e-12)
             normals = np.concatenate([normals, extra])
         light = np.array([-0.35, 0.45, 0.82])
         light /= np.linalg.norm(light)

@@ -72,6 +72,9 @@ MARGIN_EASE = 2.0
 #: opening (MediaPipe on a rendered audrey.jpg saw a lid at closure 0.5 as 0.25 closed
 #: with ``k = c``, 0.30 with this).
 TEXTURE_EASE = 0.5
+#: The lash strip along each upper margin: this fraction of the lid's skin band at rest,
+#: carried down with the margin at its rest thickness (see :func:`_lash_strip`).
+LASH_STRIP = 0.35
 #: The lash line's opacity rises as ``c ** LASH_EASE``: it carries the lid's edge as
 #: soon as the photo's own lashes slide away.
 LASH_EASE = 0.5
@@ -353,6 +356,10 @@ class EyeLayers:
         vertex), -1 for the others.
     closure : (2,) ndarray
         ``c`` of the left and right eye.
+    toward, blend : (E,) ndarray
+        An extra vertex between two of the mask's (the lash strip's row, on its
+        column): it lies ``blend`` of the way from ``source`` to ``toward`` (shading
+        takes its normal so); -1 and 0 for the copies.
     """
 
     vertices: np.ndarray
@@ -363,6 +370,8 @@ class EyeLayers:
     copy_eye: np.ndarray
     triangle_eye: np.ndarray
     closure: np.ndarray
+    toward: np.ndarray
+    blend: np.ndarray
 
     @property
     def n_mask(self) -> int:
@@ -429,19 +438,113 @@ def eye_layers(g: np.ndarray, rest: np.ndarray, triangles: np.ndarray, uv: np.nd
     lid = ~ball & np.isin(tri, [v for eye in eyes for v in eye.upper + eye.crease]).any(axis=1)
     triangles_out = np.where(lid[:, None], corner_of[tri], tri)
     triangles_out[ball] = ball_of[tri[ball]]
-    source = np.concatenate([ball_source, corner_source])
-    copy_eye = np.concatenate([ball_eye, np.repeat([0, 1], 2)])
+    # The lash strip: a row a fixed way above each upper margin, moving with it.
+    rest_uv = np.asarray(uv, dtype=np.float64)
+    first = n + len(ball_source) + len(corner_source)
+    strip = _lash_strip(g, rest, rest_uv, c, skin, triangles_out, first)
+    mask_uv = mask_uv.copy()
+    upper = [v for eye in eyes for v in eye.upper]
+    mask_uv[upper] = rest_uv[upper]  # the margins keep the photo's lashes
+    source = np.concatenate([ball_source, corner_source, strip.source])
+    copy_eye = np.concatenate([ball_eye, np.repeat([0, 1], 2), strip.eye])
+    triangles_out = np.concatenate([strip.band, strip.triangles])
     return EyeLayers(
-        vertices=np.concatenate([g, _outline(g, rest)[ball_source], g[corner_source]]),
+        vertices=np.concatenate([g, _outline(g, rest)[ball_source], g[corner_source],
+                                 strip.vertices]),
         triangles=triangles_out,
-        uv=np.concatenate([mask_uv, np.asarray(uv, dtype=np.float64)[ball_source],
-                           corner_uv.reshape(-1, 2)]),
+        uv=np.concatenate([mask_uv, rest_uv[ball_source], corner_uv.reshape(-1, 2),
+                           strip.uv]),
         source=source,
         eyeball=np.arange(len(source)) < len(ball_source),
         copy_eye=copy_eye,
         triangle_eye=np.concatenate([label, copy_eye])[triangles_out].max(axis=1),
         closure=c,
+        toward=np.concatenate([np.full(len(ball_source) + len(corner_source), -1),
+                               strip.toward]),
+        blend=np.concatenate([np.zeros(len(ball_source) + len(corner_source)),
+                              np.full(len(strip.toward), LASH_STRIP)]),
     )
+
+
+@dataclass(frozen=True, eq=False)
+class _Strip:
+    vertices: np.ndarray  # (S, 3) model coordinates
+    uv: np.ndarray  # (S, 2)
+    source: np.ndarray  # (S,) the margin vertex each is above
+    toward: np.ndarray  # (S,) the crease vertex of its column
+    eye: np.ndarray  # (S,)
+    band: np.ndarray  # (T, 3) the layered triangles, the lids' band on the strip's row
+    triangles: np.ndarray  # (6 per eye, 3) the strip's own
+
+
+def _lash_strip(g: np.ndarray, rest: np.ndarray, uv: np.ndarray, c: np.ndarray,
+                skin: np.ndarray | float, triangles: np.ndarray, first: int) -> _Strip:
+    """A strip along each upper margin that keeps the photo's lashes at the lid's edge.
+
+    Stretching the whole lid band as the lid comes down stretches the photo's lashes
+    and eyeliner with it into a dark band, which reads as the eye still open (MediaPipe
+    put the lid at its top). So a row of vertices ``LASH_STRIP`` of the rest band above
+    each margin vertex, in its column, moves with the margin: the strip below it keeps
+    its rest thickness and the photo's lashes, and the band above it, between the row
+    and the crease, takes the lid skin (the row's texture slides ``k = c **
+    TEXTURE_EASE`` of the way to where the margin's would, :func:`lid_uv`). At rest
+    every new vertex lies on a column edge, where it is drawn and textured as the mask
+    there, so the view is the photo's.
+
+    Parameters
+    ----------
+    g, rest : (V, 3) ndarray
+        The animated (lids shut at most) and the rest mask.
+    uv : (V, 2) ndarray
+        Rest texture coordinates.
+    c : (2,) ndarray
+        Closure of each eye.
+    skin : (2,) array_like or float
+        As :func:`lid_uv`'s.
+    triangles : (T, 3) ndarray of int
+        The layered mesh's triangles so far.
+    first : int
+        Index the strip's first vertex takes in the layered mesh.
+    """
+    skin = np.broadcast_to(np.asarray(skin, dtype=np.float64), (2,))
+    band = triangles.copy()
+    moved, at_rest, uvs, sources, toward, owner, strips = [], [], [], [], [], [], []
+    for e, eye in enumerate(load_eyes()):
+        up, cr = list(eye.upper), list(eye.crease)
+        row = first + len(sources) + np.arange(len(up))
+        moved.append(g[up] + LASH_STRIP * (rest[cr] - rest[up]))
+        at_rest.append(rest[up] + LASH_STRIP * (rest[cr] - rest[up]))
+        start = uv[up] + LASH_STRIP * (uv[cr] - uv[up])
+        goal = uv[cr] + (skin[e] + LID_STRIP) * (uv[cr] - uv[up])
+        uvs.append(start + float(c[e]) ** TEXTURE_EASE * (goal - start))
+        sources += up
+        toward += cr
+        owner += [e] * len(up)
+        # The band's triangles (those with a crease vertex) move onto the strip's row.
+        in_band = np.isin(triangles, cr).any(axis=1)
+        for u, s in zip(up, row, strict=True):
+            band[in_band] = np.where(band[in_band] == u, s, band[in_band])
+        chain, top = [eye.outer, *up, eye.inner], [eye.outer, *row, eye.inner]
+        for i in range(len(chain) - 1):
+            for t in ((chain[i], chain[i + 1], top[i + 1]), (chain[i], top[i + 1], top[i])):
+                if len(set(t)) == 3:
+                    strips.append(t)
+    tri = np.array(strips, dtype=np.int64)
+    # Wind the strip as the mask is wound: the band's triangles' sign, at rest.
+    points = np.zeros((first + len(sources), 3))
+    points[:len(rest)] = rest
+    points[first:] = np.concatenate(at_rest)
+    want = np.sign(np.median(_signed_area(points, band[np.isin(band, np.arange(
+        first, first + len(sources))).any(axis=1)])))
+    tri = np.where((np.sign(_signed_area(points, tri)) == want)[:, None], tri, tri[:, ::-1])
+    return _Strip(np.concatenate(moved), np.concatenate(uvs), np.array(sources, np.int64),
+                  np.array(toward, np.int64), np.array(owner, np.int64), band, tri)
+
+
+def _signed_area(points: np.ndarray, triangles: np.ndarray) -> np.ndarray:
+    """(T,) twice the signed area of each triangle in the model's x, y (y up)."""
+    a, b, c = (points[triangles[:, i], :2] for i in range(3))
+    return (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
 
 
 def _eye_width(screen: np.ndarray, e: int) -> float:
