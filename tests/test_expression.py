@@ -34,11 +34,11 @@ def judged(driver: str, target: str, shared_track, candide_path, tmp_path):
 
 def test_blinks_close_the_targets_eyes(shared_track, candide_path, tmp_path):
     """GRID bbaf2n blinks twice: audrey.jpg's eyes close with the driver's (measured:
-    closure r 0.97, gain 0.81, 8 of 8 closed frames closed [0.75, 0.09, 0 of 8]), and
-    MediaPipe's own eyeBlink follows (r 0.95 [0.72])."""
+    closure r 0.95, gain 0.94, 8 of 8 closed frames closed [0.75, 0.09, 0 of 8]), and
+    MediaPipe's own eyeBlink follows (r 0.94 [0.72])."""
     j = judged("grid/bbaf2n.mpg", "audrey.jpg", shared_track, candide_path, tmp_path)
     closure = j.agreement("eye_closure")
-    assert closure.r > 0.9 and closure.gain > 0.6, closure
+    assert closure.r > 0.9 and closure.gain > 0.75, closure
     assert j.hit("closed_eyes").n_frames >= 5 and j.hit("closed_eyes").rate >= 0.75, \
         j.hit("closed_eyes")
     assert j.agreement("eye_blink").r > 0.85, j.agreement("eye_blink")
@@ -48,15 +48,16 @@ def test_smiles_lips_and_eyes_on_another_face(shared_track, candide_path, tmp_pa
     """default.wmv (talking, smiling, blinking) onto audrey.jpg: the corners lift with the
     driver's (measured r 0.86, gain 0.78 [0.81, 0.60]), the lips touch where the
     driver's do and never cross (all touching frames, no crossed frame), the mouth
-    opens with it (inner-lip gap r 0.97), and the eyes close with it (closure r 0.90
-    [0.38])."""
+    opens with it (inner-lip gap r 0.97), and the eyes close with it (closure r 0.92,
+    gain 1.03 [0.38, 0.03])."""
     j = judged("default.wmv", "audrey.jpg", shared_track, candide_path, tmp_path)
     lift = j.agreement("corner_lift")
     assert lift.r > 0.8 and lift.gain > 0.6, lift
     assert j.hit("lips_touch").n_frames > 100 and j.hit("lips_touch").rate >= 0.95
     assert j.lip_cross_frames == 0
     assert j.agreement("lip_gap").r > 0.93, j.agreement("lip_gap")
-    assert j.agreement("eye_closure").r > 0.8, j.agreement("eye_closure")
+    closure = j.agreement("eye_closure")
+    assert closure.r > 0.8 and closure.gain > 0.75, closure
     assert j.hit("smile").rate >= 0.5, j.hit("smile")
 
 
@@ -64,10 +65,10 @@ def test_the_drivers_own_face_closes_its_lips_and_eyes(shared_track, candide_pat
                                                       tmp_path):
     """default.wmv driving its own face (--target self): the lips touch where they
     touched in the video (measured: 148 of 148 touching frames [1 of 148]) and the eyes
-    close with it (closure r 0.90, gain 0.54 [0.06, 0.01])."""
+    close with it (closure r 0.91, gain 0.95 [0.06, 0.01])."""
     j = judged("default.wmv", "self", shared_track, candide_path, tmp_path)
     assert j.hit("lips_touch").rate >= 0.95, j.hit("lips_touch")
     assert j.lip_cross_frames == 0
     closure = j.agreement("eye_closure")
-    assert closure.r > 0.8 and closure.gain > 0.4, closure
+    assert closure.r > 0.8 and closure.gain > 0.7, closure
     assert j.agreement("lip_gap").r > 0.95, j.agreement("lip_gap")
