@@ -201,6 +201,35 @@ def test_self_target_takes_a_closed_mouth_frame(candide):
     assert self_frame(dataclasses.replace(perf, neutrality={"mouth": mouth})) == 7
     open_mouth = dataclasses.replace(mouth, ok=False)
     assert self_frame(dataclasses.replace(perf, neutrality={"mouth": open_mouth})) == 2
+    turned = perf.rotation.copy()
+    turned[5, 0] = 25.0  # frame 5 turned 25 degrees: the next frame at rest in both
+    both = {"mouth": mouth, "eyes": eyes}
+    assert self_frame(dataclasses.replace(perf, rotation=turned, neutrality=both)) == 4
+
+
+def test_wide_eyes_open_by_at_most_half_and_the_strip_stays_below_the_crease(candide):
+    """A driver whose eyes rest narrowed and then open wide (closure -1) opens the target's
+    lids by at most MAX_WIDENING of their rest aperture; and a raised lid thins the lash
+    strip, so its row never passes the crease."""
+    from facemime.contacts import MAX_WIDENING
+    from facemime.render.eyes import eye_layers, load_eyes
+
+    rest = candide.deform()
+    narrow = candide.deform(alpha=candide.full_alpha(["AUV6"], np.array([0.7])))
+    alpha = contact_alpha(candide, rest[None], rest, rest[None], narrow,
+                          target_lids=np.array([1.3, 1.3]))
+    wide = rest + np.einsum("k,kvc->vc", alpha[0], candide.action_units)
+    np.testing.assert_allclose(eye_apertures(wide), (1 + MAX_WIDENING) * eye_apertures(rest))
+    uv = rest[:, :2] * [200, -200] + [300, 300]
+    creases = [v for eye in load_eyes() for v in eye.crease]
+    margins = [v for eye in load_eyes() for v in eye.upper]
+    for wide_open in (-0.2, -0.4):  # at -0.4 CANDIDE's own margin passes its crease
+        raised = candide.deform(alpha=candide.full_alpha(["AUV6"], np.array([wide_open])))
+        layers = eye_layers(raised, rest, candide.oriented_triangles(), uv, 1.0)
+        rows = layers.vertices[layers.n_mask:][layers.blend > 0]
+        top = np.maximum(raised[creases, 1], raised[margins, 1])
+        assert np.all(rows[:, 1] <= top + 1e-12), (wide_open, rows[:, 1], top)
+        assert np.all(rows[:, 1] >= raised[margins, 1] - 1e-12)
 
 
 def test_lids_close_by_the_fraction_of_what_is_seen(candide):

@@ -639,3 +639,15 @@ if __name__ == "__main__":  # pragma: no cover - the figures of docs/performance
                 f"{f['AUV11']:+.3f} (closed mouths {f['closed_AUV11']:+.3f}, {f['closed']} "
                 f"frames), AUV0 {f['AUV0']:+.3f}, AUV8 {f['AUV8']:+.3f}")
         print(line)  # noqa: T201 - the figures
+
+
+def test_neutral_from_refuses_a_paper_method_file(candide, shared_track, tmp_path):
+    """A PERF.json fitted by the paper method has 2D shape units and paper-fitted action
+    units: calibrating a pose-method fit from it is refused, naming the method."""
+    from facemime.errors import InputError
+    from facemime.fitting import fit
+
+    tracked = shared_track("grid/bbaf2n.mpg")
+    paper = fit(tracked, candide, method="paper").save(tmp_path / "paper.json")
+    with pytest.raises(InputError, match="paper method"):
+        fit(tracked, candide, neutral=paper)

@@ -143,7 +143,7 @@ def _driver_cell(image: np.ndarray, mesh: np.ndarray | None, triangles: np.ndarr
 
 def _head_pose(performance: Performance, target: Target, i: int
                ) -> tuple[float, np.ndarray, np.ndarray]:
-    k = performance.neutral_frame
+    k = performance.neutral_frame if target.driver_frame is None else target.driver_frame
     if not performance.success[i]:
         return target.scale, target.rotation, target.translation
     ratio = performance.scale[i] / performance.scale[k]

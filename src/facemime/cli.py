@@ -441,7 +441,7 @@ def _cmd_animate(args: argparse.Namespace) -> int:
 
             image = next(f.image for f in open_frames(driver_path) if f.index == k)
             targets.append(Target.from_performance(
-                performance, image, k, "self", model,
+                performance, image, k, "self", model, driver_frame=True,
                 landmarks=None if landmarks is None else landmarks[k]))
         else:
             targets.append(Target.from_photo(name, model, landmarker=args.landmarker))

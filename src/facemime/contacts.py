@@ -66,6 +66,10 @@ TOUCH = 0.03
 TOUCH_MARGIN = 0.01
 #: Rest apertures below this (model units) are taken as an eye shut at rest: no transfer.
 MIN_APERTURE = 0.01
+#: Widest opening transferred, as a fraction of the rest aperture: a driver resting with
+#: narrowed eyes (the rest aperture small) would otherwise open a target's lids past
+#: their crease.
+MAX_WIDENING = 0.5
 
 
 def eye_apertures(g: np.ndarray) -> np.ndarray:
@@ -139,7 +143,10 @@ def _touching_gap(driver_gap: np.ndarray, driver_rest: np.ndarray, target_rest: 
     """The target's lip gaps: touching where the driver's touch, its opening beyond.
 
     The driver's lips are closed at ``closed = clip(driver_rest, 0, TOUCH)`` (its
-    neutral's gap: the mouth's rest frames are chosen closed) and open by ``open =
+    neutral's gap: the mouth's rest frames are chosen closed; a neutral whose lips are
+    apart, where a clip has no closed mouth, still counts its opening beyond ``TOUCH``:
+    the target's lips part as far as the driver's are seen to, not relative to a
+    neutral that was never closed) and open by ``open =
     max(0, gap - closed - TOUCH_MARGIN)``; the target's gap is ``open + rest_t * min(1,
     open / w)``, ``w = max(TOUCH_MARGIN, rest_t)``, never negative: zero while the
     driver's lips touch, the driver's opening added to the target photo's own gap once
@@ -205,7 +212,8 @@ def contact_alpha(model: CandideModel, target_g: np.ndarray, target_rest: np.nda
     target_lids : (2,) array_like, optional
         The target photo's visible lid gap over its mask's (:func:`lid_ratio`, default
         1): the lids close by the driver's fraction of the *visible* aperture, ``a_rest
-        - c * ratio * a_rest``, shut from ``c = 1 / ratio`` on.
+        - c * ratio * a_rest``, shut from ``c = 1 / ratio`` on; they open (``c < 0``)
+        by the driver's fraction of the mask's, at most :data:`MAX_WIDENING`.
 
     Returns
     -------
@@ -224,7 +232,9 @@ def contact_alpha(model: CandideModel, target_g: np.ndarray, target_rest: np.nda
     t_rest = eye_apertures(tr)
     closure = 1.0 - eye_apertures(dg) / np.where(d_rest > MIN_APERTURE, d_rest, np.nan)
     ratio = np.ones(2) if target_lids is None else np.asarray(target_lids, np.float64)
-    wanted = np.maximum((1.0 - np.clip(closure, -1.0, 1.0) * ratio) * t_rest, 0.0)
+    closure = np.clip(closure, -MAX_WIDENING, 1.0)
+    seen = np.where(closure > 0, closure * ratio, closure)  # opening: the mask's fraction
+    wanted = np.maximum((1.0 - seen) * t_rest, 0.0)
     shift = (wanted - eye_apertures(tg)) / geo.eye
     for i, (uid, _) in enumerate(EYES):
         ok = np.isfinite(shift[:, i]) & (d_rest[i] > MIN_APERTURE) & (t_rest[i] > MIN_APERTURE)

@@ -71,6 +71,9 @@ class Target:
         The photo's visible lid gap over its mask's, left and right eye
         (:func:`facemime.contacts.lid_ratio`; 1 where the photo's landmarks are not
         known): eyes close by the driver's fraction of what is seen.
+    driver_frame : int or None
+        For the driver's own face (``--target self``), the driver's frame the photo is:
+        its head motion is measured from there (else from the driver's neutral frame).
     """
 
     name: str
@@ -82,6 +85,7 @@ class Target:
     uv: np.ndarray
     rest_alpha: np.ndarray
     lid_ratio: np.ndarray | None = None
+    driver_frame: int | None = None
 
     def __post_init__(self) -> None:
         ratio = np.ones(2) if self.lid_ratio is None else self.lid_ratio
@@ -101,10 +105,13 @@ class Target:
     @classmethod
     def from_performance(cls, performance: Performance, image: np.ndarray, frame: int,
                          name: str, model: CandideModel, *,
-                         landmarks: np.ndarray | None = None) -> Target:
+                         landmarks: np.ndarray | None = None,
+                         driver_frame: bool = False) -> Target:
         """A target from one fitted frame (``vertices_2d`` needed) and its image.
 
-        ``landmarks`` (478, 2 or 3), MediaPipe's in that frame, give the lids' ratio.
+        ``landmarks`` (478, 2 or 3), MediaPipe's in that frame, give the lids' ratio;
+        ``driver_frame``: the performance is the driver's own, and ``frame`` the one its
+        head motion is measured from.
         """
         if performance.vertices_2d is None or not performance.success[frame]:
             raise ValueError(f"frame {frame} of the performance has no fitted vertices")
@@ -122,6 +129,7 @@ class Target:
             rest_alpha=model.full_alpha(performance.action_unit_ids,
                                         performance.actions[frame]),
             lid_ratio=ratio,
+            driver_frame=int(frame) if driver_frame else None,
         )
 
     @classmethod
@@ -137,7 +145,8 @@ class Target:
             Image.fromarray(np.asarray(image, dtype=np.uint8)).save(path)
             target = cls.from_photo(path, model, landmarker=landmarker)
         return Target(name, target.image, target.shape_units, target.scale, target.rotation,
-                      target.translation, target.uv, target.rest_alpha, target.lid_ratio)
+                      target.translation, target.uv, target.rest_alpha, target.lid_ratio,
+                      target.driver_frame)
 
     @classmethod
     def from_photo(cls, path: str | os.PathLike[str], model: CandideModel, *,
@@ -187,15 +196,22 @@ class Target:
                                     landmarks=tracked.landmarks[0])
 
 
+#: Largest |yaw| and |pitch| (degrees) of a frame ``--target self`` may take as its photo
+#: (the pose method's frontal frames are within 12; a clip's mouth may rest only in
+#: frames turned up to 30).
+SELF_MAX_TURN = 15.0
+
+
 def self_frame(performance: Performance) -> int:
     """The driver's own frame to animate as a target (``--target self``).
 
     Its texture is the face every frame shows, so its lips should be closed and its eyes
-    open: the first of the mouth's rest frames that is also one of the eyes' (the
-    neutrality report of the pose method), else the mouth's first, else the neutral
-    frame. The identity frames may have parted lips where a clip rests nowhere (Bill
-    Clinton's most neutral frame is open by 0.12 model units): closing that mouth would
-    still show the dark inside the photo's lips.
+    open, and it should face the camera: the first of the mouth's rest frames within
+    :data:`SELF_MAX_TURN` of frontal that is also one of the eyes' (the neutrality
+    report of the pose method), else the mouth's first such, else the neutral frame.
+    The identity frames may have parted lips where a clip rests nowhere (Bill Clinton's
+    most neutral frame is open by 0.12 model units): closing that mouth would still show
+    the dark inside the photo's lips.
     """
     report = performance.neutrality
     mouth = report.get("mouth")
@@ -203,8 +219,9 @@ def self_frame(performance: Performance) -> int:
         return performance.neutral_frame
     eyes = report.get("eyes")
     rested = set(eyes.frames) if eyes is not None and eyes.ok else set()
+    turn = np.abs(np.asarray(performance.rotation, dtype=np.float64)[:, :2]).max(axis=1)
     usable = [f for f in mouth.frames if 0 <= f < performance.n_frames
-              and performance.success[f]]
+              and performance.success[f] and turn[f] <= SELF_MAX_TURN]
     if not usable:
         return performance.neutral_frame
     both = [f for f in usable if f in rested]

@@ -586,6 +586,9 @@ def _calibration(neutral: NeutralSource, model: CandideModel, unit_ids: tuple[st
     else:
         label = str(neutral)
     perf = neutral_recording(neutral, model, action_units=unit_ids)
+    if perf.method != "pose":
+        raise InputError(f"the neutral recording {label!r} was fitted by the {perf.method} "
+                         "method; calibrate from a pose-method PERF.json or a photo")
     if tuple(perf.shape_unit_ids) != tuple(model.shape_unit_ids):
         raise InputError(f"the neutral recording {label!r} has shape units "
                          f"{', '.join(perf.shape_unit_ids)}; the model has "

@@ -484,7 +484,8 @@ def _lash_strip(g: np.ndarray, rest: np.ndarray, uv: np.ndarray, c: np.ndarray,
     Stretching the whole lid band as the lid comes down stretches the photo's lashes
     and eyeliner with it into a dark band, which reads as the eye still open (MediaPipe
     put the lid at its top). So a row of vertices ``LASH_STRIP`` of the rest band above
-    each margin vertex, in its column, moves with the margin: the strip below it keeps
+    each margin vertex, in its column, moves with the margin (thinned with the band
+    where a raised lid shortens it, so it never passes the crease): the strip below it keeps
     its rest thickness and the photo's lashes, and the band above it, between the row
     and the crease, takes the lid skin (the row's texture slides ``k = c **
     TEXTURE_EASE`` of the way to where the margin's would, :func:`lid_uv`). At rest
@@ -512,7 +513,12 @@ def _lash_strip(g: np.ndarray, rest: np.ndarray, uv: np.ndarray, c: np.ndarray,
     for e, eye in enumerate(load_eyes()):
         up, cr = list(eye.upper), list(eye.crease)
         row = first + len(sources) + np.arange(len(up))
-        moved.append(g[up] + LASH_STRIP * (rest[cr] - rest[up]))
+        # The strip keeps its rest thickness, but never reaches past the crease: a lid
+        # raised above its rest (eyes wide) thins it with the band.
+        offset = LASH_STRIP * (rest[cr] - rest[up])
+        band_now, band_rest = g[cr, 1] - g[up, 1], rest[cr, 1] - rest[up, 1]
+        thin = np.clip(band_now / np.where(band_rest > 1e-9, band_rest, np.inf), 0.0, 1.0)
+        moved.append(g[up] + offset * thin[:, None])
         at_rest.append(rest[up] + LASH_STRIP * (rest[cr] - rest[up]))
         start = uv[up] + LASH_STRIP * (uv[cr] - uv[up])
         goal = uv[cr] + (skin[e] + LID_STRIP) * (uv[cr] - uv[up])
