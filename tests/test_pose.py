@@ -17,7 +17,8 @@ from facemime.correspondence import load_correspondences
 from facemime.errors import ModelError, UsageError
 from facemime.fitting import fit, fit_points, fit_pose_points, mediapipe_rotation
 from facemime.fitting.dense import MAX_DISTANCE, derive_dense_table, format_table, vertex_regions
-from facemime.fitting.identity import choose_neutral_frames, fit_identity, visible_shape_units
+from facemime.fitting.identity import fit_identity, visible_shape_units
+from facemime.fitting.neutral import estimate_neutral
 from facemime.fitting.pose import (
     PoseProblem,
     UnitSet,
@@ -286,22 +287,6 @@ def test_identity_from_several_frames(candide, dense):
     assert error[seen].max() < 0.08, error
     assert error[depth_only] < 0.25 and abs(fitted[depth_only]) < abs(sigma[depth_only])
     np.testing.assert_allclose(poses.scale, truth["scale"], rtol=0.01)
-
-
-def test_choose_neutral_frames_apart_and_frontal():
-    n = 40
-    success = np.ones(n, bool)
-    success[5] = False
-    blend = np.full((n, 52), 0.2)
-    blend[[3, 4, 5, 20, 30], 1:] = 0.0  # least expression (5 has no face)
-    transform = np.broadcast_to(np.eye(4), (n, 4, 4)).copy()
-    turned = rotation_matrix(np.radians(30.0), 0.0, 0.0)
-    transform[30, :3, :3] = turned  # not frontal
-    names = ("_neutral",) + tuple(f"s{i}" for i in range(51))
-    chosen = choose_neutral_frames(success, blend, names, transform, count=3, min_gap=5)
-    assert chosen[0] == 3 and 20 in chosen.tolist() and 4 not in chosen.tolist()
-    assert 30 not in chosen.tolist() and 5 not in chosen.tolist()
-    assert len(chosen) == 3 and np.min(np.diff(np.sort(chosen))) >= 5
 
 
 def test_mediapipe_rotation():
@@ -587,8 +572,8 @@ def test_sparse_success_saves_and_smoothing_needs_time(candide, dense, tmp_path)
     with pytest.raises(UsageError, match="neutral_count"):
         fit(track, candide, neutral_count=0)
     with pytest.raises(ValueError, match="count"):
-        choose_neutral_frames(track.success, track.blendshapes, track.blendshape_names,
-                              track.transform, count=0)
+        estimate_neutral(track.success, track.blendshapes, track.blendshape_names,
+                         track.landmarks, track.transform, count=0)
 
 
 def pose_observations_of(track, table):

@@ -95,14 +95,13 @@ def target_meshes(performance: Performance, model: CandideModel, target: Target,
         frames without a face hold the last expression for a second, then ease back to
         neutral.
     """
-    relative = relative_actions(performance)
-    actions = fill_missing(relative, performance.success, performance.time)
+    actions = fill_missing(relative_actions(performance), performance.success,
+                           performance.time)
     alpha = target.rest_alpha + model.full_alpha(performance.action_unit_ids, actions)
     g = model.deform(sigma=target.shape_units, alpha=alpha)
     if not contacts or not performance.success.any():
         return g
-    first = int(np.flatnonzero(performance.success)[0])
-    neutral = np.nan_to_num(performance.actions[first] - relative[first])
+    neutral = np.nan_to_num(performance.reference_actions)
     ids = performance.action_unit_ids
     driver_rest = model.deform(sigma=performance.shape_units,
                                alpha=model.full_alpha(ids, neutral))

@@ -15,8 +15,10 @@ eyes
     The **closure fraction** of each eye, ``c = 1 - aperture / rest aperture`` (the mean
     gap between the upper and lower lid margins over three vertex pairs), relative to the
     driver's own neutral. The target's upper lid is then placed so that its aperture is
-    ``(1 - c)`` times its own rest aperture, never negative: a closed driver eye closes the
-    target's, a wide one opens it by the same fraction.
+    ``(1 - c r)`` times its own rest aperture, never negative, with ``r`` how much wider
+    the photo's visible opening is than its mask's (:func:`lid_ratio`): a closed driver
+    eye closes the target's; a wide one opens it by the same fraction of the mask's
+    (at most :data:`MAX_WIDENING`).
 lips
     The **inner-lip gap** at three pairs along the mouth (the midline and either side).
     Beyond the driver's own closed level (its neutral's gap) and a margin, the driver's
@@ -57,12 +59,13 @@ LIP_PAIRS = (((87, 40), "FAP5"), ((81, 83), "FAP10"), ((82, 84), "FAP11"))
 #: The outer lip corners (the subject's left, right), each with its raising unit.
 CORNERS = ((31, "FAP59"), (64, "FAP60"))
 #: Largest inner-lip gap (model units, about 0.03 of the eye-corner distance) of a
-#: driver's lips at rest that still counts as closed: the fitted mask's lips stay this far
-#: apart at most where the tracked lips touch (the 90th percentile on the shared clips).
+#: driver's lips at rest that still counts as closed: where the tracked lips touch, the
+#: fitted mask's widest pair stays apart by up to this much (its 90th percentile there was
+#: 0.005 to 0.030 on seven shared clips).
 TOUCH = 0.03
 #: How far past its closed level (its neutral's gap, up to :data:`TOUCH`) a driver's
-#: inner-lip gap may be and the lips still count as touching (model units): the fit's
-#: frame-to-frame noise there.
+#: inner-lip gap may be and the lips still count as touching (model units): chosen, a
+#: third of :data:`TOUCH`.
 TOUCH_MARGIN = 0.01
 #: Rest apertures below this (model units) are taken as an eye shut at rest: no transfer.
 MIN_APERTURE = 0.01
@@ -165,7 +168,7 @@ def lid_ratio(landmarks: np.ndarray, vertices: np.ndarray) -> np.ndarray:
     """(2,) how much wider each eye opens in a photo than its fitted mask's lids.
 
     The mask's lid vertices sit a little inside the visible opening (on the shared
-    target photos MediaPipe's lids are 1.15 to 1.3 times as far apart), so closing the
+    target photos MediaPipe's lids are 1.05 to 1.28 times as far apart), so closing the
     mask by the driver's fraction of the *mask's* aperture leaves the visible eye open
     by that much more. Both in the photo's pixels, so the head's pose cancels.
 

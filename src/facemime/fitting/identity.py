@@ -20,70 +20,12 @@ from __future__ import annotations
 import numpy as np
 
 from ..candide import CandideModel
-from .neutral import expression_scores, frontal_frames
 from .pose import IMAGE_FLIP, PoseFit, PoseProblem, solve_pose, visibility_weights
 
-__all__ = ["SHAPE_PENALTY", "choose_neutral_frames", "fit_identity", "shape_step",
-           "visible_shape_units"]
+__all__ = ["SHAPE_PENALTY", "fit_identity", "shape_step", "visible_shape_units"]
 
 #: Ridge weight of each shape unit's squared largest displacement in pixels, per frame.
 SHAPE_PENALTY = 0.5
-
-
-def choose_neutral_frames(
-    success: np.ndarray,
-    blendshapes: np.ndarray,
-    names: tuple[str, ...],
-    transform: np.ndarray,
-    *,
-    count: int = 5,
-    min_gap: int = 1,
-    max_angle_deg: float = 12.0,
-) -> np.ndarray:
-    """Up to ``count`` frames to fit the identity on: frontal, least expression, apart.
-
-    The ranking of earlier versions, by the sum of the blendshape scores alone; the pose
-    method now judges the face region by region (:func:`~.neutral.estimate_neutral`).
-    Frames within ``max_angle_deg`` of frontal (yaw and pitch, by MediaPipe's matrix)
-    are ranked by :func:`~.neutral.expression_scores`; the best are taken in turn,
-    skipping any within ``min_gap`` frames of one already taken. If fewer than
-    ``count`` frames are frontal, the most frontal third is ranked instead.
-
-    Parameters
-    ----------
-    success : (n,) array_like of bool
-    blendshapes : (n, 52) array_like
-    names : tuple of str
-    transform : (n, 4, 4) array_like
-    count : int, default 5
-    min_gap : int, default 1
-        Least distance in frames between two chosen frames.
-    max_angle_deg : float, default 12
-
-    Returns
-    -------
-    (m,) ndarray of int
-        Chosen frames, ``1 <= m <= count``, best first.
-
-    Raises
-    ------
-    ValueError
-        If no frame has a face, or ``count`` is below 1.
-    """
-    if count < 1:
-        raise ValueError(f"count must be >= 1, got {count}")
-    frontal, angles = frontal_frames(success, transform, max_angle_deg, at_least=count)
-    score = expression_scores(blendshapes, names)
-    score = np.where(np.isfinite(score), score, angles)  # no blendshapes: most frontal
-    ranked = [int(i) for i in np.flatnonzero(frontal)[np.argsort(score[frontal],
-                                                                 kind="stable")]]
-    chosen: list[int] = []
-    for frame in ranked:
-        if all(abs(frame - c) >= max(min_gap, 1) for c in chosen):
-            chosen.append(frame)
-        if len(chosen) == count:
-            break
-    return np.array(chosen, dtype=np.int64)
 
 
 def visible_shape_units(model: CandideModel, vertices: np.ndarray) -> np.ndarray:
