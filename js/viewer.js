@@ -58,11 +58,24 @@ async function loadFace(url) {
 }
 
 // -- the 3D view --------------------------------------------------------------------------
+// Options in the page's address: ?background=RRGGBB (the 3D view's colour) and ?yaw=DEG
+// (the camera turned around the face, positive towards the subject's left cheek).
+function viewOptions() {
+  const params = new URLSearchParams(window.location.search);
+  const hex = params.get("background");
+  const yaw = Number(params.get("yaw") ?? 0);
+  return {
+    background: hex && /^[0-9a-fA-F]{6}$/.test(hex) ? parseInt(hex, 16) : 0x20242a,
+    yaw: Number.isFinite(yaw) ? yaw : 0,
+  };
+}
+
 function makeScene(canvas, gltf) {
+  const options = viewOptions();
   const renderer = new THREE.WebGLRenderer({ canvas, antialias: true, preserveDrawingBuffer: true });
   renderer.setPixelRatio(window.devicePixelRatio || 1);
   const scene = new THREE.Scene();
-  scene.background = new THREE.Color(0x20242a);
+  scene.background = new THREE.Color(options.background);
   scene.add(new THREE.HemisphereLight(0xffffff, 0x404040, 1.6));
   const key = new THREE.DirectionalLight(0xffffff, 1.8);
   key.position.set(1.5, 2, 4);
@@ -76,7 +89,9 @@ function makeScene(canvas, gltf) {
   const centre = box.getCenter(new THREE.Vector3());
   const size = box.getSize(new THREE.Vector3()).length();
   const camera = new THREE.PerspectiveCamera(30, 1, size / 100, size * 100);
-  camera.position.set(centre.x, centre.y, centre.z + size * 1.35);
+  const turn = THREE.MathUtils.degToRad(options.yaw);
+  camera.position.set(centre.x + size * 1.35 * Math.sin(turn), centre.y,
+    centre.z + size * 1.35 * Math.cos(turn));
   const controls = new OrbitControls(camera, canvas);
   controls.target.copy(centre);
   controls.update();

@@ -96,3 +96,34 @@ def shared_track(landmarker_path):
         return tracks[clip]
 
     return get
+
+
+@pytest.fixture(scope="session")
+def audrey(candide, landmarker_path):
+    """audrey.jpg as a target (the landmarker fits it)."""
+    from facemime.retarget import Target
+
+    return Target.from_photo(shared_file("data", "images", "audrey.jpg"), candide,
+                             landmarker=landmarker_path)
+
+
+def available_renderers() -> list[str]:
+    """``cpu``, and ``gl`` where an OpenGL context can be made."""
+    from facemime.errors import UsageError
+    from facemime.render import get_renderer
+
+    names = ["cpu"]
+    try:
+        get_renderer("gl")
+        names.append("gl")
+    except UsageError:
+        pass
+    return names
+
+
+@pytest.fixture(params=["cpu", "gl"])
+def renderer(request):
+    """Each renderer in turn; ``gl`` skipped where there is no OpenGL context."""
+    if request.param not in available_renderers():
+        pytest.skip("no OpenGL context here; .ci/run installs Mesa's EGL")
+    return request.param

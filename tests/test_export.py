@@ -24,6 +24,7 @@ from facemime.export.gltf import (
     vertex_normals,
 )
 from facemime.performance import Performance
+from facemime.render.mouth import lip_backs
 from facemime.retarget import Target, fill_missing
 from jstools import describe, validate_gltf
 
@@ -145,7 +146,7 @@ def test_glb_mesh_and_morph_targets(candide, performance, target, tmp_path):
     [out] = export(performance, tmp_path / "a.glb", model=candide, target=target)
     gltf = load_glb(out)
     [mesh] = gltf.meshes
-    [prim] = mesh.primitives
+    prim, _mouth = mesh.primitives
     base = read_accessor(gltf, prim.attributes.POSITION)
     assert_allclose(base, candide.deform(sigma=target.shape_units), atol=1e-6)
     accessor = gltf.accessors[prim.attributes.POSITION]
@@ -162,10 +163,42 @@ def test_glb_mesh_and_morph_targets(candide, performance, target, tmp_path):
     assert names[1].startswith("AUV11 ") and "jaw" in names[1].lower()
     assert mesh.weights == [0.0] * len(UNITS)
     tri = read_accessor(gltf, prim.indices).reshape(-1, 3)
-    np.testing.assert_array_equal(tri, candide.oriented_triangles())
+    mask = candide.oriented_triangles()
+    np.testing.assert_array_equal(tri[:len(mask)], mask)
+    np.testing.assert_array_equal(tri[len(mask):], lip_backs(mask))  # the lips two-sided
     uv = read_accessor(gltf, prim.attributes.TEXCOORD_0)
     assert uv.min() >= 0 and uv.max() <= 1 and np.ptp(uv, axis=0).min() > 0.5
-    assert gltf.images[0].mimeType == "image/jpeg"
+    assert gltf.textures[gltf.materials[prim.material].pbrMetallicRoughness
+                         .baseColorTexture.index].source == 1
+    assert gltf.images[1].mimeType == "image/jpeg" and gltf.images[0].mimeType == "image/png"
+
+
+def test_mouth_primitive_moves_with_the_mask(candide, performance, target, tmp_path):
+    """The mouth's primitive: its morph targets are the units' exact displacements of it
+    (jaw drop moves the lower teeth with the chin, upper teeth never), its cavity closed,
+    textured with facemime's atlas."""
+    from facemime.render.mouth import mouth_interior
+
+    [out] = export(performance, tmp_path / "a.glb", model=candide, target=target)
+    gltf = load_glb(out)
+    _, mouth = gltf.meshes[0].primitives
+    base = candide.deform(sigma=target.shape_units)
+    vertices = read_accessor(gltf, mouth.attributes.POSITION)
+    assert_allclose(vertices, mouth_interior(base, base).vertices, atol=1e-6)
+    tri = read_accessor(gltf, mouth.indices).reshape(-1, 3)
+    np.testing.assert_array_equal(tri, mouth_interior(base, base).triangles)
+    assert len(mouth.targets) == len(UNITS)
+    part = mouth_interior(base, base).part
+    for unit, morph in zip(UNITS, mouth.targets, strict=True):
+        delta = read_accessor(gltf, morph["POSITION"])
+        moved = base + 0.7 * candide.action_units[candide.action_unit_index(unit)]
+        assert_allclose(vertices + 0.7 * delta, mouth_interior(moved, base).vertices, atol=1e-5)
+        if unit == "AUV11":  # jaw drop: lower teeth down, upper teeth still
+            assert (delta[part == 2, 1] < -0.05).all()
+            assert_allclose(delta[part == 1], 0.0, atol=1e-7)
+    material = gltf.materials[mouth.material]
+    source = gltf.textures[material.pbrMetallicRoughness.baseColorTexture.index].source
+    assert gltf.images[source].mimeType == "image/png"
 
 
 def test_normals_are_unit_and_point_out(candide):
@@ -255,7 +288,8 @@ def test_gltf_with_separate_files(candide, performance, target, tmp_path):
     doc = json.loads((tmp_path / "anim.gltf").read_text())
     assert doc["buffers"] == [{"byteLength": (tmp_path / "anim.bin").stat().st_size,
                                "uri": "anim.bin"}]
-    assert doc["images"][0]["uri"] == "anim.jpg"
+    assert doc["images"][1]["uri"] == "anim.jpg"
+    assert "bufferView" in doc["images"][0]  # the mouth's atlas stays in the buffer
     assert (tmp_path / "anim.jpg").read_bytes()[:2] == b"\xff\xd8"
     gltf = pygltflib.GLTF2().load(str(tmp_path / "anim.gltf"))
     gltf.convert_buffers(pygltflib.BufferFormat.BINARYBLOB)
@@ -289,10 +323,11 @@ def test_validator_reports_nothing(candide, performance, target, tmp_path, textu
     assert issues["numErrors"] == 0 and issues["numWarnings"] == 0, describe(report)
     assert issues["numInfos"] == 0, describe(report)
     info = report["info"]
-    assert info["animationCount"] == 1 and info["drawCallCount"] == 1
-    assert info["maxAttributes"] == (3 if textured else 2)
+    assert info["animationCount"] == 1 and info["drawCallCount"] == 2  # face, mouth
+    assert info["maxAttributes"] == 3  # the mouth always has its texture coordinates
     assert info.get("hasMorphTargets") is True
-    assert info["hasTextures"] is textured
+    assert info["hasTextures"] is True  # the mouth's atlas, and the photo where textured
+    assert len(info.get("resources", [])) >= 1
 
 
 def test_validator_catches_a_broken_file(candide, performance, tmp_path):

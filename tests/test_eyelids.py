@@ -9,7 +9,6 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from conftest import shared_file
 from facemime.render.compose import ViewSettings, front_view, profile_frame, profile_view
 from facemime.render.cpu import rasterize
 from facemime.render.eyes import (
@@ -25,7 +24,7 @@ from facemime.render.eyes import (
     push_behind,
     shut_lids,
 )
-from facemime.retarget import Target, model_to_image
+from facemime.retarget import model_to_image
 
 
 def _mask(candide, **units: float) -> np.ndarray:
@@ -228,32 +227,6 @@ def test_lash_line_only_where_the_eye_is_nearest(candide):
 
 # --- on a real photo, both renderers --------------------------------------------------
 
-@pytest.fixture(scope="module")
-def audrey(candide, landmarker_path) -> Target:
-    return Target.from_photo(shared_file("data", "images", "audrey.jpg"), candide,
-                             landmarker=landmarker_path)
-
-
-def _renderers():
-    from facemime.errors import UsageError
-    from facemime.render import get_renderer
-
-    names = ["cpu"]
-    try:
-        get_renderer("gl")
-        names.append("gl")
-    except UsageError:
-        pass
-    return names
-
-
-@pytest.fixture(params=["cpu", "gl"])
-def renderer(request):
-    if request.param not in _renderers():
-        pytest.skip("no OpenGL context here; .ci/run installs Mesa's EGL")
-    return request.param
-
-
 def _blinks(image: np.ndarray, path, landmarker_path) -> np.ndarray:
     from facemime.tracker import track
 
@@ -291,10 +264,12 @@ def test_views_at_rest_are_unchanged_by_the_layers(audrey, candide, renderer):
     """With the rest mask and no expression the front view is the one drawn without it,
     pixel for pixel, and the profile all but a few pixels: depths changed, and the upper
     lids' band is split by the lash strip's row, so its (not flat) surface is drawn by
-    other triangles (measured: 26 to 29 pixels of 65,536, at most 7 grey levels)."""
+    other triangles (measured: 26 to 29 pixels of 65,536, at most 7 grey levels). The
+    mouth is drawn dark in both: with the rest mask, the synthetic one would show its
+    cavity in the photo's thin gap between the lips (see tests/test_mouth.py)."""
     tri = candide.oriented_triangles()
     rest = candide.deform(sigma=audrey.shape_units, alpha=audrey.rest_alpha)
-    settings = ViewSettings(size=256, renderer=renderer)
+    settings = ViewSettings(size=256, renderer=renderer, mouth="dark")
     np.testing.assert_array_equal(front_view(audrey, rest, tri, settings, rest=rest),
                                   front_view(audrey, rest, tri, settings))
     framing = profile_frame(rest, settings.yaw, settings.size)

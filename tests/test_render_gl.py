@@ -103,14 +103,6 @@ def test_auto_falls_back_to_cpu_once_when_gl_fails(monkeypatch):
         render._gl.cache_clear()
 
 
-@pytest.fixture(scope="module")
-def audrey(candide, landmarker_path):
-    from facemime.retarget import Target
-
-    return Target.from_photo(shared_file("data", "images", "audrey.jpg"), candide,
-                             landmarker=landmarker_path)
-
-
 def _open_mouth(candide, target, jaw=0.7):
     alpha = target.rest_alpha.copy()
     alpha[candide.action_unit_index("AUV11")] += jaw

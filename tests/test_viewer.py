@@ -21,7 +21,7 @@ from conftest import ROOT, one_error_line, shared_file
 from facemime.cli import main
 from facemime.errors import UsageError
 from facemime.viewer import ViewServer, browser_playable, build_view, serve
-from test_export import make_performance, make_target
+from test_export import UNITS, make_performance, make_target
 
 CHROMIUM = Path("/usr/bin/chromium")
 FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
@@ -366,3 +366,58 @@ def test_real_driver_and_photo(browser, tmp_path, landmarker_path):
         video = p.shot("#video")
         assert video.std() > 20  # a real picture, not a blank element
         p.close()
+
+
+def _enclosed(white: np.ndarray, black: np.ndarray) -> int:
+    """Pixels where the background shows (they change between a white and a black one)
+    that the face encloses: not connected to the view's border."""
+    from scipy import ndimage
+
+    background = np.abs(white - black).max(axis=2) > 128
+    labels, _ = ndimage.label(background)
+    border = np.unique(np.concatenate([labels[0], labels[-1], labels[:, 0], labels[:, -1]]))
+    return int((~np.isin(labels, border) & background).sum())
+
+
+@pytest.mark.parametrize("yaw", [0, 35])
+def test_no_background_through_the_open_mouth(browser, candide, tmp_path, yaw):
+    """three.js, a wide-open jaw on white and on black: no background pixel inside the
+    face. Without the mouth's primitive (cut out of the same file) the open mouth is a
+    hole the background shows through."""
+    import dataclasses
+
+    import pygltflib
+
+    require_viewer()
+    performance = make_performance(candide, n=6, failed=())
+    actions = np.zeros_like(performance.actions)
+    actions[3, UNITS.index("AUV11")] = 1.0
+    actions[3, UNITS.index("AUV0")] = 0.6
+    performance = dataclasses.replace(performance, actions=actions)
+    folder = build_view(tmp_path / "view", performance, candide, target=make_target(candide))
+    holed = tmp_path / "holed"
+    shutil.copytree(folder, holed)
+    gltf = pygltflib.GLTF2().load(str(holed / "face.glb"))
+    gltf.meshes[0].primitives = gltf.meshes[0].primitives[:1]
+    gltf.save(str(holed / "face.glb"))
+    seen = {}
+    for name, where in (("mouth", folder), ("no mouth", holed)):
+        shots = []
+        for colour in ("ffffff", "000000"):
+            with serve(where) as server:
+                p = Page(browser, f"{server.url}?background={colour}&yaw={yaw}")
+                try:
+                    assert p.errors() == [], p.console
+                    p.page.evaluate(f"facemimeViewer.seek({float(performance.time[3])})")
+                    p.page.evaluate("new Promise(r => requestAnimationFrame(() => "
+                                    "requestAnimationFrame(r)))")  # no video to wait for
+                    shots.append(p.shot("#face"))
+                finally:
+                    p.close()
+        seen[name] = _enclosed(*shots)
+        from PIL import Image
+
+        Image.fromarray(np.concatenate(shots, axis=1).astype(np.uint8)).save(
+            tmp_path / f"{name.replace(' ', '_')}.png")
+    assert seen["mouth"] == 0, seen
+    assert seen["no mouth"] > 100, seen

@@ -329,6 +329,9 @@ def _animation_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--renderer", choices=("auto", "gl", "cpu"), default="auto",
                    help="gl (OpenGL, headless EGL on Linux), cpu (numpy), or auto (default: "
                         "gl where a context can be made)")
+    p.add_argument("--mouth", choices=("synthetic", "dark"), default="synthetic",
+                   help="the inside of an open mouth: synthetic (default: a cavity, teeth "
+                        "and a tongue) or dark (one colour)")
 
 
 def _animation_settings(args: argparse.Namespace):
@@ -339,7 +342,7 @@ def _animation_settings(args: argparse.Namespace):
     return AnimationOptions(
         views=args.views,
         settings=ViewSettings(size=size, yaw=args.yaw, light=not args.no_light,
-                              renderer=args.renderer),
+                              renderer=args.renderer, mouth=args.mouth),
         driver=not getattr(args, "no_driver", False),
         overlay=not args.no_overlay,
         head_motion=args.head_motion,

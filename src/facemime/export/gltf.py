@@ -10,6 +10,12 @@ coefficients as the mesh's morph weights at the driver's timestamps, so that at 
 With head motion a second set of channels moves the node: rotation, translation and
 scale relative to the driver's neutral frame.
 
+The mesh has a second primitive, the inside of the mouth (:mod:`facemime.render.mouth`:
+a cavity closed at the back, teeth and a tongue, textured by facemime's own atlas), with
+the same morph targets: its vertices are affine in the mask's, so each unit's
+displacement of it is exact, and it opens and closes with the lips and the jaw. No
+viewer sees the background through an open mouth.
+
 Axes: CANDIDE's model axes (x to the subject's left, y up, z towards the camera) are
 glTF's (+y up, the asset faces +z), so the vertices go in unchanged, in model units
 (the mask is about 2 units tall).
@@ -30,11 +36,12 @@ from ..candide import vertex_normals as mask_normals
 from ..errors import InputError, UsageError
 from ..io import PendingFile
 from ..performance import Performance
+from ..render.mouth import lip_backs, mouth_atlas, mouth_interior, photo_tone
 from ..retarget import Target, ease_low_confidence, fill_missing, relative_actions
 
 __all__ = ["GltfScene", "build_gltf", "write_gltf", "vertex_normals", "normal_deltas",
            "quaternions", "weight_track", "head_track", "texture_image", "glb_bytes",
-           "to_pygltf"]
+           "to_pygltf", "mouth_image", "mouth_primitive"]
 
 _FLOAT, _USHORT, _UINT = 5126, 5123, 5125
 _ARRAY_BUFFER, _ELEMENT_ARRAY_BUFFER = 34962, 34963
@@ -224,6 +231,47 @@ def texture_image(target: Target, *, size: int = TEXTURE_SIZE) -> tuple[bytes, n
     return buffer.getvalue(), np.clip(coords, 0.0, 1.0).astype(np.float32)
 
 
+#: Side of the mouth's atlas in the file, pixels (square: a power of two).
+MOUTH_TEXTURE_SIZE = 512
+
+
+def mouth_image(tone: float = 1.0) -> bytes:
+    """The mouth's atlas (:func:`facemime.render.mouth.mouth_atlas`) as a PNG, toned."""
+    from PIL import Image
+
+    atlas = np.clip(np.rint(mouth_atlas() * tone), 0, 255).astype(np.uint8)
+    side = MOUTH_TEXTURE_SIZE
+    buffer = io.BytesIO()
+    Image.fromarray(atlas).resize((side, side), Image.LANCZOS).save(buffer, format="PNG")
+    return buffer.getvalue()
+
+
+def mouth_primitive(base: np.ndarray, units: np.ndarray) -> tuple[np.ndarray, np.ndarray,
+                                                                  np.ndarray, np.ndarray]:
+    """The mouth's inside on a neutral mask, and its morph targets.
+
+    Parameters
+    ----------
+    base : (V, 3) ndarray
+        The neutral mask (it also sizes the mouth).
+    units : (K, V, 3) ndarray
+        The morph targets' displacements of the mask.
+
+    Returns
+    -------
+    vertices : (M, 3) ndarray
+    triangles : (T, 3) ndarray of int64
+    uv : (M, 2) ndarray
+        Atlas coordinates in [0, 1], glTF's (top-left origin).
+    displacements : (K, M, 3) ndarray
+        Exact: the mouth is affine in the mask.
+    """
+    mouth = mouth_interior(base, base)
+    moved = np.stack([mouth_interior(base + d, base).vertices - mouth.vertices for d in units]
+                     ) if len(units) else np.zeros((0, *mouth.vertices.shape))
+    return mouth.vertices, mouth.triangles, mouth.uv, moved
+
+
 def _power_of_two(side: int, largest: int) -> int:
     """The smallest power of two at least ``side`` (no detail lost), at most ``largest``."""
     return int(min(2 ** int(np.ceil(np.log2(max(side, 1)))), 2 ** int(np.log2(largest))))
@@ -357,7 +405,10 @@ def build_gltf(performance: Performance, model: CandideModel, *, target: Target 
         texture, uv = texture_image(target)
         attributes["TEXCOORD_0"] = pack.accessor(uv, "VEC2", target=_ARRAY_BUFFER)
     index_type = np.uint16 if model.n_vertices < 65536 else np.uint32
-    indices = pack.accessor(triangles.astype(index_type), "SCALAR",
+    # The lips two-sided (their backs after the mask's own triangles): a corner that
+    # folds over must not open a window onto the background.
+    drawn = np.concatenate([triangles, lip_backs(triangles)])
+    indices = pack.accessor(drawn.astype(index_type), "SCALAR",
                             target=_ELEMENT_ARRAY_BUFFER)
     with np.errstate(all="ignore"):  # a unit that never fits gives NaN: the fallback
         typical = np.nanpercentile(np.where(performance.success[:, None],
@@ -371,6 +422,21 @@ def build_gltf(performance: Performance, model: CandideModel, *, target: Target 
               for i, j in enumerate(units)]
     names = [f"{uid} {name}".strip() for uid, name in
              zip(performance.action_unit_ids, performance.action_unit_names, strict=True)]
+    m_vertices, m_triangles, m_uv, m_moved = mouth_primitive(base, model.action_units[units])
+    mouth_attributes = {
+        "POSITION": pack.accessor(m_vertices.astype(np.float32), "VEC3",
+                                  target=_ARRAY_BUFFER, bounds=True),
+        "NORMAL": pack.accessor(vertex_normals(m_vertices, m_triangles), "VEC3",
+                                target=_ARRAY_BUFFER),
+        "TEXCOORD_0": pack.accessor(m_uv.astype(np.float32), "VEC2", target=_ARRAY_BUFFER),
+    }
+    mouth_indices = pack.accessor(m_triangles.astype(np.uint16), "SCALAR",
+                                  target=_ELEMENT_ARRAY_BUFFER)
+    mouth_morphs = [{"POSITION": pack.accessor(d.astype(np.float32), "VEC3",
+                                               target=_ARRAY_BUFFER, bounds=True)}
+                    for d in m_moved]
+    tone = photo_tone(target.image, target.uv) if target is not None else 1.0
+    mouth_view = pack.view(mouth_image(tone))
 
     material: dict = {"name": "face", "pbrMetallicRoughness": {
         "metallicFactor": 0.0, "roughnessFactor": 0.85}}
@@ -382,19 +448,26 @@ def build_gltf(performance: Performance, model: CandideModel, *, target: Target 
         "meshes": [{
             "name": "CANDIDE-3" if target is None else f"CANDIDE-3 on {target.name}",
             "primitives": [{"attributes": attributes, "indices": indices, "material": 0,
-                            "mode": 4, **({"targets": morphs} if morphs else {})}],
+                            "mode": 4, **({"targets": morphs} if morphs else {})},
+                           {"attributes": mouth_attributes, "indices": mouth_indices,
+                            "material": 1, "mode": 4,
+                            **({"targets": mouth_morphs} if morphs else {})}],
             **({"weights": [0.0] * len(morphs)} if morphs else {}),
             "extras": {"targetNames": names,
                        "facemime": {"action_units": list(performance.action_unit_ids)}},
         }],
-        "materials": [material],
+        "materials": [material, {"name": "mouth", "pbrMetallicRoughness": {
+            "metallicFactor": 0.0, "roughnessFactor": 0.6,
+            "baseColorTexture": {"index": 0}}}],
+        # The mouth's atlas is image and texture 0; the photo, where there is one, 1.
+        "images": [{"mimeType": "image/png", "name": "mouth", "bufferView": mouth_view}],
+        "samplers": [{"magFilter": 9729, "minFilter": 9987, "wrapS": 33071, "wrapT": 33071}],
+        "textures": [{"sampler": 0, "source": 0}],
     }
     if texture is not None:
-        doc["images"] = [{"mimeType": "image/jpeg", "name": target.name}]
-        doc["samplers"] = [{"magFilter": 9729, "minFilter": 9987, "wrapS": 33071,
-                            "wrapT": 33071}]
-        doc["textures"] = [{"sampler": 0, "source": 0}]
-        material["pbrMetallicRoughness"]["baseColorTexture"] = {"index": 0}
+        doc["images"].append({"mimeType": "image/jpeg", "name": target.name})
+        doc["textures"].append({"sampler": 0, "source": 1})
+        material["pbrMetallicRoughness"]["baseColorTexture"] = {"index": 1}
     else:
         material["pbrMetallicRoughness"]["baseColorFactor"] = list(MASK_COLOUR)
 
@@ -421,7 +494,7 @@ def build_gltf(performance: Performance, model: CandideModel, *, target: Target 
                               "channels": channels}]
     if texture is not None:
         texture_view = pack.view(texture)  # the last view: a .gltf cuts it off the buffer
-        doc["images"][0]["bufferView"] = texture_view
+        doc["images"][1]["bufferView"] = texture_view
     blob = pack.blob()
     doc["bufferViews"] = pack.views
     doc["accessors"] = pack.accessors
@@ -509,7 +582,7 @@ def _separate_files(path: Path, scene: GltfScene) -> dict[Path, bytes]:
         view = doc["bufferViews"].pop(scene.texture_view)
         assert scene.texture_view == len(doc["bufferViews"]), "texture must be the last view"
         blob = blob[:view["byteOffset"]]
-        image = doc["images"][0]
+        image = doc["images"][1]
         del image["bufferView"], image["mimeType"]
         image["uri"] = image_path.name
     doc["buffers"] = [{"byteLength": len(blob), "uri": bin_path.name}]

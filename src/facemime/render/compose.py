@@ -32,6 +32,15 @@ from ..retarget import Target, model_to_image
 from . import get_renderer
 from .cpu import coverage_mask, mesh_window
 from .eyes import EyeLayers, eye_layers, lash_colour, lash_overlays, lid_skin, push_behind
+from .mouth import (
+    MOUTH_MODES,
+    MouthMesh,
+    lip_backs,
+    mouth_interior,
+    mouth_open,
+    photo_tone,
+    with_atlas,
+)
 
 __all__ = ["ViewSettings", "front_view", "profile_view", "profile_frame", "grid", "fit_into",
            "plain", "MOUTH_LOOP"]
@@ -60,6 +69,11 @@ class ViewSettings:
         Antialiasing samples per pixel along each axis.
     renderer : str
         ``auto``, ``gl`` or ``cpu`` (see :func:`facemime.render.get_renderer`).
+    mouth : str
+        How an open mouth's inside is drawn, one of
+        :data:`~facemime.render.mouth.MOUTH_MODES`: ``synthetic`` (a cavity, teeth and
+        a tongue, :mod:`facemime.render.mouth`) or ``dark`` (the opening filled with
+        one colour).
     """
 
     size: int = 512
@@ -67,6 +81,11 @@ class ViewSettings:
     light: bool = True
     supersample: int = 2
     renderer: str = "cpu"
+    mouth: str = "synthetic"
+
+    def __post_init__(self) -> None:
+        if self.mouth not in MOUTH_MODES:
+            raise ValueError(f"mouth must be one of {', '.join(MOUTH_MODES)}, not {self.mouth!r}")
 
 
 def fit_into(width: int, height: int, size: int) -> tuple[float, float, float]:
@@ -113,6 +132,38 @@ def _canvas_at(target: Target, width: int, height: int, size: int, x0: int, y0: 
 @lru_cache(maxsize=16)
 def _texture(target: Target) -> np.ndarray:
     return np.asarray(target.image, dtype=np.float32)
+
+
+@lru_cache(maxsize=16)
+def _tone(target: Target) -> float:
+    return photo_tone(target.image, target.uv)
+
+
+@lru_cache(maxsize=16)
+def _with_mouth(target: Target, width: int | None, height: int | None
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """The view's texture (the photo, resized to ``width x height`` or full size) with
+    the mouth's atlas below it, and the atlas's placement in it (cached)."""
+    image = _texture(target) if width is None else _photo_at(target, width, height)
+    texture, to_pixels = with_atlas(image, _tone(target))
+    texture.setflags(write=False)
+    return texture, to_pixels
+
+
+def _draws_mouth(settings: ViewSettings, g: np.ndarray, rest: np.ndarray | None) -> bool:
+    """Whether a view draws the mouth's inside: synthetic, with the rest mask, lips apart."""
+    return settings.mouth != "dark" and rest is not None and mouth_open(g, rest)
+
+
+def _add_mouth(vertices: np.ndarray, triangles: np.ndarray, uv: np.ndarray, g: np.ndarray,
+               rest: np.ndarray, to_pixels: np.ndarray
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, MouthMesh]:
+    """The mesh to draw with the mouth's inside appended; and the mouth's own mesh."""
+    mouth = mouth_interior(g, rest)
+    first = len(vertices)
+    return (np.concatenate([vertices, mouth.vertices]),
+            np.concatenate([triangles, lip_backs(triangles), mouth.triangles + first]),
+            np.concatenate([uv, mouth.uv * to_pixels[0] + to_pixels[1]]), mouth)
 
 
 @lru_cache(maxsize=16)
@@ -269,12 +320,19 @@ def front_view(target: Target, g: np.ndarray, triangles: np.ndarray,
     photo = _photo_at(target, cw, ch)
     scale, rotation, translation = pose or (target.scale, target.rotation, target.translation)
     vertices, triangles, uv, layers = _layered(target, g, triangles, rest)
+    uv = uv * f
+    synthetic = _draws_mouth(settings, g, rest)
+    texture, shading = photo, None
+    if synthetic:
+        texture, to_pixels = _with_mouth(target, cw, ch)
+        n = len(vertices)
+        vertices, triangles, uv, mouth = _add_mouth(vertices, triangles, uv, g, rest, to_pixels)
+        shading = np.concatenate([np.ones(n), np.full(len(mouth.vertices), mouth.light)])
     screen = model_to_image(vertices, scale, rotation, translation)
     screen[:, :2] *= f
     screen[:, 2] *= f
     if layers is not None:
         screen = push_behind(screen, layers)
-    uv = uv * f
     renderer = get_renderer(settings.renderer)
     face_px = max(4.0, float(np.ptp(screen[:len(g), 0])))
     radius = max(1, int(face_px * 0.02))
@@ -290,15 +348,19 @@ def front_view(target: Target, g: np.ndarray, triangles: np.ndarray,
         local = screen.copy()
         local[:, 0] -= wx0
         local[:, 1] -= wy0
-        mouth, box = _mouth_fill(local, wx1 - wx0, wy1 - wy0, k)
+        if synthetic:  # the opening is covered by the mouth's own mesh
+            mouth, box = np.zeros((0, 0)), (slice(0, 0), slice(0, 0))
+        else:
+            mouth, box = _mouth_fill(local, wx1 - wx0, wy1 - wy0, k)
         if getattr(renderer, "composite_in_shaders", False):  # the same, in shaders
-            out[win] = renderer.render_front(screen, triangles, uv, photo,
+            out[win] = renderer.render_front(screen, triangles, uv, texture,
                                              (wx0, wy0, wx1, wy1), radius=radius,
+                                             shading=shading,
                                              mouth=mouth, mouth_box=box,
                                              mouth_colour=MOUTH_COLOUR, supersample=k)
         else:
             colour, coverage, (rx0, ry0) = renderer.render_window(
-                screen, triangles, uv, photo, cw, ch, supersample=k)
+                screen, triangles, uv, texture, cw, ch, shading=shading, supersample=k)
             out[win] = _composite(photo[win], (colour, coverage, (rx0 - wx0, ry0 - wy0)),
                                   radius, mouth, box)
         _blend_lashes(out, screen, target, layers)
@@ -340,6 +402,11 @@ def profile_view(target: Target, g: np.ndarray, triangles: np.ndarray,
     size = settings.size
     r = rotation_matrix(np.radians(settings.yaw), 0.0, 0.0)
     vertices, drawn, uv, layers = _layered(target, g, triangles, rest)
+    n_layered = len(vertices)
+    texture, mouth = _texture(target), None
+    if _draws_mouth(settings, g, rest):
+        texture, to_pixels = _with_mouth(target, None, None)
+        vertices, drawn, uv, mouth = _add_mouth(vertices, drawn, uv, g, rest, to_pixels)
     p = vertices @ r.T
     scale, centre = framing
     screen = np.stack([(p[:, 0] - centre[0]) * scale + size / 2,
@@ -362,15 +429,23 @@ def profile_view(target: Target, g: np.ndarray, triangles: np.ndarray,
         light /= np.linalg.norm(light)
         shading = 0.45 + 0.55 * np.clip(normals @ light, 0.0, 1.0)
         shading = shading * 1.05
+        if mouth is not None:  # its teeth and tongue lit, the cavity as drawn
+            lit = 0.45 + 0.55 * np.clip(vertex_normals(p[n_layered:], mouth.triangles) @ light,
+                                        0.0, 1.0)
+            shading = np.concatenate([shading, np.where(mouth.part == 0, 1.0, 1.05 * lit)])
+    if mouth is not None:  # and darker as the opening closes
+        mouth_shade = np.full(len(mouth.vertices), mouth.light)
+        shading = (np.concatenate([np.ones(n_layered), mouth_shade]) if shading is None
+                   else shading * np.concatenate([np.ones(n_layered), mouth_shade]))
     renderer = get_renderer(settings.renderer)
     out = plain(size, size).copy()  # outside the window nothing is covered
     if hasattr(renderer, "render_over"):  # the background kept by the resolve itself
         window, (x0, y0) = renderer.render_over(
-            screen, drawn, uv, _texture(target), size, size,
+            screen, drawn, uv, texture, size, size,
             background=BACKGROUND, shading=shading, supersample=settings.supersample)
     else:
         colour, coverage, (x0, y0) = renderer.render_window(
-            screen, drawn, uv, _texture(target), size, size, shading=shading,
+            screen, drawn, uv, texture, size, size, shading=shading,
             supersample=settings.supersample)
         part = colour + np.array(BACKGROUND, dtype=np.float32) * (1 - coverage[..., None])
         window = np.clip(np.rint(part), 0, 255).astype(np.uint8)

@@ -267,8 +267,8 @@ class GLRenderer:
     def render_front(self, screen: np.ndarray, triangles: np.ndarray, uv: np.ndarray,
                      photo: np.ndarray, window: tuple[int, int, int, int], *, radius: int,
                      mouth: np.ndarray, mouth_box: tuple[slice, slice],
-                     mouth_colour: tuple[int, int, int], supersample: int = 2
-                     ) -> np.ndarray:
+                     mouth_colour: tuple[int, int, int], shading: np.ndarray | None = None,
+                     supersample: int = 2) -> np.ndarray:
         """The front view's composite of a window of the photo, in shaders.
 
         The face is rendered with the photo as its texture, then blended into the
@@ -294,6 +294,8 @@ class GLRenderer:
             Coverage of the mouth's opening in ``mouth_box`` (rows, columns slices of
             the window).
         mouth_colour : (3,) int
+        shading : (V,) ndarray, optional
+            Per-vertex factor on the texture's colour (default 1).
 
         Returns
         -------
@@ -301,7 +303,7 @@ class GLRenderer:
         """
         x0, y0, x1, y1 = window
         ww, wh = x1 - x0, y1 - y0
-        mesh = self._mesh_data(screen, triangles, uv, photo, None, (x0, y0))
+        mesh = self._mesh_data(screen, triangles, uv, photo, shading, (x0, y0))
         rows, cols = mouth_box
         box = (cols.start, rows.start, mouth.shape[1], mouth.shape[0])
         front = dict(radius=int(radius), origin=(x0, y0), mouth=np.asarray(mouth, "f4"),
