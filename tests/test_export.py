@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import types
 
@@ -502,3 +503,58 @@ def test_morph_normals_follow_the_deformed_mask(candide):
     zero = normal_deltas(base, candide.action_units[index], triangles, reach=np.zeros(len(index)))
     assert np.isfinite(zero).all()  # no reach: the NORMAL_STEP fallback
 
+
+
+def _looking(candide, n=40):
+    """make_performance with a gaze: straight ahead but 20 degrees to the subject's left
+    in frames 22-27 and 10 degrees up in 33-36 (the rest, a median, stays ahead)."""
+    p = make_performance(candide, n=n)
+    gaze = np.zeros((n, 2, 2))
+    gaze[22:28, :, 0] = 20.0
+    gaze[33:37, :, 1] = 10.0
+    gaze[~p.success] = np.nan
+    return dataclasses.replace(p, gaze=gaze)
+
+
+def test_csv_has_openface_gaze_columns(candide, tmp_path):
+    """With a gaze: OpenFace's gaze_0_x .. gaze_angle_y after success; at a frontal head
+    looking 20 degrees to its left, gaze_angle_x is +20 degrees and the vectors point at
+    the camera (z < 0); up is negative y."""
+    import pandas as pd
+
+    p = _looking(candide)
+    p = dataclasses.replace(p, rotation=np.zeros_like(p.rotation))
+    [out] = export(p, tmp_path / "g.csv", model=candide)
+    df = pd.read_csv(out)
+    assert list(df.columns[4:12]) == ["gaze_0_x", "gaze_0_y", "gaze_0_z", "gaze_1_x",
+                                      "gaze_1_y", "gaze_1_z", "gaze_angle_x", "gaze_angle_y"]
+    assert df.columns[12] == "pose_Tx"
+    assert_allclose(df.loc[5, ["gaze_angle_x", "gaze_angle_y"]].astype(float), 0, atol=1e-6)
+    assert_allclose(np.degrees(df.loc[25, "gaze_angle_x"]), 20, atol=1e-4)
+    assert np.degrees(df.loc[35, "gaze_angle_y"]) == pytest.approx(-10, abs=1e-4)
+    assert (df.loc[p.success, "gaze_0_z"] < 0).all()
+    assert df.loc[~p.success, "gaze_angle_x"].isna().all()
+    assert "gaze_0_x" not in pd.read_csv(export(make_performance(candide), tmp_path / "n.csv",
+                                                model=candide)[0]).columns
+
+
+def test_gltf_gaze_morph_targets(candide, target, tmp_path):
+    """With a gaze: four more morph targets move the eyeball quads, on the face and (as
+    zeros) the mouth, animated by the shift over its largest; still valid."""
+    from facemime.export.gltf import GAZE_TARGETS
+
+    p = _looking(candide)
+    [out] = export(p, tmp_path / "g.glb", model=candide, target=target)
+    gltf = load_glb(out)
+    face, mouth = gltf.meshes[0].primitives
+    assert len(face.targets) == len(mouth.targets) == len(UNITS) + 4
+    assert gltf.meshes[0].extras["targetNames"][-4:] == list(GAZE_TARGETS)
+    yaw_left = read_accessor(gltf, face.targets[len(UNITS)]["POSITION"])
+    assert (np.abs(yaw_left).sum(axis=1) > 0).sum() == 4  # the left eyeball's quad
+    _, weights = sampler_of(gltf, "weights")
+    w = weights.reshape(p.n_frames, -1)
+    assert_allclose(w[5, -4:], 0, atol=1e-6)
+    assert 0.5 < w[25, len(UNITS)] <= 1 and abs(w[25, len(UNITS) + 1]) < 1e-6
+    [report] = validate_gltf(export(p, tmp_path / "v.glb", model=candide, target=target)[0])
+    assert report["issues"]["numErrors"] == 0 and report["issues"]["numWarnings"] == 0, \
+        describe(report)

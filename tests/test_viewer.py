@@ -359,7 +359,9 @@ def test_real_driver_and_photo(browser, tmp_path, landmarker_path):
         p.scrub_to(1.0)
         state = p.state()
         assert state["videoTime"] == pytest.approx(1.0, abs=1e-3)
-        assert_allclose(state["weights"], performance.actions[25], atol=1e-5)
+        k = len(performance.action_unit_ids)  # then the gaze's four (test_export.py)
+        assert_allclose(state["weights"][:k], performance.actions[25], atol=1e-5)
+        assert len(state["weights"]) == k + 4
         p.page.screenshot(path=str(tmp_path / "real.png"))
         face = face_pixels(p.shot("#face"))
         assert face.mean() > 0.08

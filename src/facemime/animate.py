@@ -30,7 +30,14 @@ from .render.compose import (
     profile_frame,
     profile_view,
 )
-from .retarget import Target, ease_low_confidence, fill_missing, model_to_image, relative_actions
+from .retarget import (
+    Target,
+    ease_low_confidence,
+    fill_missing,
+    model_to_image,
+    relative_actions,
+    relative_gaze,
+)
 
 __all__ = ["AnimationOptions", "animation_frames", "target_meshes", "demo_performance",
            "VIEWS", "VIDEO_PRESET"]
@@ -63,6 +70,9 @@ class AnimationOptions:
         front view.
     contacts : bool
         Carry closures over as closures (:func:`target_meshes`).
+    gaze : bool
+        Move the targets' irises where the driver looks (where the performance has gaze
+        and the photo's irises are known).
     """
 
     views: tuple[str, ...] = VIEWS
@@ -71,6 +81,7 @@ class AnimationOptions:
     overlay: bool = True
     head_motion: bool = False
     contacts: bool = True
+    gaze: bool = True
 
 
 def target_meshes(performance: Performance, model: CandideModel, target: Target, *,
@@ -187,6 +198,7 @@ def animation_frames(
     meshes = [target_meshes(performance, model, t, contacts=options.contacts) for t in targets]
     rests = [model.deform(sigma=t.shape_units, alpha=t.rest_alpha) for t in targets]
     framing = [profile_frame(rest, settings.yaw, settings.size) for rest in rests]
+    gaze = relative_gaze(performance) if options.gaze else None
     show_driver = options.driver and driver_images is not None
     driver_mesh = _driver_vertices(performance, model) if show_driver and options.overlay \
         else None
@@ -206,15 +218,16 @@ def animation_frames(
                 cells.append(_driver_cell(image, None if driver_mesh is None
                                           else driver_mesh[i], model.triangles, settings.size))
                 labels.append("driver (no face: holding)" if missing else "driver")
+        look = None if gaze is None else gaze[i]
         for t, target, g in zip(range(len(targets)), targets, meshes, strict=True):
             for view in options.views:
                 if view == "front":
                     pose = _head_pose(performance, target, i) if options.head_motion else None
                     cells.append(front_view(target, g[i], triangles, settings, pose=pose,
-                                            rest=rests[t]))
+                                            rest=rests[t], gaze=look))
                 else:
                     cells.append(profile_view(target, g[i], triangles, settings, framing[t],
-                                              rest=rests[t]))
+                                              rest=rests[t], gaze=look))
                 labels.append(f"{target.name} {view}" + (" (no driver face)" if missing else ""))
         return grid(cells, labels)
 

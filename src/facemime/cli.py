@@ -329,6 +329,9 @@ def _animation_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--renderer", choices=("auto", "gl", "cpu"), default="auto",
                    help="gl (OpenGL, headless EGL on Linux), cpu (numpy), or auto (default: "
                         "gl where a context can be made)")
+    p.add_argument("--no-gaze", action="store_true",
+                   help="keep the targets' eyes still (default: they look where the "
+                        "driver looks)")
     p.add_argument("--mouth", choices=("synthetic", "dark"), default="synthetic",
                    help="the inside of an open mouth: synthetic (default: a cavity, teeth "
                         "and a tongue) or dark (one colour)")
@@ -346,6 +349,7 @@ def _animation_settings(args: argparse.Namespace):
         driver=not getattr(args, "no_driver", False),
         overlay=not args.no_overlay,
         head_motion=args.head_motion,
+        gaze=not args.no_gaze,
     )
 
 

@@ -66,6 +66,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ._arrays import readonly
+from .fitting.gaze import gaze_angles
 from .landmarks import LEFT_LIDS, N_LANDMARKS, RIGHT_LIDS, Track
 
 __all__ = [
@@ -102,7 +103,8 @@ LIP_CORNERS = (61, 291)  # the mouth's corners, right and left
 
 #: Names of the compared measures, in table order.
 MEASURES = ("eye_closure", "eye_closure_right", "eye_closure_left", "corner_lift",
-            "lip_gap", "jaw_open", "mouth_smile", "eye_blink", "brow_inner_up")
+            "lip_gap", "jaw_open", "mouth_smile", "eye_blink", "brow_inner_up", "gaze_yaw",
+            "gaze_pitch")
 
 _LABELS = {
     "eye_closure": "eye closure (mean)",
@@ -114,6 +116,8 @@ _LABELS = {
     "mouth_smile": "mouthSmile (L+R)",
     "eye_blink": "eyeBlink (L+R)",
     "brow_inner_up": "browInnerUp",
+    "gaze_yaw": "gaze yaw (deg)",
+    "gaze_pitch": "gaze pitch (deg)",
 }
 
 _BLENDSHAPES = {
@@ -311,6 +315,9 @@ class FaceMeasures:
     jaw_open, mouth_smile, eye_blink, brow_inner_up : (n,) ndarray
         MediaPipe's scores: ``jawOpen``, ``mouthSmileLeft + mouthSmileRight`` (0 to 2),
         ``eyeBlinkLeft + eyeBlinkRight`` (0 to 2), ``browInnerUp``.
+    gaze_yaw, gaze_pitch : (n,) ndarray
+        The eyes' mean gaze relative to the head (:func:`facemime.fitting.gaze.gaze_angles`
+        with MediaPipe's head rotation), minus its rest, degrees; NaN without a head pose.
     """
 
     success: np.ndarray
@@ -324,6 +331,8 @@ class FaceMeasures:
     mouth_smile: np.ndarray
     eye_blink: np.ndarray
     brow_inner_up: np.ndarray
+    gaze_yaw: np.ndarray
+    gaze_pitch: np.ndarray
 
     def __post_init__(self) -> None:
         n = np.shape(self.success)[0]
@@ -357,7 +366,8 @@ def _blendshape_scores(blendshapes: np.ndarray, names: Sequence[str]) -> dict[st
 
 
 def face_measures(landmarks: np.ndarray, success: np.ndarray, blendshapes: np.ndarray,
-                  blendshape_names: Sequence[str]) -> FaceMeasures:
+                  blendshape_names: Sequence[str], *, rotation: np.ndarray | None = None
+                  ) -> FaceMeasures:
     """Every measure of one track, each relative to the track's own rest.
 
     Parameters
@@ -370,6 +380,9 @@ def face_measures(landmarks: np.ndarray, success: np.ndarray, blendshapes: np.nd
         MediaPipe blendshape scores, [0, 1].
     blendshape_names : sequence of str, length B
         Their names; must hold those of :class:`FaceMeasures`.
+    rotation : (n, 3, 3) array_like, optional
+        The head's rotation in each frame (MediaPipe's, :func:`track_measures`), for
+        the gaze; without it the gaze is NaN.
 
     Returns
     -------
@@ -391,15 +404,25 @@ def face_measures(landmarks: np.ndarray, success: np.ndarray, blendshapes: np.nd
     raw[~ok] = np.nan
     for value in scores.values():
         value[~ok] = np.nan
+    gaze = np.full((len(ok), 2), np.nan)
+    if rotation is not None:
+        with np.errstate(invalid="ignore"):
+            gaze = gaze_angles(p, rotation).mean(axis=1)
+    gaze[~ok] = np.nan
     return FaceMeasures(success=ok, eye_closure_right=right, eye_closure_left=left,
                         eye_closure=(right + left) / 2.0, lip_gap=relative_to_rest(raw, ok),
-                        lip_gap_raw=raw, corner_lift=relative_to_rest(lift, ok), **scores)
+                        lip_gap_raw=raw, corner_lift=relative_to_rest(lift, ok),
+                        gaze_yaw=relative_to_rest(gaze[:, 0], ok),
+                        gaze_pitch=relative_to_rest(gaze[:, 1], ok), **scores)
 
 
 def track_measures(track: Track) -> FaceMeasures:
-    """:func:`face_measures` of a :class:`~facemime.landmarks.Track`."""
+    """:func:`face_measures` of a :class:`~facemime.landmarks.Track`, the gaze with
+    MediaPipe's own head rotation."""
+    from .fitting import mediapipe_rotation
+
     return face_measures(track.landmarks, track.success, track.blendshapes,
-                         track.blendshape_names)
+                         track.blendshape_names, rotation=mediapipe_rotation(track.transform))
 
 
 @dataclass(frozen=True)
@@ -730,6 +753,8 @@ _SUMMARY = (
     ("mouthSmile r", lambda j: _number(j.agreement("mouth_smile").r)),
     ("eyeBlink r", lambda j: _number(j.agreement("eye_blink").r)),
     ("browInnerUp r", lambda j: _number(j.agreement("brow_inner_up").r)),
+    ("gaze yaw r", lambda j: _number(j.agreement("gaze_yaw").r)),
+    ("gaze yaw gain", lambda j: _number(j.agreement("gaze_yaw").gain)),
 )
 
 
@@ -746,8 +771,8 @@ def format_summary(judgements: Mapping[str, Judgement]) -> str:
     str
         Columns: eye closure r, gain and hit rate; lip-corner lift r and gain; inner-lip
         gap r and gain; lips-touch and smile hit rates; frames with crossed lips on the
-        target; r of jawOpen, mouthSmile, eyeBlink and browInnerUp. ``n/a`` where a
-        figure has no frames.
+        target; r of jawOpen, mouthSmile, eyeBlink and browInnerUp; the gaze yaw's r and
+        gain. ``n/a`` where a figure has no frames.
     """
     head = "| pair | frames | " + " | ".join(name for name, _ in _SUMMARY) + " |"
     rule = "|---|---:|" + "---:|" * len(_SUMMARY)

@@ -160,6 +160,11 @@ class Performance:
     neutrality : dict
         Region name (``mouth``, ``eyes``, ``brows``; ``face`` for the identity frames) to
         :class:`RegionNeutrality`: how neutral the frames are that each came from.
+    gaze : (n, 2, 2) ndarray or None
+        Each eye's direction relative to the head, degrees: ``[frame, eye, (yaw,
+        pitch)]``, eye 0 the subject's left; yaw > 0 towards the subject's left, pitch > 0
+        up (:mod:`facemime.fitting.gaze`). NaN on frames without a face; None where the
+        track had no iris points (or files written before it).
     extra : dict
         Other top-level keys of the document (the pose method's ``neutral_frames``,
         ``camera``, ``smoothing``, ...), kept as they are.
@@ -189,6 +194,7 @@ class Performance:
     confidence: np.ndarray | None = None
     neutral_actions: np.ndarray | None = None
     neutrality: dict = field(default_factory=dict)
+    gaze: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -202,6 +208,10 @@ class Performance:
         if self.vertices_2d is not None:
             set_(self, "vertices_2d", readonly(self.vertices_2d, np.float64))
         n, k = self.n_frames, len(self.action_unit_ids)
+        if self.gaze is not None:
+            set_(self, "gaze", readonly(np.reshape(self.gaze, (-1, 2, 2)), np.float64))
+            if self.gaze.shape != (n, 2, 2):
+                raise ValueError(f"gaze must have shape {(n, 2, 2)}, got {self.gaze.shape}")
         set_(self, "confidence", readonly(self.success.astype(np.float64)
                                           if self.confidence is None else self.confidence,
                                           np.float64))
@@ -278,6 +288,8 @@ class Performance:
         frames["confidence"] = _json_values(self.confidence)
         if vertices and self.vertices_2d is not None:
             frames["vertices_2d"] = _json_values(self.vertices_2d)
+        if self.gaze is not None:
+            frames["gaze_deg"] = _json_values(self.gaze)
         doc = {
             "format": PERFORMANCE_FORMAT,
             "source": dict(self.source),
@@ -329,6 +341,7 @@ class Performance:
                 arrays["translation"] = arrays["translation"].reshape(0, 2)
             confidence = frames.get("confidence")
             vertices = frames.get("vertices_2d")
+            gaze = frames.get("gaze_deg")
             known = {"format", "source", "model", "method", "neutral_frame",
                      "neutral_frame_chosen", "shape_units", "shape_unit_names",
                      "shape_units_fitted", "action_units", "action_unit_names", "frames",
@@ -356,6 +369,9 @@ class Performance:
                 neutral_actions=reference,
                 neutrality={r: RegionNeutrality.from_dict(v)
                             for r, v in doc.get("neutrality", {}).items()},
+                gaze=None if gaze is None else np.array(
+                    [[[np.nan if a is None else a for a in eye] for eye in row]
+                     for row in gaze], dtype=float).reshape(n, 2, 2),
                 **arrays,
             )
         except (KeyError, TypeError, ValueError) as exc:

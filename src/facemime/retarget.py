@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import logging
 import os
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import numpy as np
@@ -28,8 +28,8 @@ from .contacts import lid_ratio
 from .errors import InputError, NoFaceError
 from .performance import Performance
 
-__all__ = ["Target", "self_frame", "relative_actions", "ease_over", "ease_low_confidence",
-           "fill_missing", "model_to_image"]
+__all__ = ["Target", "self_frame", "relative_actions", "relative_gaze", "rest_gaze",
+           "ease_over", "ease_low_confidence", "fill_missing", "model_to_image"]
 
 log = logging.getLogger(__name__)
 
@@ -74,6 +74,10 @@ class Target:
     driver_frame : int or None
         For the driver's own face (``--target self``), the driver's frame the photo is:
         its head motion is measured from there (else from the driver's neutral frame).
+    iris : (2, 3) ndarray or None
+        Each iris's ``(x, y, radius)`` in the photo, pixels, left eye then right
+        (MediaPipe's iris points; :func:`facemime.render.gaze.iris_circles`): the
+        animation moves it where the driver looks. None where they are not known.
     """
 
     name: str
@@ -86,8 +90,14 @@ class Target:
     rest_alpha: np.ndarray
     lid_ratio: np.ndarray | None = None
     driver_frame: int | None = None
+    iris: np.ndarray | None = None
 
     def __post_init__(self) -> None:
+        if self.iris is not None:
+            object.__setattr__(self, "iris", readonly(self.iris, np.float64))
+            if self.iris.shape != (2, 3):
+                raise ValueError(f"iris must be (2, 3): (x, y, r) of each eye, got "
+                                 f"{self.iris.shape}")
         ratio = np.ones(2) if self.lid_ratio is None else self.lid_ratio
         object.__setattr__(self, "lid_ratio", readonly(ratio, np.float64))
         if self.lid_ratio.shape != (2,):
@@ -115,9 +125,13 @@ class Target:
         """
         if performance.vertices_2d is None or not performance.success[frame]:
             raise ValueError(f"frame {frame} of the performance has no fitted vertices")
-        ratio = None
+        ratio = iris = None
         if landmarks is not None and np.isfinite(landmarks).all():
             ratio = lid_ratio(landmarks, performance.vertices_2d[frame])
+            if len(landmarks) >= 478:
+                from .render.gaze import iris_circles
+
+                iris = iris_circles(landmarks)
         return cls(
             name=name,
             image=image,
@@ -130,6 +144,7 @@ class Target:
                                         performance.actions[frame]),
             lid_ratio=ratio,
             driver_frame=int(frame) if driver_frame else None,
+            iris=iris,
         )
 
     @classmethod
@@ -144,9 +159,7 @@ class Target:
             path = Path(folder) / f"{Path(name).stem or 'target'}.png"
             Image.fromarray(np.asarray(image, dtype=np.uint8)).save(path)
             target = cls.from_photo(path, model, landmarker=landmarker)
-        return Target(name, target.image, target.shape_units, target.scale, target.rotation,
-                      target.translation, target.uv, target.rest_alpha, target.lid_ratio,
-                      target.driver_frame)
+        return replace(target, name=name)
 
     @classmethod
     def from_photo(cls, path: str | os.PathLike[str], model: CandideModel, *,
@@ -237,6 +250,33 @@ def relative_actions(performance: Performance) -> np.ndarray:
     before it, and the paper method, the neutral frame's action units.
     """
     return performance.actions - performance.reference_actions
+
+
+def rest_gaze(performance: Performance) -> np.ndarray:
+    """(2, 2) the driver's gaze at rest, degrees: the median over its eyes' neutral frames
+    (all fitted frames where the fit named none); NaN without gaze."""
+    if performance.gaze is None:
+        return np.full((2, 2), np.nan)
+    region = performance.neutrality.get("eyes")
+    frames = [f for f in (region.frames if region is not None else ())
+              if 0 <= f < performance.n_frames and performance.success[f]]
+    rows = performance.gaze[frames] if frames else performance.gaze[performance.success]
+    if not np.isfinite(rows).any():
+        return np.full((2, 2), np.nan)
+    with np.errstate(all="ignore"):
+        return np.nanmedian(rows, axis=0)
+
+
+def relative_gaze(performance: Performance) -> np.ndarray | None:
+    """(n, 2, 2) the driver's gaze relative to its rest (:func:`rest_gaze`), degrees, frames
+    without a face held a second and eased back (:func:`fill_missing`); None without
+    gaze."""
+    if performance.gaze is None:
+        return None
+    n = performance.n_frames
+    relative = (performance.gaze - rest_gaze(performance)).reshape(n, 4)
+    ok = performance.success & np.isfinite(relative).all(axis=1)
+    return fill_missing(relative, ok, performance.time).reshape(n, 2, 2)
 
 
 def ease_low_confidence(performance: Performance) -> Performance:

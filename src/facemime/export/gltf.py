@@ -41,7 +41,8 @@ from ..retarget import Target, ease_low_confidence, fill_missing, relative_actio
 
 __all__ = ["GltfScene", "build_gltf", "write_gltf", "vertex_normals", "normal_deltas",
            "quaternions", "weight_track", "head_track", "texture_image", "glb_bytes",
-           "to_pygltf", "mouth_image", "mouth_primitive"]
+           "to_pygltf", "mouth_image", "mouth_primitive", "gaze_targets", "gaze_weights",
+           "GAZE_TARGETS"]
 
 _FLOAT, _USHORT, _UINT = 5126, 5123, 5125
 _ARRAY_BUFFER, _ELEMENT_ARRAY_BUFFER = 34962, 34963
@@ -272,6 +273,39 @@ def mouth_primitive(base: np.ndarray, units: np.ndarray) -> tuple[np.ndarray, np
     return mouth.vertices, mouth.triangles, mouth.uv, moved
 
 
+#: The gaze's morph targets, after the action units' where the performance has a gaze.
+GAZE_TARGETS = ("gaze yaw left", "gaze pitch left", "gaze yaw right", "gaze pitch right")
+
+
+def gaze_targets(base: np.ndarray) -> np.ndarray:
+    """(4, V, 3) the gaze's morph targets: each eyeball quad (``data/eyes.txt``) moved
+    across (to the subject's left) and up by the largest iris shift
+    (:data:`facemime.render.gaze.MAX_SHIFT` of the eye's width), as CANDIDE-3's own
+    FAP23-26 move it: at weight 1 the iris is at its furthest."""
+    from ..render.eyes import load_eyes
+    from ..render.gaze import MAX_SHIFT
+
+    out = np.zeros((4, *np.shape(base)))
+    for e, eye in enumerate(load_eyes()):
+        width = float(np.linalg.norm(base[eye.outer] - base[eye.inner]))
+        quad = list(eye.eyeball)
+        out[2 * e, quad, 0] = MAX_SHIFT * width
+        out[2 * e + 1, quad, 1] = MAX_SHIFT * width
+    return out
+
+
+def gaze_weights(performance: Performance, base: np.ndarray) -> np.ndarray:
+    """(n, 4) weights of :data:`GAZE_TARGETS`: the iris's shift at the driver's gaze
+    relative to its rest (:func:`facemime.retarget.relative_gaze`), over the largest."""
+    from ..fitting.gaze import IRIS_ARM, directions_from_angles
+    from ..render.gaze import MAX_SHIFT
+    from ..retarget import relative_gaze
+
+    d = directions_from_angles(relative_gaze(performance))  # (n, 2, 3)
+    shift = IRIS_ARM * d[..., :2] / MAX_SHIFT  # x across, y up, in the largest shifts
+    return np.clip(shift, -1.0, 1.0).reshape(len(d), 4)
+
+
 def _power_of_two(side: int, largest: int) -> int:
     """The smallest power of two at least ``side`` (no detail lost), at most ``largest``."""
     return int(min(2 ** int(np.ceil(np.log2(max(side, 1)))), 2 ** int(np.log2(largest))))
@@ -422,7 +456,17 @@ def build_gltf(performance: Performance, model: CandideModel, *, target: Target 
               for i, j in enumerate(units)]
     names = [f"{uid} {name}".strip() for uid, name in
              zip(performance.action_unit_ids, performance.action_unit_names, strict=True)]
+    looks = gaze_targets(base) if getattr(performance, "gaze", None) is not None else None
+    if looks is not None:  # four more targets: each eyeball's quad, across and up
+        morphs += [{"POSITION": pack.accessor(d.astype(np.float32), "VEC3",
+                                              target=_ARRAY_BUFFER, bounds=True, name=name),
+                    "NORMAL": pack.accessor(np.zeros_like(d, np.float32), "VEC3",
+                                            target=_ARRAY_BUFFER)}
+                   for name, d in zip(GAZE_TARGETS, looks, strict=True)]
+        names += list(GAZE_TARGETS)
     m_vertices, m_triangles, m_uv, m_moved = mouth_primitive(base, model.action_units[units])
+    if looks is not None:  # the mouth does not move with the eyes
+        m_moved = np.concatenate([m_moved, np.zeros((len(GAZE_TARGETS), *m_vertices.shape))])
     mouth_attributes = {
         "POSITION": pack.accessor(m_vertices.astype(np.float32), "VEC3",
                                   target=_ARRAY_BUFFER, bounds=True),
@@ -454,7 +498,9 @@ def build_gltf(performance: Performance, model: CandideModel, *, target: Target 
                             **({"targets": mouth_morphs} if morphs else {})}],
             **({"weights": [0.0] * len(morphs)} if morphs else {}),
             "extras": {"targetNames": names,
-                       "facemime": {"action_units": list(performance.action_unit_ids)}},
+                       "facemime": {"action_units": list(performance.action_unit_ids),
+                                    **({"gaze": list(GAZE_TARGETS)} if looks is not None
+                                       else {})}},
         }],
         "materials": [material, {"name": "mouth", "pbrMetallicRoughness": {
             "metallicFactor": 0.0, "roughnessFactor": 0.6,
@@ -481,7 +527,10 @@ def build_gltf(performance: Performance, model: CandideModel, *, target: Target 
         channels.append({"sampler": len(samplers) - 1, "target": {"node": 0, "path": path}})
 
     if morphs:
-        channel(weight_track(performance, relative=relative), "SCALAR", "weights")
+        weights = weight_track(performance, relative=relative)
+        if looks is not None:
+            weights = np.concatenate([weights, gaze_weights(performance, base)], axis=1)
+        channel(weights, "SCALAR", "weights")
     if head_motion:
         translation, rotation, scale = head_track(performance)
         channel(translation, "VEC3", "translation")

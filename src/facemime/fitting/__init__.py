@@ -21,6 +21,7 @@ directly (synthetic data, other detectors).
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 import os
 from collections.abc import Mapping, Sequence
@@ -37,6 +38,7 @@ from ..smoothing import MODES as SMOOTHING_MODES
 from ..smoothing import channel_parameters, jitter, smooth
 from .confidence import LOW_CONFIDENCE, frame_confidence, inside_fraction
 from .dense import row_weights
+from .gaze import corner_axes, gaze_angles
 from .identity import fit_identity, visible_shape_units
 from .neutral import (
     NeutralEstimate,
@@ -754,21 +756,22 @@ def fit(
             units = load_unit_set().subset(
                 tuple(model.action_unit_ids[model.action_unit_index(u)] for u in action_units))
         still = track.n_frames == 1 or track.fps <= 0
-        return _fit_pose_track(
+        mode = smoothing or ("none" if still else "offline")
+        return _with_gaze(track, model, mode, _fit_pose_track(
             track, model, table, units, chosen, neutral, neutral_count,
             success=track.success,
             rotation=mediapipe_rotation(track.transform),
-            smoothing=smoothing or ("none" if still else "offline"),
+            smoothing=mode,
             time=track.time,
             frame_size=(track.width, track.height),
             vertices=vertices,
             source=source,
-        )
+        ))
     if isinstance(action_units, UnitSet):
         raise UsageError("bounds and penalties of action units are the pose method's; the "
                          "paper method takes unit ids")
     table = load_correspondences("mediapipe_candide_paper")
-    return fit_points(
+    return _with_gaze(track, model, "none", fit_points(
         track.landmarks[:, table.landmarks, :2],
         model,
         correspondences=table,
@@ -779,4 +782,26 @@ def fit(
         vertices=vertices,
         source=source,
         neutral_frame_chosen=how,
-    )
+    ))
+
+
+#: The gaze's channels, as data/smoothing.txt names them.
+GAZE_CHANNELS = ("gaze_yaw_left", "gaze_pitch_left", "gaze_yaw_right", "gaze_pitch_right")
+
+
+def _with_gaze(track: Track, model: CandideModel, smoothing: str,
+               performance: Performance) -> Performance:
+    """The performance with each eye's gaze (:mod:`.gaze`), smoothed as its other channels.
+
+    Tracks without MediaPipe's iris points (fewer than 478 landmarks) get none.
+    """
+    if track.landmarks.shape[1] < 478:
+        return performance
+    axes = corner_axes(model.deform(sigma=performance.shape_units))
+    angles = gaze_angles(track.landmarks, performance.rotation, axes)
+    angles[~performance.success] = np.nan
+    if smoothing != "none" and performance.success.sum() > 1:
+        flat = angles.reshape(len(angles), 4)
+        done = smooth(flat, performance.time, channel_parameters(GAZE_CHANNELS), smoothing)
+        angles = done.reshape(angles.shape)
+    return dataclasses.replace(performance, gaze=angles)

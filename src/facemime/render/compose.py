@@ -32,6 +32,7 @@ from ..retarget import Target, model_to_image
 from . import get_renderer
 from .cpu import coverage_mask, mesh_window
 from .eyes import EyeLayers, eye_layers, lash_colour, lash_overlays, lid_skin, push_behind
+from .gaze import eye_openings, gaze_texture, iris_shift
 from .mouth import (
     MOUTH_MODES,
     MouthMesh,
@@ -129,9 +130,45 @@ def _canvas_at(target: Target, width: int, height: int, size: int, x0: int, y0: 
     return canvas
 
 
+#: Longest side of the photo as the profile view's texture, pixels (a larger photo is
+#: scaled down: a 512-pixel view draws the face a few hundred pixels tall).
+PROFILE_TEXTURE = 2048
+
+
+@lru_cache(maxsize=16)
+def _texture_scale(target: Target) -> float:
+    """How much the profile view's texture is scaled from the photo (at most 1)."""
+    return min(1.0, PROFILE_TEXTURE / max(target.image.shape[:2]))
+
+
 @lru_cache(maxsize=16)
 def _texture(target: Target) -> np.ndarray:
-    return np.asarray(target.image, dtype=np.float32)
+    """The profile view's texture: the photo, scaled by :func:`_texture_scale`."""
+    f = _texture_scale(target)
+    if f >= 1.0:
+        return np.asarray(target.image, dtype=np.float32)
+    h, w = target.image.shape[:2]
+    return _photo_at(target, max(1, round(w * f)), max(1, round(h * f)))
+
+
+@lru_cache(maxsize=16)
+def _openings(target: Target) -> list[np.ndarray] | None:
+    """The photo's eye openings (photo pixels), for gaze; None where the photo's irises
+    are not known."""
+    return None if target.iris is None else eye_openings(target.uv)
+
+
+def _look(texture: np.ndarray, target: Target, rest: np.ndarray | None,
+          gaze: np.ndarray | None, f: float) -> np.ndarray:
+    """``texture`` (the photo scaled by ``f`` at its top left) with the irises moved by
+    ``gaze`` (:mod:`facemime.render.gaze`), or itself where there is nothing to move."""
+    openings = _openings(target)
+    if gaze is None or rest is None or openings is None or not np.isfinite(gaze).all():
+        return texture
+    shifts = iris_shift(gaze, rest, target.scale, target.rotation) * f
+    if np.abs(shifts).max() < 0.05:
+        return texture
+    return gaze_texture(texture, [o * f for o in openings], target.iris * f, shifts)
 
 
 @lru_cache(maxsize=16)
@@ -291,7 +328,7 @@ def _composite(photo: np.ndarray, window: tuple[np.ndarray, np.ndarray, tuple[in
 
 def front_view(target: Target, g: np.ndarray, triangles: np.ndarray,
                settings: ViewSettings, *, pose: tuple[float, np.ndarray, np.ndarray] | None = None,
-               rest: np.ndarray | None = None) -> np.ndarray:
+               rest: np.ndarray | None = None, gaze: np.ndarray | None = None) -> np.ndarray:
     """The target photo with its face replaced by the animated mask.
 
     Parameters
@@ -308,6 +345,10 @@ def front_view(target: Target, g: np.ndarray, triangles: np.ndarray,
         The target's rest mask (``g0 + S sigma + A alpha_rest``), model coordinates:
         the eyes are then drawn as the photo's eyeball under lids that close over it
         (:mod:`facemime.render.eyes`). Without it the eye openings deform with the mask.
+    gaze : (2, 2) array_like, optional
+        Each eye's ``(yaw, pitch)`` in degrees relative to the rest gaze (with ``rest``
+        and the photo's irises known): the photo's iris moves in its eyeball layer
+        (:mod:`facemime.render.gaze`).
 
     Returns
     -------
@@ -328,6 +369,7 @@ def front_view(target: Target, g: np.ndarray, triangles: np.ndarray,
         n = len(vertices)
         vertices, triangles, uv, mouth = _add_mouth(vertices, triangles, uv, g, rest, to_pixels)
         shading = np.concatenate([np.ones(n), np.full(len(mouth.vertices), mouth.light)])
+    texture = _look(texture, target, rest, gaze, f)
     screen = model_to_image(vertices, scale, rotation, translation)
     screen[:, :2] *= f
     screen[:, 2] *= f
@@ -378,7 +420,8 @@ def profile_frame(g_neutral: np.ndarray, yaw: float, size: int) -> tuple[float, 
 
 def profile_view(target: Target, g: np.ndarray, triangles: np.ndarray,
                  settings: ViewSettings, framing: tuple[float, np.ndarray], *,
-                 rest: np.ndarray | None = None) -> np.ndarray:
+                 rest: np.ndarray | None = None, gaze: np.ndarray | None = None
+                 ) -> np.ndarray:
     """The textured mask turned by ``settings.yaw`` on a plain background.
 
     Parameters
@@ -394,6 +437,8 @@ def profile_view(target: Target, g: np.ndarray, triangles: np.ndarray,
     rest : (V, 3) array_like, optional
         The target's rest mask, model coordinates: the eyes close as in
         :func:`front_view`.
+    gaze : (2, 2) array_like, optional
+        As :func:`front_view`'s.
 
     Returns
     -------
@@ -403,10 +448,13 @@ def profile_view(target: Target, g: np.ndarray, triangles: np.ndarray,
     r = rotation_matrix(np.radians(settings.yaw), 0.0, 0.0)
     vertices, drawn, uv, layers = _layered(target, g, triangles, rest)
     n_layered = len(vertices)
+    tf = _texture_scale(target)
+    uv = uv * tf
     texture, mouth = _texture(target), None
     if _draws_mouth(settings, g, rest):
         texture, to_pixels = _with_mouth(target, None, None)
         vertices, drawn, uv, mouth = _add_mouth(vertices, drawn, uv, g, rest, to_pixels)
+    texture = _look(texture, target, rest, gaze, tf)
     p = vertices @ r.T
     scale, centre = framing
     screen = np.stack([(p[:, 0] - centre[0]) * scale + size / 2,
