@@ -25,6 +25,7 @@ Usage::
 from __future__ import annotations
 
 import argparse
+import inspect
 import itertools
 import json
 import os
@@ -64,13 +65,20 @@ def measure_views(size: int, frames: int, renderer: str) -> float:
     meshes = model.deform(sigma=target.shape_units, alpha=np.array(alphas))
     rest = model.deform(sigma=target.shape_units, alpha=target.rest_alpha)
     settings = ViewSettings(size=size, renderer=renderer)
-    framing = profile_frame(rest, settings.yaw, size)
-    front_view(target, meshes[0], tri, settings)  # warm up (textures, buffers)
-    profile_view(target, meshes[0], tri, settings, framing)
+    # As animate draws them: the rest mask (eyelids, the mouth's inside, the head) and,
+    # where the code has it, a gaze moving every frame. A --baseline checkout without
+    # these gets what it has.
+    newer = "gaze" in inspect.signature(front_view).parameters
+    framing = (profile_frame(rest, settings.yaw, size, triangles=tri) if newer
+               else profile_frame(rest, settings.yaw, size))
+    looks = [dict(gaze=np.array([[15 * np.sin(i / 5), 5 * np.cos(i / 7)]] * 2)) if newer
+             else {} for i in range(frames)]
+    front_view(target, meshes[0], tri, settings, rest=rest)  # warm up (textures, buffers)
+    profile_view(target, meshes[0], tri, settings, framing, rest=rest)
     start = time.perf_counter()
-    for g in meshes:
-        front_view(target, g, tri, settings)
-        profile_view(target, g, tri, settings, framing)
+    for g, look in zip(meshes, looks, strict=True):
+        front_view(target, g, tri, settings, rest=rest, **look)
+        profile_view(target, g, tri, settings, framing, rest=rest, **look)
     return frames / (time.perf_counter() - start)
 
 

@@ -266,10 +266,11 @@ def test_views_at_rest_are_unchanged_by_the_layers(audrey, candide, renderer):
     lids' band is split by the lash strip's row, so its (not flat) surface is drawn by
     other triangles (measured: 26 to 29 pixels of 65,536, at most 7 grey levels). The
     mouth is drawn dark in both: with the rest mask, the synthetic one would show its
-    cavity in the photo's thin gap between the lips (see tests/test_mouth.py)."""
+    cavity in the photo's thin gap between the lips (see tests/test_mouth.py); and the
+    profile without its head (tests/test_head.py), which only the rest mask draws."""
     tri = candide.oriented_triangles()
     rest = candide.deform(sigma=audrey.shape_units, alpha=audrey.rest_alpha)
-    settings = ViewSettings(size=256, renderer=renderer, mouth="dark")
+    settings = ViewSettings(size=256, renderer=renderer, mouth="dark", head=False)
     np.testing.assert_array_equal(front_view(audrey, rest, tri, settings, rest=rest),
                                   front_view(audrey, rest, tri, settings))
     framing = profile_frame(rest, settings.yaw, settings.size)

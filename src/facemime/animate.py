@@ -197,7 +197,8 @@ def animation_frames(
     performance = ease_low_confidence(performance)
     meshes = [target_meshes(performance, model, t, contacts=options.contacts) for t in targets]
     rests = [model.deform(sigma=t.shape_units, alpha=t.rest_alpha) for t in targets]
-    framing = [profile_frame(rest, settings.yaw, settings.size) for rest in rests]
+    framing = [profile_frame(rest, settings.yaw, settings.size,
+                             triangles=triangles if settings.head else None) for rest in rests]
     gaze = relative_gaze(performance) if options.gaze else None
     show_driver = options.driver and driver_images is not None
     driver_mesh = _driver_vertices(performance, model) if show_driver and options.overlay \

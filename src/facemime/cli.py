@@ -329,6 +329,9 @@ def _animation_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--renderer", choices=("auto", "gl", "cpu"), default="auto",
                    help="gl (OpenGL, headless EGL on Linux), cpu (numpy), or auto (default: "
                         "gl where a context can be made)")
+    p.add_argument("--no-head", action="store_true",
+                   help="draw the profile as the bare mask (default: closed into a head with "
+                        "skull and neck)")
     p.add_argument("--no-gaze", action="store_true",
                    help="keep the targets' eyes still (default: they look where the "
                         "driver looks)")
@@ -345,7 +348,8 @@ def _animation_settings(args: argparse.Namespace):
     return AnimationOptions(
         views=args.views,
         settings=ViewSettings(size=size, yaw=args.yaw, light=not args.no_light,
-                              renderer=args.renderer, mouth=args.mouth),
+                              renderer=args.renderer, mouth=args.mouth,
+                              head=not args.no_head),
         driver=not getattr(args, "no_driver", False),
         overlay=not args.no_overlay,
         head_motion=args.head_motion,

@@ -33,6 +33,7 @@ from . import get_renderer
 from .cpu import coverage_mask, mesh_window
 from .eyes import EyeLayers, eye_layers, lash_colour, lash_overlays, lid_skin, push_behind
 from .gaze import eye_openings, gaze_texture, iris_shift
+from .head import BAND_CELL, head_band, head_colours, head_mesh
 from .mouth import (
     MOUTH_MODES,
     MouthMesh,
@@ -75,6 +76,9 @@ class ViewSettings:
         :data:`~facemime.render.mouth.MOUTH_MODES`: ``synthetic`` (a cavity, teeth and
         a tongue, :mod:`facemime.render.mouth`) or ``dark`` (the opening filled with
         one colour).
+    head : bool
+        Close the mask into a head in the profile view: skull, temples and neck
+        (:mod:`facemime.render.head`), with the rest mask.
     """
 
     size: int = 512
@@ -83,6 +87,7 @@ class ViewSettings:
     supersample: int = 2
     renderer: str = "cpu"
     mouth: str = "synthetic"
+    head: bool = True
 
     def __post_init__(self) -> None:
         if self.mouth not in MOUTH_MODES:
@@ -149,6 +154,31 @@ def _texture(target: Target) -> np.ndarray:
         return np.asarray(target.image, dtype=np.float32)
     h, w = target.image.shape[:2]
     return _photo_at(target, max(1, round(w * f)), max(1, round(h * f)))
+
+
+def _profile_texture(target: Target, triangles: np.ndarray
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The profile view's texture: the photo (:func:`_texture`), the mouth's atlas below
+    it and the head's colour band below that (:func:`~facemime.render.head.head_band`);
+    the atlas's placement (as :func:`~facemime.render.mouth.with_atlas`) and the band's
+    top-left texel. Made once a target and mesh."""
+    tri = np.ascontiguousarray(triangles, dtype=np.int64)
+    return _profile_texture_of(target, tri.tobytes(), len(tri))
+
+
+@lru_cache(maxsize=16)
+def _profile_texture_of(target: Target, triangles: bytes, n: int
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    tri = np.frombuffer(triangles, np.int64).reshape(n, 3)
+    with_mouth, to_pixels = _with_mouth(target, None, None)
+    band = head_band(head_colours(target.image, target.uv, tri))
+    h, w = with_mouth.shape[:2]
+    bh, bw = band.shape[:2]
+    out = np.zeros((h + 4 + bh, max(w, bw), 3), np.float32)
+    out[:h, :w] = with_mouth
+    out[h + 4:, :bw] = band
+    out.setflags(write=False)
+    return out, to_pixels, np.array([0.0, h + 4.0])
 
 
 @lru_cache(maxsize=16)
@@ -409,9 +439,22 @@ def front_view(target: Target, g: np.ndarray, triangles: np.ndarray,
     return canvas
 
 
-def profile_frame(g_neutral: np.ndarray, yaw: float, size: int) -> tuple[float, np.ndarray]:
-    """Scale and centre that frame the neutral mask turned by ``yaw`` in a square."""
+#: How far below the chin a profile's framing reaches with the head drawn (model units:
+#: the top of the neck shows, the rest runs out of the view).
+NECK_SHOWN = 0.35
+
+
+def profile_frame(g_neutral: np.ndarray, yaw: float, size: int, *,
+                  triangles: np.ndarray | None = None) -> tuple[float, np.ndarray]:
+    """Scale and centre that frame the neutral mask turned by ``yaw`` in a square; given
+    the mask's ``triangles``, its head too (:mod:`facemime.render.head`), down to
+    :data:`NECK_SHOWN` below the chin."""
     r = rotation_matrix(np.radians(yaw), 0.0, 0.0)
+    g_neutral = np.asarray(g_neutral, dtype=np.float64)
+    if triangles is not None:
+        head = head_mesh(g_neutral, g_neutral, triangles).vertices
+        head = head[head[:, 1] >= g_neutral[:, 1].min() - NECK_SHOWN]
+        g_neutral = np.concatenate([g_neutral, head])
     p = g_neutral @ r.T
     lo, hi = p[:, :2].min(axis=0), p[:, :2].max(axis=0)
     scale = 0.85 * size / max(float((hi - lo).max()), 1e-9)
@@ -451,10 +494,21 @@ def profile_view(target: Target, g: np.ndarray, triangles: np.ndarray,
     tf = _texture_scale(target)
     uv = uv * tf
     texture, mouth = _texture(target), None
+    with_head = settings.head and rest is not None
+    if with_head:
+        texture, to_pixels, band_at = _profile_texture(target, triangles)
     if _draws_mouth(settings, g, rest):
-        texture, to_pixels = _with_mouth(target, None, None)
+        if not with_head:
+            texture, to_pixels = _with_mouth(target, None, None)
         vertices, drawn, uv, mouth = _add_mouth(vertices, drawn, uv, g, rest, to_pixels)
     texture = _look(texture, target, rest, gaze, tf)
+    n_faced = len(vertices)
+    head_drawn = None
+    if with_head:
+        head = head_mesh(g, rest, triangles)
+        vertices = np.concatenate([vertices, head.vertices])
+        head_drawn = head.triangles + n_faced
+        uv = np.concatenate([uv, band_at + (head.cell + 0.5) * BAND_CELL])
     p = vertices @ r.T
     scale, centre = framing
     screen = np.stack([(p[:, 0] - centre[0]) * scale + size / 2,
@@ -478,29 +532,103 @@ def profile_view(target: Target, g: np.ndarray, triangles: np.ndarray,
         shading = 0.45 + 0.55 * np.clip(normals @ light, 0.0, 1.0)
         shading = shading * 1.05
         if mouth is not None:  # its teeth and tongue lit, the cavity as drawn
-            lit = 0.45 + 0.55 * np.clip(vertex_normals(p[n_layered:], mouth.triangles) @ light,
-                                        0.0, 1.0)
+            lit = 0.45 + 0.55 * np.clip(
+                vertex_normals(p[n_layered:n_faced], mouth.triangles) @ light, 0.0, 1.0)
             shading = np.concatenate([shading, np.where(mouth.part == 0, 1.0, 1.05 * lit)])
+        if head_drawn is not None:  # the head, lit by its own normals
+            head_normals = vertex_normals(p[n_faced:], head_drawn - n_faced)
+            shading = np.concatenate([shading, 1.05 * (0.45 + 0.55 * np.clip(
+                head_normals @ light, 0.0, 1.0))])
     if mouth is not None:  # and darker as the opening closes
         mouth_shade = np.full(len(mouth.vertices), mouth.light)
-        shading = (np.concatenate([np.ones(n_layered), mouth_shade]) if shading is None
-                   else shading * np.concatenate([np.ones(n_layered), mouth_shade]))
+        extra = np.ones(len(p) - n_faced)
+        factor = np.concatenate([np.ones(n_layered), mouth_shade, extra])
+        shading = factor if shading is None else shading * factor
     renderer = get_renderer(settings.renderer)
     out = plain(size, size).copy()  # outside the window nothing is covered
-    if hasattr(renderer, "render_over"):  # the background kept by the resolve itself
-        window, (x0, y0) = renderer.render_over(
-            screen, drawn, uv, texture, size, size,
-            background=BACKGROUND, shading=shading, supersample=settings.supersample)
+    if head_drawn is not None:
+        _draw_behind(out, renderer, screen, drawn, head_drawn, uv, texture, shading,
+                     settings.supersample)
     else:
-        colour, coverage, (x0, y0) = renderer.render_window(
-            screen, drawn, uv, texture, size, size, shading=shading,
-            supersample=settings.supersample)
-        part = colour + np.array(BACKGROUND, dtype=np.float32) * (1 - coverage[..., None])
-        window = np.clip(np.rint(part), 0, 255).astype(np.uint8)
-    h, w = window.shape[:2]
-    out[y0:y0 + h, x0:x0 + w] = window
+        if hasattr(renderer, "render_over"):  # the background kept by the resolve itself
+            window, (x0, y0) = renderer.render_over(
+                screen, drawn, uv, texture, size, size,
+                background=BACKGROUND, shading=shading, supersample=settings.supersample)
+        else:
+            colour, coverage, (x0, y0) = renderer.render_window(
+                screen, drawn, uv, texture, size, size, shading=shading,
+                supersample=settings.supersample)
+            part = colour + np.array(BACKGROUND, dtype=np.float32) * (1 - coverage[..., None])
+            window = np.clip(np.rint(part), 0, 255).astype(np.uint8)
+        h, w = window.shape[:2]
+        out[y0:y0 + h, x0:x0 + w] = window
     _blend_lashes(out, screen, target, layers)
     return out
+
+
+def _draw_behind(out: np.ndarray, renderer, screen: np.ndarray, face: np.ndarray,  # noqa: ANN001
+                 head: np.ndarray, uv: np.ndarray, texture: np.ndarray,
+                 shading: np.ndarray | None, supersample: int) -> None:
+    """Draw the head, then the face over it, into ``out`` (a view's uint8 canvas).
+
+    The head lies behind the face wherever both are drawn, so painting it first and the
+    face over it is what the z-buffer would show. Its colours are smooth (a band, lit),
+    so it is drawn at :data:`HEAD_RESOLUTION` of the view's resolution and doubled back
+    (bilinear): a quarter of the pixels, where it covers twice the face's area.
+    """
+    size_y, size_x = out.shape[:2]
+    f = HEAD_RESOLUTION
+    n = int(head.min())  # the head's vertices come after the face's: each pass its own
+    shade = (None, None) if shading is None else (shading[n:], shading[:n])
+    small = np.asarray(screen, dtype=np.float64)[n:] * f
+    hw, hh = max(1, int(np.ceil(size_x * f))), max(1, int(np.ceil(size_y * f)))
+    head_colour, head_cover, (hx, hy) = renderer.render_window(
+        small, head - n, uv[n:], texture, hw, hh, shading=shade[0], supersample=supersample)
+    colour, coverage, (x0, y0) = renderer.render_window(
+        screen[:n], face, uv[:n], texture, size_x, size_y, shading=shade[1],
+        supersample=supersample)
+    # Work in the box both cover, the head's scaled up to it.
+    h, w = head_cover.shape
+    if head_cover.size:
+        bx0, by0 = int(np.floor(hx / f)), int(np.floor(hy / f))
+        bx1, by1 = min(size_x, int(np.ceil((hx + w) / f))), min(size_y, int(np.ceil((hy + h) / f)))
+        planes = _double(np.concatenate([head_colour, head_cover[..., None]], axis=2)
+                         )[:by1 - by0, :bx1 - bx0]
+    else:
+        bx0 = by0 = bx1 = by1 = 0
+        planes = np.zeros((0, 0, 4), np.float32)
+    fh, fw = coverage.shape
+    X0, Y0 = min(bx0, x0) if planes.size else x0, min(by0, y0) if planes.size else y0
+    X1 = max(bx0 + planes.shape[1], x0 + fw)
+    Y1 = max(by0 + planes.shape[0], y0 + fh)
+    part = out[Y0:Y1, X0:X1].astype(np.float32)
+    if planes.size:
+        box = part[by0 - Y0:by0 - Y0 + planes.shape[0], bx0 - X0:bx0 - X0 + planes.shape[1]]
+        box *= 1 - planes[..., 3:]
+        box += planes[..., :3]
+    box = part[y0 - Y0:y0 - Y0 + fh, x0 - X0:x0 - X0 + fw]
+    box *= 1 - coverage[..., None]
+    box += colour
+    out[Y0:Y1, X0:X1] = np.clip(np.rint(part), 0, 255).astype(np.uint8)
+
+
+#: The head's drawing resolution in a profile, as a fraction of the view's (doubled back,
+#: :func:`_double`).
+HEAD_RESOLUTION = 0.5
+
+
+def _double(planes: np.ndarray) -> np.ndarray:
+    """(2h, 2w, C) float32: bilinear doubling, pixel centres aligned (edges clamped)."""
+    out = planes
+    for axis in (0, 1):
+        lo = np.concatenate([np.take(out, [0], axis=axis), out], axis=axis)
+        hi = np.concatenate([out, np.take(out, [-1], axis=axis)], axis=axis)
+        n = out.shape[axis]
+        before = 0.75 * out + 0.25 * np.take(lo, range(n), axis=axis)
+        after = 0.75 * out + 0.25 * np.take(hi, range(1, n + 1), axis=axis)
+        out = np.stack([before, after], axis=axis + 1).reshape(
+            *out.shape[:axis], 2 * n, *out.shape[axis + 1:])
+    return out.astype(np.float32)
 
 
 def grid(cells: list[np.ndarray], labels: list[str], *, columns: int | None = None

@@ -1,0 +1,144 @@
+"""A head behind the mask in turned views: a closed skull and a neck, coloured from the photo."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from facemime.render import compose
+from facemime.render.compose import ViewSettings, front_view, profile_frame, profile_view
+from facemime.render.head import (
+    RINGS,
+    border_loop,
+    head_band,
+    head_colours,
+    head_mesh,
+)
+
+
+def _edges(triangles):
+    e = np.sort(np.concatenate([triangles[:, [0, 1]], triangles[:, [1, 2]],
+                                triangles[:, [2, 0]]]), axis=1)
+    return np.unique(e, axis=0, return_counts=True)
+
+
+def test_border_is_the_masks_outer_edge(candide):
+    border = border_loop(candide.oriented_triangles())
+    assert len(border) == 16
+    v = candide.vertices[list(border)]
+    assert v[:, 1].max() > 1.0 and v[:, 1].min() < -0.8  # forehead to chin
+    assert 10 in border  # the chin
+
+
+def test_skull_closes_the_mask(candide):
+    """Mask and skull together: every edge in two triangles (but the mouth's and eyes'
+    openings and the neck's open ends): no border is left to see through; the skull
+    faces outwards, and its first ring is the animated border itself."""
+    tri = candide.oriented_triangles()
+    g = candide.deform()
+    head = head_mesh(g, g, tri)
+    border = list(border_loop(tri))
+    m = len(border)
+    np.testing.assert_array_equal(head.vertices[:m], g[border])
+    # Weld the first ring onto the mask's border, each ring's repeated last column onto
+    # its first, and the back ring (a point) into one vertex.
+    n, rows = len(g), len(RINGS)
+    index = n + np.arange(len(head.vertices))
+    index[:m] = border
+    for j in range(rows):
+        index[j * (m + 1) + m] = index[j * (m + 1)]
+    pole = (rows - 1) * (m + 1)
+    index[pole:pole + m + 1] = index[pole]
+    skull = head.triangles[(head.triangles < rows * (m + 1)).all(axis=1)]
+    welded = np.concatenate([tri, index[skull]])
+    points = np.concatenate([g, head.vertices])
+    keys, counts = _edges(welded)
+    assert (counts <= 2).all()
+    open_edges = keys[counts == 1]
+    inner = {88, 81, 87, 82, 89, 84, 40, 83}  # the mouth; the eyes have no hole
+    assert all(a in inner and b in inner for a, b in open_edges), open_edges
+    a, b, c = (points[welded[len(tri):, i]] for i in range(3))
+    normal = np.cross(b - a, c - a)
+    centre = np.array([0.0, 0.25, -0.55])
+    assert (np.einsum("ij,ij->i", normal, (a + b + c) / 3 - centre) > 0).mean() > 0.97
+
+
+def test_head_follows_the_jaw_and_stays_behind_the_face(candide):
+    tri = candide.oriented_triangles()
+    rest = candide.deform()
+    alpha = np.zeros(candide.n_action_units)
+    alpha[candide.action_unit_index("AUV11")] = 0.8
+    head = head_mesh(candide.deform(alpha=alpha), rest, tri)
+    still = head_mesh(rest, rest, tri)
+    m = len(border_loop(tri))
+    moved = np.linalg.norm(head.vertices - still.vertices, axis=1)
+    assert moved[:m].max() > 0.05  # the jaw line moves with the mask
+    np.testing.assert_allclose(moved[m + 1:], 0.0, atol=1e-12)  # the skull does not
+    assert head.vertices[:, 2].max() <= rest[:, 2].max()  # nothing in front of the nose
+
+
+def test_colours_come_from_the_photo(candide, audrey):
+    """audrey.jpg: dark hair over the skull (not the white backdrop, not skin), her own
+    skin at the edge; the band holds one texel a vertex."""
+    tri = candide.oriented_triangles()
+    colours = head_colours(audrey.image, audrey.uv, tri)
+    luma = np.array([0.299, 0.587, 0.114])
+    assert colours.hair @ luma < 80 < colours.skin @ luma
+    assert colours.skull[-1].mean(axis=0) @ luma < 90  # the back of the head: hair
+    band = head_band(colours)
+    assert band.shape[:2] == (len(RINGS) + 2, colours.skull.shape[1])
+
+
+def test_bald_head_takes_the_skin(candide, landmarker_path):
+    from conftest import shared_file
+    from facemime.retarget import Target
+
+    target = Target.from_photo(shared_file("data", "images", "SeanConnery.jpg"), candide,
+                               landmarker=landmarker_path)
+    colours = head_colours(target.image, target.uv, candide.oriented_triangles())
+    assert np.linalg.norm(colours.hair - 0.95 * colours.skin) < 30
+
+
+def test_profile_shows_a_head(candide, audrey, renderer, monkeypatch):
+    """On a green background, turned 70 degrees: with the head, the silhouette is larger
+    behind the face (the skull), above (the crown) and below (the neck); the front view
+    does not change."""
+    monkeypatch.setattr(compose, "BACKGROUND", (0, 255, 0))
+    compose.plain.cache_clear()
+    tri = candide.oriented_triangles()
+    rest = candide.deform(sigma=audrey.shape_units, alpha=audrey.rest_alpha)
+    covered = {}
+    for head in (False, True):
+        s = ViewSettings(size=256, renderer=renderer, head=head)
+        framing = profile_frame(rest, 70, 256)
+        view = profile_view(audrey, rest, tri, s, framing, rest=rest).astype(int)
+        covered[head] = ~((view[..., 1] > 200) & (view[..., 0] < 60) & (view[..., 2] < 60))
+    compose.plain.cache_clear()
+    assert covered[True].sum() > 1.6 * covered[False].sum()
+    ys, xs = np.nonzero(covered[True])
+    y0, x0 = np.nonzero(covered[False])
+    assert xs.min() < x0.min() - 20  # the back of the head, behind (left of) the face
+    assert ys.max() >= y0.max()  # the neck
+    s = ViewSettings(size=256, renderer=renderer)
+    np.testing.assert_array_equal(front_view(audrey, rest, tri, s, rest=rest),
+                                  front_view(audrey, rest, tri,
+                                             ViewSettings(size=256, renderer=renderer,
+                                                          head=False), rest=rest))
+
+
+def test_framing_holds_the_head(candide):
+    tri = candide.oriented_triangles()
+    g = candide.deform()
+    bare, whole = profile_frame(g, 70, 512), profile_frame(g, 70, 512, triangles=tri)
+    assert whole[0] < bare[0]  # a smaller scale: the head fits
+    assert whole[0] > 0.5 * bare[0]
+
+
+@pytest.mark.parametrize("yaw", [40.0, -70.0])
+def test_other_turns_draw(candide, audrey, yaw):
+    tri = candide.oriented_triangles()
+    rest = candide.deform(sigma=audrey.shape_units, alpha=audrey.rest_alpha)
+    s = ViewSettings(size=200, yaw=yaw)
+    view = profile_view(audrey, rest, tri, s, profile_frame(rest, yaw, 200, triangles=tri),
+                        rest=rest)
+    assert view.shape == (200, 200, 3)
