@@ -20,12 +20,17 @@ DRIVER); a ``PERF.json`` is animated whole and judged on its first N frames.
 instead of tracking them. Targets are photos (a name in ``../shared/data/images`` or a
 path), ``astronaut`` (scikit-image's photo, written to a PNG in a temporary folder) or
 ``self`` (the driver's own neutral frame). A pair that fails is reported and skipped
-(exit status 1 at the end).
+(exit status 1 at the end). For drivers given as videos, the appearance check: the share
+of each frame's mouth opening that is teeth (:func:`facemime.judge.teeth_share`), and of
+the driver's frames that show teeth, the share where the target shows them too; a table
+of these after the summary. ``--mouth`` and ``--no-gaze`` go to ``animate``, for
+before/after figures.
 
 Usage::
 
     python benchmarks/bench_judge.py [--drivers VIDEO ...] [--targets FACE ...]
         [--max-frames N] [--out DIR] [--renderer cpu|gl|auto] [--tracks DIR]
+        [--mouth synthetic|dark] [--no-gaze]
 """
 
 from __future__ import annotations
@@ -38,6 +43,8 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+
+import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 SHARED = Path(os.environ.get("FACEMIME_SHARED", ROOT.parent / "shared"))
@@ -158,7 +165,8 @@ def prepare_target(name: str, scratch: Path) -> tuple[str, str]:
     return path.name, str(path)
 
 
-def judge_pair(driver: Driver, target: str, label: str, out: Path, renderer: str):
+def judge_pair(driver: Driver, target: str, label: str, out: Path, renderer: str,
+               extra: tuple[str, ...] = ()):
     """Animate, track and judge one pair: (judgement, animate seconds, track seconds)."""
     from facemime.judge import judge_animation
     from facemime.landmarks import Track
@@ -167,10 +175,32 @@ def judge_pair(driver: Driver, target: str, label: str, out: Path, renderer: str
     video, tracked = out / f"{stem}.mp4", out / f"{stem}.npz"
     animate = facemime("animate", str(driver.animate_input), "--target", target,
                        "--views", "front", "--no-driver", "--quiet", "--renderer", renderer,
-                       "-o", str(video))
+                       *extra, "-o", str(video))
     track = facemime("track", str(video), "-o", str(tracked), "--quiet")
     rendered = first_frames(Track.load(tracked), driver.track.n_frames)
-    return judge_animation(driver.track, rendered), animate, track
+    return judge_animation(driver.track, rendered), animate, track, teeth(video, rendered)
+
+
+def judgement_faces(out: Path, driver: Driver, label: str) -> np.ndarray:
+    """(n,) the rendered target's frames with a face (its track, as judged)."""
+    from facemime.landmarks import Track
+
+    stem = f"{Path(driver.label).stem}__{Path(label).stem}"
+    return first_frames(Track.load(out / f"{stem}.npz"), driver.track.n_frames).success
+
+
+def teeth(video: Path, track) -> np.ndarray:  # noqa: ANN001 - a facemime Track
+    """(n,) the share of each frame's mouth opening that is teeth (facemime.judge)."""
+    from facemime.frames import open_frames
+    from facemime.judge import teeth_track
+
+    return teeth_track((f.image for f in open_frames(video)), track)
+
+
+def driver_teeth(driver: Driver) -> np.ndarray | None:
+    """The driver's own teeth shares, from its source video; None for a track input."""
+    source = Path(absolute_source(driver.track.source))
+    return teeth(source, driver.track) if source.is_file() else None
 
 
 def main() -> int:
@@ -189,6 +219,10 @@ def main() -> int:
     parser.add_argument("--renderer", choices=("auto", "gl", "cpu"), default="auto")
     parser.add_argument("--tracks", type=Path, metavar="DIR",
                         help="take driver tracks from DIR/NAME.npz instead of tracking")
+    parser.add_argument("--mouth", choices=("synthetic", "dark"), default="synthetic",
+                        help="animate's --mouth (dark: the opening as before the mouth's "
+                             "inside was drawn)")
+    parser.add_argument("--no-gaze", action="store_true", help="animate's --no-gaze")
     args = parser.parse_args()
     if not VIDEOS.is_dir() or not IMAGES.is_dir():
         print(f"skipped: the shared test data is missing ({SHARED / 'data'}; see "
@@ -196,32 +230,46 @@ def main() -> int:
         return 0
     if args.max_frames is not None and args.max_frames < 1:
         parser.error(f"--max-frames must be at least 1, got {args.max_frames}")
-    from facemime.judge import format_judgement, format_summary
+    from facemime.judge import format_judgement, format_summary, teeth_hit
 
     for sub in ("tracks", "drivers"):
         (args.out / sub).mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     judgements = {}
+    teeth_rows: list = []
     failed: list[str] = []
     with tempfile.TemporaryDirectory() as scratch:
         targets = [prepare_target(name, Path(scratch)) for name in args.targets]
         for name in args.drivers:
             driver = prepare_driver(name, args.out, args.max_frames, args.tracks)
+            shown = driver_teeth(driver)
             for label, target in targets:
                 pair = f"{driver.label} -> {label}"
                 try:
-                    judgement, animate, track = judge_pair(driver, target, label, args.out,
-                                                           args.renderer)
+                    judgement, animate, track, seen = judge_pair(
+                        driver, target, label, args.out, args.renderer,
+                        ("--mouth", args.mouth, *(["--no-gaze"] if args.no_gaze else [])))
                 except (RuntimeError, ValueError) as exc:  # one failed pair: go on
                     failed.append(pair)
                     print(f"### {pair}\n\nFAILED: {exc}\n", flush=True)
                     continue
                 judgements[pair] = judgement
                 print(format_judgement(judgement, pair))
+                if shown is not None:
+                    hit = teeth_hit(shown, seen, judgement_faces(args.out, driver, label))
+                    teeth_rows.append((pair, hit))
+                    print(f"teeth: the driver shows them in {hit.n_frames} frames, the "
+                          f"target in {hit.hits} of those ({hit.rate:.2f})")
                 print(f"animate {animate:.1f} s, track {track:.1f} s "
                       f"({driver.track.n_frames} frames)\n", flush=True)
     print("### Summary\n")
     print(format_summary(judgements))
+    if teeth_rows:
+        print("| pair | driver frames with teeth | target shows them | rate |")
+        print("|---|---:|---:|---:|")
+        for pair, hit in teeth_rows:
+            print(f"| {pair} | {hit.n_frames} | {hit.hits} | {hit.rate:.2f} |")
+        print()
     if failed:
         print(f"failed: {', '.join(failed)}\n")
     print(f"{len(judgements)} pairs, renderer {args.renderer}, max frames "

@@ -310,3 +310,25 @@ def test_real_animation_tracked_again(tmp_path, candide_path, landmarker_path):
     assert j.agreement("jaw_open").r > JAW_OPEN_R_MIN, format_judgement(j)
     assert j.agreement("lip_gap").r > LIP_GAP_R_MIN, format_judgement(j)
     assert j.agreement("lip_gap").gain > 0.3, format_judgement(j)
+
+
+def test_teeth_share_counts_bright_pale_pixels_in_the_opening():
+    """A synthetic face: grey skin, a white band (teeth) and red lips inside the inner-lip
+    contour; the share is the band's, and a red or dark opening shows none."""
+    from facemime.judge import MOUTH_OPENING, TEETH_SHOWN, teeth_hit, teeth_share
+
+    image = np.full((200, 200, 3), 150, np.uint8)
+    landmarks = np.zeros((478, 3))
+    landmarks[:, 0] = np.linspace(40, 160, 478)  # the face's points, on the skin
+    landmarks[:, 1] = 60
+    t = np.linspace(0, 2 * np.pi, len(MOUTH_OPENING), endpoint=False)
+    landmarks[list(MOUTH_OPENING), 0] = 100 + 40 * np.cos(t)
+    landmarks[list(MOUTH_OPENING), 1] = 130 + 15 * np.sin(t)
+    image[115:146, 55:146] = (90, 20, 25)  # the opening: dark red
+    assert teeth_share(image, landmarks) == 0.0
+    image[115:130, 55:146] = (235, 230, 220)  # upper teeth
+    share = teeth_share(image, landmarks)
+    assert 0.35 < share < 0.65
+    assert teeth_hit(np.array([share, 0.0]), np.array([np.nan, share]),
+                     np.array([True, True])).rate == 0.0  # no opening: no teeth shown
+    assert share > TEETH_SHOWN

@@ -60,7 +60,7 @@ a low figure on one target is a reason to look at the frames, not yet a verdict.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -414,6 +414,85 @@ def face_measures(landmarks: np.ndarray, success: np.ndarray, blendshapes: np.nd
                         lip_gap_raw=raw, corner_lift=relative_to_rest(lift, ok),
                         gaze_yaw=relative_to_rest(gaze[:, 0], ok),
                         gaze_pitch=relative_to_rest(gaze[:, 1], ok), **scores)
+
+
+#: MediaPipe's inner-lip contour, around the mouth's opening.
+MOUTH_OPENING = (78, 191, 80, 81, 82, 13, 312, 311, 310, 415, 308, 324, 318, 402, 317, 14, 87,
+              178, 88, 95)
+#: Teeth, in the judge's eyes: pixels inside the inner lips at least this bright against
+#: the face's brightest tenth (its landmarks' 90th percentile of luma) and at most this
+#: saturated ((max - min) / max of RGB: lips are red, the mouth's inside dark).
+TEETH_LUMA, TEETH_SATURATION = 0.8, 0.35
+#: A frame shows its teeth when this share of its opening is teeth (and the opening is
+#: at least :data:`TEETH_MIN_PIXELS` pixels).
+TEETH_SHOWN, TEETH_MIN_PIXELS = 0.15, 30
+
+
+def teeth_share(image: np.ndarray, landmarks: np.ndarray) -> float:
+    """The share of a frame's mouth opening that is teeth (see :data:`TEETH_LUMA`).
+
+    Parameters
+    ----------
+    image : (H, W, 3) array_like of uint8
+    landmarks : (478, 2 or 3) array_like
+        MediaPipe's, pixels.
+
+    Returns
+    -------
+    float
+        In [0, 1]; NaN where the opening holds fewer than :data:`TEETH_MIN_PIXELS`
+        pixels or the landmarks are not finite.
+    """
+    from PIL import Image, ImageDraw
+
+    p = np.asarray(landmarks, dtype=np.float64)[:, :2]
+    if not np.isfinite(p).all():
+        return math.nan
+    img = np.asarray(image)
+    h, w = img.shape[:2]
+    loop = p[list(MOUTH_OPENING)]
+    x0, y0 = np.floor(loop.min(axis=0)).astype(int)
+    x1, y1 = np.ceil(loop.max(axis=0)).astype(int) + 1
+    x0, y0, x1, y1 = max(0, x0), max(0, y0), min(w, x1), min(h, y1)
+    if x1 <= x0 or y1 <= y0:
+        return math.nan
+    canvas = Image.new("1", (x1 - x0, y1 - y0))
+    ImageDraw.Draw(canvas).polygon([tuple(q) for q in loop - [x0, y0]], fill=1)
+    inside = np.asarray(canvas, dtype=bool)
+    if inside.sum() < TEETH_MIN_PIXELS:
+        return math.nan
+    rgb = img[y0:y1, x0:x1][inside].astype(np.float64)
+    luma = rgb @ np.array([0.299, 0.587, 0.114])
+    face = img[np.clip(p[:, 1].astype(int), 0, h - 1),
+               np.clip(p[:, 0].astype(int), 0, w - 1)].astype(np.float64)
+    bright = np.percentile(face @ np.array([0.299, 0.587, 0.114]), 90)
+    top = rgb.max(axis=1)
+    saturation = (top - rgb.min(axis=1)) / np.maximum(top, 1.0)
+    return float(((luma >= TEETH_LUMA * bright) & (saturation <= TEETH_SATURATION)).mean())
+
+
+def teeth_track(frames: Iterable[np.ndarray], track: Track) -> np.ndarray:
+    """(n,) :func:`teeth_share` of each of a track's frames (NaN without a face).
+
+    ``frames`` are the video's images in order; frames past the track's end are not read.
+    """
+    out = np.full(track.n_frames, np.nan)
+    for i, image in enumerate(frames):
+        if i >= track.n_frames:
+            break
+        if track.success[i]:
+            out[i] = teeth_share(image, track.landmarks[i])
+    return out
+
+
+def teeth_hit(driver: np.ndarray, target: np.ndarray, target_face: np.ndarray) -> HitRate:
+    """Of the driver's frames that show teeth (:func:`teeth_track`), the share where the
+    target shows them too; a target frame with a face but no opening shows none."""
+    with np.errstate(invalid="ignore"):
+        d = np.asarray(driver) > TEETH_SHOWN
+        t = np.nan_to_num(np.asarray(target, dtype=np.float64), nan=0.0) > TEETH_SHOWN
+    valid = np.isfinite(driver) & np.asarray(target_face, dtype=bool)
+    return hit_rate(d, t, valid, name="teeth")
 
 
 def track_measures(track: Track) -> FaceMeasures:

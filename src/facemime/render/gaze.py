@@ -31,7 +31,8 @@ from ..fitting.gaze import IRIS_ARM, IRIS_CENTRES, IRIS_RIMS, directions_from_an
 from .cpu import coverage_mask, sample_bilinear
 from .eyes import load_eyes
 
-__all__ = ["iris_circles", "eye_openings", "iris_shift", "gaze_texture", "MAX_SHIFT", "STEPS"]
+__all__ = ["iris_circles", "eye_openings", "opening_pixels", "iris_shift", "gaze_texture",
+           "MAX_SHIFT", "STEPS"]
 
 #: The fractions of a pixel's shift tried, largest first, until its sample lies inside
 #: the opening.
@@ -72,6 +73,16 @@ def _inside(polygon: np.ndarray, box: tuple[int, int, int, int]) -> np.ndarray:
     tris = np.array([[n, i, (i + 1) % n] for i in range(n)])
     screen = np.column_stack([np.concatenate([pts, centre]), np.zeros(n + 1)])
     return coverage_mask(screen, tris, x1 - x0, y1 - y0, cull_back=False)
+
+
+def opening_pixels(image: np.ndarray, polygon: np.ndarray) -> np.ndarray:
+    """(N, 3) the image's pixels whose centres lie inside a polygon (k, 2), pixels."""
+    img = np.asarray(image)
+    h, w = img.shape[:2]
+    box = _box(np.asarray(polygon, dtype=np.float64), 1, h, w)
+    if box[2] <= box[0] or box[3] <= box[1]:
+        return np.zeros((0, img.shape[2]), img.dtype)
+    return img[box[1]:box[3], box[0]:box[2]][_inside(polygon, box)]
 
 
 def _box(polygon: np.ndarray, margin: float, height: int, width: int

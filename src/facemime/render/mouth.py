@@ -83,7 +83,7 @@ TONGUE_RISE = 0.12
 #: opening (the inner lips' mean gap, fraction of w) of :data:`LIT_OPENING`; between
 #: them a smoothstep, from :data:`DARKEST`. A thin gap between the lips reads as a dark
 #: line, as in a photo, not as a row of teeth.
-SLIT_OPENING, LIT_OPENING, DARKEST = 0.03, 0.30, 0.12
+SLIT_OPENING, LIT_OPENING, DARKEST = 0.02, 0.15, 0.12
 #: Below this mean gap (fraction of w) the lips are shut and no inside is drawn: where
 #: they touch, the mask's lips leave cracks of a pixel along the lip line, which would
 #: show the dark cavity as a broken line (the views then show the photo there, as with
@@ -97,6 +97,8 @@ _REGIONS = {"cavity": (0, 0, 96, 384), "upper": (96, 0, 512, 128),
             "lower": (96, 128, 512, 256), "tongue": (96, 256, 512, 384)}
 #: Texels kept clear inside each region's edge, so bilinear sampling never mixes two.
 _PAD = 3
+#: The luma of the whites of the eyes in a well-lit photo: :func:`photo_tone`'s unit.
+WHITE_LUMA = 200.0
 #: Rows between the photo and the atlas in a texture that holds both.
 _GAP = 4
 
@@ -458,11 +460,15 @@ def mouth_atlas() -> np.ndarray:
 
 
 def photo_tone(image: np.ndarray, uv: np.ndarray) -> float:
-    """How bright the photo's face is against a well-lit one: the factor by which the
-    mouth's texture is scaled to sit in it.
+    """How bright the photo's whites are against a well-lit one's: the factor by which
+    the mouth's texture is scaled to sit in it.
 
-    The median luma at the fitted vertices over 150 (a well-lit face's skin), clipped
-    to [0.45, 1.05]: teeth never glow in a dark photo.
+    The whites of the eyes are the photo's own reference for teeth (both white, both in
+    the face's light, whatever the skin's colour): the median luma of the brightest
+    fifth of the eye openings' pixels (the rest margins' polygons), or the face's own
+    highlights (the 90th percentile of luma at its fitted vertices) where brighter (eyes
+    narrowed or shut in the photo), over :data:`WHITE_LUMA`, clipped to [0.45, 1.05]:
+    teeth never glow in a dark photo nor sink into a dark skin.
 
     Parameters
     ----------
@@ -471,10 +477,18 @@ def photo_tone(image: np.ndarray, uv: np.ndarray) -> float:
         The fitted vertices in the photo, pixels.
     """
     from .cpu import sample_bilinear
+    from .gaze import eye_openings, opening_pixels
 
-    rgb = sample_bilinear(np.asarray(image), np.asarray(uv, dtype=np.float64))
-    luma = np.asarray(rgb, dtype=np.float64) @ np.array([0.299, 0.587, 0.114])
-    return float(np.clip(np.median(luma) / 150.0, 0.45, 1.05))
+    img = np.asarray(image)
+    luma = np.array([0.299, 0.587, 0.114])
+    face = np.asarray(sample_bilinear(img, np.asarray(uv, dtype=np.float64)),
+                      dtype=np.float64) @ luma
+    white = float(np.quantile(face, 0.9))  # the face's own highlights
+    pixels = np.concatenate([opening_pixels(img, o) for o in eye_openings(uv)])
+    if len(pixels) >= 20:
+        values = pixels.astype(np.float64) @ luma
+        white = max(white, float(np.median(values[values >= np.quantile(values, 0.8)])))
+    return float(np.clip(white / WHITE_LUMA, 0.45, 1.05))
 
 
 def with_atlas(texture: np.ndarray, tone: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
