@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from conftest import available_renderers
+from conftest import available_renderers, shared_file
 from facemime.render import compose
 from facemime.render.compose import ViewSettings, front_view, profile_frame, profile_view
 from facemime.render.cpu import coverage_mask
@@ -237,3 +237,45 @@ def test_gl_matches_cpu_on_an_open_mouth(candide, audrey):
 def test_unknown_mouth_mode_is_refused():
     with pytest.raises(ValueError, match="mouth must be one of"):
         ViewSettings(mouth="teeth")
+
+
+def test_driver_mode_draws_the_drivers_own_mouth(candide, audrey, renderer):
+    """--mouth driver: a driver frame whose mouth's inside is pure blue, warped into the
+    target's opening (colour-matched: the driver's lips are the target's colour here, so
+    the gain is 1): blue fills the opening's middle; the synthetic mode shows none."""
+    from facemime.render.mouth import lip_colour
+
+    g, rest = _posed(candide, audrey, **LAUGH), _rest(candide, audrey)
+    frame = np.zeros((200, 300, 3), np.uint8)
+    frame[:] = np.round(lip_colour(audrey.image, audrey.uv[list(LOOP)])).astype(np.uint8)
+    frame[84:116, 104:196] = (0, 0, 255)  # inside the loop, clear of the lips sampled
+    t = np.linspace(0, 2 * np.pi, 8, endpoint=False)
+    loop = np.column_stack([150 + 50 * np.cos(t), 100 - 20 * np.sin(t)])
+    size = 512
+    h, w = audrey.image.shape[:2]
+    f, ox, oy = compose.fit_into(w, h, size)
+    screen = model_to_image(g, audrey.scale, audrey.rotation, audrey.translation) * f
+    screen[:, :2] += [ox, oy]
+    inside = _opening(screen, size)
+    blue = {}
+    for mode in ("driver", "synthetic"):
+        view = front_view(audrey, g, candide.oriented_triangles(),
+                          ViewSettings(size=size, renderer=renderer, mouth=mode), rest=rest,
+                          driver=(frame, loop)).astype(int)
+        is_blue = (view[..., 2] > 180) & (view[..., 0] < 60) & (view[..., 1] < 60)
+        blue[mode] = float(is_blue[inside].mean())
+    assert blue["driver"] > 0.25, blue
+    assert blue["synthetic"] == 0.0
+
+
+def test_driver_mode_needs_the_drivers_frames(candide, tmp_path, capsys):
+    from facemime.cli import main
+    from test_export import make_performance
+
+    perf = tmp_path / "p.json"
+    make_performance(candide).save(perf)  # its source video does not exist
+    code = main(["animate", str(perf), "--mouth", "driver", "--no-driver", "--target",
+                 str(shared_file("data", "images", "audrey.jpg")), "-o",
+                 str(tmp_path / "a.mp4"), "-q"])
+    assert code == 2
+    assert "--mouth driver needs the driver's frames" in capsys.readouterr().err

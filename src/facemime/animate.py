@@ -30,6 +30,7 @@ from .render.compose import (
     profile_frame,
     profile_view,
 )
+from .render.mouth import LOOP
 from .retarget import (
     Target,
     ease_low_confidence,
@@ -201,10 +202,11 @@ def animation_frames(
                              triangles=triangles if settings.head else None) for rest in rests]
     gaze = relative_gaze(performance) if options.gaze else None
     show_driver = options.driver and driver_images is not None
-    driver_mesh = _driver_vertices(performance, model) if show_driver and options.overlay \
-        else None
+    mouths = settings.mouth == "driver" and driver_images is not None
+    driver_mesh = _driver_vertices(performance, model) if (show_driver and options.overlay) \
+        or mouths else None
     wanted = None if frames is None else set(frames)
-    images = iter(driver_images) if show_driver else None
+    images = iter(driver_images) if show_driver or mouths else None
 
     def render(i: int, image: np.ndarray | None) -> np.ndarray:
         cells, labels = [], []
@@ -216,16 +218,19 @@ def animation_frames(
                 cells.append(cell)
                 labels.append("driver (no frame)")
             else:
-                cells.append(_driver_cell(image, None if driver_mesh is None
+                cells.append(_driver_cell(image, None if driver_mesh is None or not options.overlay
                                           else driver_mesh[i], model.triangles, settings.size))
                 labels.append("driver (no face: holding)" if missing else "driver")
         look = None if gaze is None else gaze[i]
+        mouth = None
+        if mouths and image is not None and not missing and np.isfinite(driver_mesh[i]).all():
+            mouth = (image, driver_mesh[i][list(LOOP)])
         for t, target, g in zip(range(len(targets)), targets, meshes, strict=True):
             for view in options.views:
                 if view == "front":
                     pose = _head_pose(performance, target, i) if options.head_motion else None
                     cells.append(front_view(target, g[i], triangles, settings, pose=pose,
-                                            rest=rests[t], gaze=look))
+                                            rest=rests[t], gaze=look, driver=mouth))
                 else:
                     cells.append(profile_view(target, g[i], triangles, settings, framing[t],
                                               rest=rests[t], gaze=look))

@@ -335,9 +335,10 @@ def _animation_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-gaze", action="store_true",
                    help="keep the targets' eyes still (default: they look where the "
                         "driver looks)")
-    p.add_argument("--mouth", choices=("synthetic", "dark"), default="synthetic",
+    p.add_argument("--mouth", choices=("synthetic", "driver", "dark"), default="synthetic",
                    help="the inside of an open mouth: synthetic (default: a cavity, teeth "
-                        "and a tongue) or dark (one colour)")
+                        "and a tongue), driver (the driver's own, from its frames, in the "
+                        "front view) or dark (one colour)")
 
 
 def _animation_settings(args: argparse.Namespace):
@@ -371,7 +372,11 @@ def _write_animation(args: argparse.Namespace, performance, targets, model, driv
     options = _animation_settings(args)
     get_renderer(options.settings.renderer)  # fail early if a named renderer is missing
     driver_images = None
-    if options.driver and driver_path is not None:
+    wants_frames = options.driver or options.settings.mouth == "driver"
+    if options.settings.mouth == "driver" and driver_path is None:
+        raise UsageError("--mouth driver needs the driver's frames: give its video (or a "
+                         "PERF.json whose source video is there)")
+    if wants_frames and driver_path is not None:
         driver_images = (f.image for f in open_frames(driver_path, fps=args.fps))
     if still is not None:
         if not 0 <= still < performance.n_frames:

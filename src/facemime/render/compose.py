@@ -35,9 +35,14 @@ from .eyes import EyeLayers, eye_layers, lash_colour, lash_overlays, lid_skin, p
 from .gaze import eye_openings, gaze_texture, iris_shift
 from .head import BAND_CELL, head_band, head_colours, head_mesh
 from .mouth import (
+    LOOP,
     MOUTH_MODES,
     MouthMesh,
+    atlas_regions,
+    driver_fan,
+    driver_mouth,
     lip_backs,
+    lip_colour,
     mouth_interior,
     mouth_open,
     photo_tone,
@@ -179,6 +184,12 @@ def _profile_texture_of(target: Target, triangles: bytes, n: int
     out[h + 4:, :bw] = band
     out.setflags(write=False)
     return out, to_pixels, np.array([0.0, h + 4.0])
+
+
+@lru_cache(maxsize=16)
+def _lips_of(target: Target) -> np.ndarray:
+    """The mean colour of the photo's lips around its inner-lip loop."""
+    return lip_colour(target.image, target.uv[list(LOOP)])
 
 
 @lru_cache(maxsize=16)
@@ -358,7 +369,8 @@ def _composite(photo: np.ndarray, window: tuple[np.ndarray, np.ndarray, tuple[in
 
 def front_view(target: Target, g: np.ndarray, triangles: np.ndarray,
                settings: ViewSettings, *, pose: tuple[float, np.ndarray, np.ndarray] | None = None,
-               rest: np.ndarray | None = None, gaze: np.ndarray | None = None) -> np.ndarray:
+               rest: np.ndarray | None = None, gaze: np.ndarray | None = None,
+               driver: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
     """The target photo with its face replaced by the animated mask.
 
     Parameters
@@ -379,6 +391,10 @@ def front_view(target: Target, g: np.ndarray, triangles: np.ndarray,
         Each eye's ``(yaw, pitch)`` in degrees relative to the rest gaze (with ``rest``
         and the photo's irises known): the photo's iris moves in its eyeball layer
         (:mod:`facemime.render.gaze`).
+    driver : (image, loop), optional
+        With ``settings.mouth == "driver"``: the driver's frame and its fitted inner-lip
+        loop in it ((8, 2) pixels, :data:`~facemime.render.mouth.LOOP`): its mouth's
+        inside is drawn in the opening (:func:`~facemime.render.mouth.driver_mouth`).
 
     Returns
     -------
@@ -400,6 +416,20 @@ def front_view(target: Target, g: np.ndarray, triangles: np.ndarray,
         vertices, triangles, uv, mouth = _add_mouth(vertices, triangles, uv, g, rest, to_pixels)
         shading = np.concatenate([np.ones(n), np.full(len(mouth.vertices), mouth.light)])
     texture = _look(texture, target, rest, gaze, f)
+    if synthetic and settings.mouth == "driver" and driver is not None:
+        patch, fan_uv = driver_mouth(driver[0], driver[1], _lips_of(target))
+        texture = np.array(texture, copy=True)
+        rx0, ry0, rx1, ry1 = atlas_regions()["driver"]
+        ax, ay = to_pixels[1].astype(int)  # where the atlas starts in the texture
+        pad = (ry1 - ry0 - patch.shape[0]) // 2
+        texture[ay + ry0 + pad:ay + ry0 + pad + patch.shape[0],
+                ax + rx0 + pad:ax + rx0 + pad + patch.shape[1]] = patch
+        fan, fan_tri = driver_fan(g, rest)
+        first = len(vertices)
+        vertices = np.concatenate([vertices, fan])
+        triangles = np.concatenate([triangles, fan_tri + first])
+        uv = np.concatenate([uv, fan_uv * to_pixels[0] + to_pixels[1]])
+        shading = np.concatenate([shading, np.ones(len(fan))])
     screen = model_to_image(vertices, scale, rotation, translation)
     screen[:, :2] *= f
     screen[:, 2] *= f

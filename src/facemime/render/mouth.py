@@ -41,12 +41,14 @@ import numpy as np
 
 __all__ = ["MouthMesh", "mouth_interior", "mouth_atlas", "atlas_regions", "photo_tone",
            "with_atlas", "interior_light", "lip_backs", "mouth_open", "MOUTH_MODES", "LOOP",
-           "CHIN", "ATLAS_SIZE"]
+           "CHIN", "ATLAS_SIZE", "driver_fan", "driver_mouth", "lip_colour"]
 
 #: How the inside of an open mouth is drawn: ``synthetic`` (cavity, teeth and tongue,
-#: this module) or ``dark`` (one dark colour over the opening's polygon, the front view
-#: only: the background shows through it in a turned view).
-MOUTH_MODES = ("synthetic", "dark")
+#: this module), ``driver`` (in the front view, the driver's own mouth's inside from its
+#: frame, warped onto the opening and colour-matched, :func:`driver_mouth`; the
+#: synthetic one in a turned view) or ``dark`` (one dark colour over the opening's
+#: polygon, the front view only: the background shows through it in a turned view).
+MOUTH_MODES = ("synthetic", "driver", "dark")
 #: The inner lip loop of CANDIDE-3: left corner, upper lip (left, middle, right), right
 #: corner, lower lip (right, middle, left).
 LOOP = (88, 81, 87, 82, 89, 84, 40, 83)
@@ -92,9 +94,10 @@ SHUT_OPENING = 0.01
 #: Lip pairs (upper, lower) across the opening, as in :data:`LOOP`.
 _PAIRS = ((81, 83), (87, 40), (82, 84))
 #: The atlas's size in pixels (width, height) and its regions (x0, y0, x1, y1).
-ATLAS_SIZE = (512, 384)
+ATLAS_SIZE = (512, 512)
 _REGIONS = {"cavity": (0, 0, 96, 384), "upper": (96, 0, 512, 128),
-            "lower": (96, 128, 512, 256), "tongue": (96, 256, 512, 384)}
+            "lower": (96, 128, 512, 256), "tongue": (96, 256, 512, 384),
+            "driver": (0, 384, 256, 512)}
 #: Texels kept clear inside each region's edge, so bilinear sampling never mixes two.
 _PAD = 3
 #: The luma of the whites of the eyes in a well-lit photo: :func:`photo_tone`'s unit.
@@ -372,6 +375,89 @@ def lip_backs(triangles: np.ndarray) -> np.ndarray:
     """
     tri = np.asarray(triangles, dtype=np.int64)
     return tri[np.isin(tri, LOOP).any(axis=1)][:, ::-1].copy()
+
+
+#: How far behind the lips' front the driver's mouth is drawn (a plane in front of the
+#: synthetic teeth), a fraction of the mouth's width.
+DRIVER_BEHIND = 0.02
+#: The ring of lips just outside a loop, sampled to match the driver's colours to the
+#: target's: this fraction of the way from the loop's centre beyond each loop point.
+LIP_RING = 0.25
+
+
+def driver_fan(g: np.ndarray, rest: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The fan the driver's mouth is drawn on: (vertices (9, 3), triangles (8, 3)).
+
+    The target's inner-lip loop (copies) and its centre, flattened to a plane a little
+    behind the loop's front (:data:`DRIVER_BEHIND` of the mouth's width behind its
+    nearest point), facing the camera: seen from in front it covers the opening, and
+    only the opening, in front of the synthetic teeth.
+    """
+    g = np.asarray(g, dtype=np.float64)
+    loop = g[list(LOOP)]
+    w = float(abs(rest[LOOP[0], 0] - rest[LOOP[4], 0]))
+    vertices = np.concatenate([loop, loop.mean(axis=0, keepdims=True)])
+    vertices[:, 2] = loop[:, 2].max() - DRIVER_BEHIND * w
+    n = len(LOOP)
+    tri = np.array([(n, i, (i + 1) % n) for i in range(n)], dtype=np.int64)
+    a, b, c = (vertices[tri[:, i]] for i in range(3))
+    flip = np.cross(b - a, c - a)[:, 2] < 0
+    tri[flip] = tri[flip][:, [0, 2, 1]]
+    return vertices, tri
+
+
+def driver_mouth(image: np.ndarray, loop: np.ndarray, target_lips: np.ndarray
+                 ) -> tuple[np.ndarray, np.ndarray]:
+    """The driver's mouth's inside, cut from its frame for the atlas's ``driver`` region.
+
+    Parameters
+    ----------
+    image : (H, W, 3) array_like
+        The driver's frame.
+    loop : (8, 2) array_like
+        Its fitted inner-lip loop (:data:`LOOP`) in the frame, pixels.
+    target_lips : (3,) array_like
+        The mean colour of the target's lips around its own loop (:func:`lip_colour`).
+
+    Returns
+    -------
+    patch : (h, w, 3) ndarray of float32
+        The crop around the loop, resized to fill the region, its colours scaled
+        channel by channel so that the driver's lips' mean becomes the target's.
+    uv : (9, 2) ndarray
+        The loop's points and its centre in the region, in [0, 1] of the atlas.
+    """
+    from PIL import Image
+
+    img = np.asarray(image)
+    h, w = img.shape[:2]
+    loop = np.asarray(loop, dtype=np.float64)
+    lo, hi = loop.min(axis=0) - 2, loop.max(axis=0) + 2
+    x0, y0 = (int(max(0, np.floor(v))) for v in lo)
+    x1, y1 = int(min(w, np.ceil(hi[0]) + 1)), int(min(h, np.ceil(hi[1]) + 1))
+    rx0, ry0, rx1, ry1 = _REGIONS["driver"]
+    size = (rx1 - rx0 - 2 * _PAD, ry1 - ry0 - 2 * _PAD)
+    crop = np.asarray(Image.fromarray(np.ascontiguousarray(img[y0:max(y1, y0 + 1),
+                                                             x0:max(x1, x0 + 1)]))
+                      .resize(size, Image.BILINEAR), dtype=np.float32)
+    gain = np.clip(np.asarray(target_lips, dtype=np.float64)
+                   / np.maximum(lip_colour(img, loop), 1.0), 0.5, 2.0)
+    patch = np.clip(crop * gain.astype(np.float32), 0, 255)
+    points = np.concatenate([loop, loop.mean(axis=0, keepdims=True)])
+    u = (points[:, 0] - x0) / max(x1 - x0, 1)
+    v = (points[:, 1] - y0) / max(y1 - y0, 1)
+    return patch, _atlas_uv("driver", np.clip(u, 0, 1), np.clip(v, 0, 1))
+
+
+def lip_colour(image: np.ndarray, loop: np.ndarray) -> np.ndarray:
+    """(3,) the mean colour of the lips around an inner-lip loop (8, 2), pixels: sampled
+    :data:`LIP_RING` of the way beyond each loop point from the loop's centre."""
+    from .cpu import sample_bilinear
+
+    loop = np.asarray(loop, dtype=np.float64)
+    centre = loop.mean(axis=0)
+    ring = loop + LIP_RING * (loop - centre)
+    return np.asarray(sample_bilinear(np.asarray(image), ring), dtype=np.float64).mean(axis=0)
 
 
 def atlas_regions() -> dict[str, tuple[int, int, int, int]]:
