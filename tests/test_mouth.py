@@ -144,6 +144,15 @@ def _opening(screen: np.ndarray, size: int) -> np.ndarray:
     return coverage_mask(np.concatenate([loop, centre]), tris, size, size, cull_back=False)
 
 
+def _front_opening(target, g, size):
+    """(size, size) bool: the opening of mask ``g`` in a front view of ``target``."""
+    h, w = target.image.shape[:2]
+    f, ox, oy = compose.fit_into(w, h, size)
+    screen = model_to_image(g, target.scale, target.rotation, target.translation) * f
+    screen[:, :2] += [ox, oy]
+    return _opening(screen, size)
+
+
 def _profile_screen(g, rest, settings):
     from facemime.candide import rotation_matrix
 
@@ -180,11 +189,7 @@ def test_open_mouth_shows_teeth_in_front(candide, audrey, renderer):
     and dark cavity below it; the dark fill has no bright pixel there."""
     g, rest = _posed(candide, audrey, **LAUGH), _rest(candide, audrey)
     size = 512
-    h, w = audrey.image.shape[:2]
-    f, ox, oy = compose.fit_into(w, h, size)
-    screen = model_to_image(g, audrey.scale, audrey.rotation, audrey.translation) * f
-    screen[:, :2] += [ox, oy]
-    inside = _opening(screen, size)
+    inside = _front_opening(audrey, g, size)
     bright = {}
     for mode in ("synthetic", "dark"):
         view = front_view(audrey, g, candide.oriented_triangles(),
@@ -252,11 +257,7 @@ def test_driver_mode_draws_the_drivers_own_mouth(candide, audrey, renderer):
     t = np.linspace(0, 2 * np.pi, 8, endpoint=False)
     loop = np.column_stack([150 + 50 * np.cos(t), 100 - 20 * np.sin(t)])
     size = 512
-    h, w = audrey.image.shape[:2]
-    f, ox, oy = compose.fit_into(w, h, size)
-    screen = model_to_image(g, audrey.scale, audrey.rotation, audrey.translation) * f
-    screen[:, :2] += [ox, oy]
-    inside = _opening(screen, size)
+    inside = _front_opening(audrey, g, size)
     blue = {}
     for mode in ("driver", "synthetic"):
         view = front_view(audrey, g, candide.oriented_triangles(),

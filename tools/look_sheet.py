@@ -24,6 +24,7 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+from _sheets import stack
 from PIL import Image, ImageDraw
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -83,22 +84,13 @@ def main() -> int:
                         run(src, "animate", str(fits[name]), "--target", str(photo),
                             "--still", str(frame), "--size", str(args.size), "-o", str(out))
                         cells.append(Image.open(out).convert("RGB"))
-                    row = Image.new("RGB", (sum(c.width for c in cells), cells[0].height))
-                    x = 0
-                    for cell in cells:
-                        row.paste(cell, (x, 0))
-                        x += cell.width
+                    row = stack(cells, across=True)
                     ImageDraw.Draw(row).text((4, row.height - 14),
                                              f"{clip} {label} (frame {frame}) -> {target}; "
                                              + " | ".join(n for n, _ in versions),
                                              fill=(255, 255, 0))
                     rows.append(row)
-    sheet = Image.new("RGB", (max(r.width for r in rows), sum(r.height for r in rows)))
-    y = 0
-    for row in rows:
-        sheet.paste(row, (0, y))
-        y += row.height
-    sheet.save(args.output)
+    stack(rows).save(args.output)
     print(f"{len(rows)} rows -> {args.output}")
     return 0
 

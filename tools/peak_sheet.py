@@ -19,6 +19,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+from _sheets import stack
 from PIL import Image, ImageDraw
 
 from facemime.frames import open_frames
@@ -103,12 +104,7 @@ def main() -> int:
     parser.add_argument("-o", "--output", type=Path, required=True, metavar="SHEET.png")
     args = parser.parse_args()
     sheets = [sheet(args.judge_dir, d, args.targets) for d in args.drivers]
-    out = Image.new("RGB", (max(s.width for s in sheets), sum(s.height for s in sheets)))
-    y = 0
-    for s in sheets:
-        out.paste(s, (0, y))
-        y += s.height
-    out.save(args.output)
+    stack(sheets).save(args.output)
     print(f"{args.output}: {len(sheets)} drivers x 4 peaks", file=sys.stderr)
     return 0
 
