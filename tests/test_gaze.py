@@ -182,3 +182,21 @@ def test_a_clip_drives_the_targets_gaze(candide_path, tmp_path, shared_track):
     j = judge_animation(shared_track("ytc_0417_02_003_bill_clinton.avi"), track(out))
     yaw = j.agreement("gaze_yaw")
     assert yaw.r >= 0.8 and 0.5 < yaw.gain < 1.5, yaw
+
+
+def test_reused_texture_copies_forget_the_last_frame(candide, audrey):
+    """The CPU renderer's texture copy is reused from frame to frame: a frame drawn after
+    another gaze is the frame drawn afresh, pixel for pixel."""
+    from facemime.render import compose
+
+    rest = candide.deform(sigma=audrey.shape_units, alpha=audrey.rest_alpha)
+    tri = candide.oriented_triangles()
+    settings = ViewSettings(size=256, renderer="cpu")
+    left, right = np.array([[20.0, 5.0]] * 2), np.array([[-15.0, 0.0]] * 2)
+    front_view(audrey, rest, tri, settings, rest=rest, gaze=left)
+    after = front_view(audrey, rest, tri, settings, rest=rest, gaze=right)
+    compose._SCRATCH.copies = {}
+    fresh = front_view(audrey, rest, tri, settings, rest=rest, gaze=right)
+    np.testing.assert_array_equal(after, fresh)
+    still = front_view(audrey, rest, tri, settings, rest=rest)
+    assert np.abs(still.astype(int) - after).max() > 30  # the gaze did move the eyes

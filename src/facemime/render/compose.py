@@ -22,6 +22,7 @@ with the same formulas as the numpy code here.
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass
 from functools import lru_cache
 
@@ -32,7 +33,7 @@ from ..retarget import Target, model_to_image
 from . import get_renderer
 from .cpu import coverage_mask, mesh_window
 from .eyes import EyeLayers, eye_layers, lash_colour, lash_overlays, lid_skin, push_behind
-from .gaze import eye_openings, gaze_texture, iris_shift
+from .gaze import eye_openings, gaze_patches, gaze_texture, iris_shift, paste_patches
 from .head import BAND_CELL, head_band, head_colours, head_mesh
 from .mouth import (
     LOOP,
@@ -200,16 +201,43 @@ def _openings(target: Target) -> list[np.ndarray] | None:
 
 
 def _look(texture: np.ndarray, target: Target, rest: np.ndarray | None,
-          gaze: np.ndarray | None, f: float) -> np.ndarray:
+          gaze: np.ndarray | None, f: float, *, reuse: bool = False) -> np.ndarray:
     """``texture`` (the photo scaled by ``f`` at its top left) with the irises moved by
-    ``gaze`` (:mod:`facemime.render.gaze`), or itself where there is nothing to move."""
+    ``gaze`` (:mod:`facemime.render.gaze`), or itself where there is nothing to move.
+
+    With ``reuse`` (the CPU renderer, which reads the texture only while it draws) the
+    result is this thread's own copy of ``texture``, its eyes restored from the last
+    call and rewritten: a frame does not copy the whole texture. The GL renderer keeps
+    textures by identity, so it gets a new array each time.
+    """
     openings = _openings(target)
     if gaze is None or rest is None or openings is None or not np.isfinite(gaze).all():
         return texture
     shifts = iris_shift(gaze, rest, target.scale, target.rotation) * f
     if np.abs(shifts).max() < 0.05:
         return texture
-    return gaze_texture(texture, [o * f for o in openings], target.iris * f, shifts)
+    scaled = [o * f for o in openings]
+    if not reuse:
+        return gaze_texture(texture, scaled, target.iris * f, shifts)
+    patches = gaze_patches(texture, scaled, target.iris * f, shifts)
+    store = getattr(_SCRATCH, "copies", None)
+    if store is None:
+        store = _SCRATCH.copies = {}
+    held = store.get(id(texture))
+    if held is None or held[0] is not texture:
+        if len(store) >= 4:
+            store.clear()
+        held = store[id(texture)] = [texture, np.array(texture, copy=True), []]
+    base, copy, written = held
+    for x0, y0, x1, y1 in written:  # the last frame's eyes back as they were
+        copy[y0:y1, x0:x1] = base[y0:y1, x0:x1]
+    paste_patches(copy, patches)
+    held[2] = [box for box, _, _ in patches]
+    return copy
+
+
+#: Each thread's reusable copies of textures, for :func:`_look`.
+_SCRATCH = threading.local()
 
 
 @lru_cache(maxsize=16)
@@ -415,7 +443,8 @@ def front_view(target: Target, g: np.ndarray, triangles: np.ndarray,
         n = len(vertices)
         vertices, triangles, uv, mouth = _add_mouth(vertices, triangles, uv, g, rest, to_pixels)
         shading = np.concatenate([np.ones(n), np.full(len(mouth.vertices), mouth.light)])
-    texture = _look(texture, target, rest, gaze, f)
+    renderer = get_renderer(settings.renderer)
+    texture = _look(texture, target, rest, gaze, f, reuse=renderer.name == "cpu")
     if synthetic and settings.mouth == "driver" and driver is not None:
         patch, fan_uv = driver_mouth(driver[0], driver[1], _lips_of(target))
         texture = np.array(texture, copy=True)
@@ -435,7 +464,6 @@ def front_view(target: Target, g: np.ndarray, triangles: np.ndarray,
     screen[:, 2] *= f
     if layers is not None:
         screen = push_behind(screen, layers)
-    renderer = get_renderer(settings.renderer)
     face_px = max(4.0, float(np.ptp(screen[:len(g), 0])))
     radius = max(1, int(face_px * 0.02))
     y0, x0 = int(round(oy)), int(round(ox))
@@ -531,7 +559,8 @@ def profile_view(target: Target, g: np.ndarray, triangles: np.ndarray,
         if not with_head:
             texture, to_pixels = _with_mouth(target, None, None)
         vertices, drawn, uv, mouth = _add_mouth(vertices, drawn, uv, g, rest, to_pixels)
-    texture = _look(texture, target, rest, gaze, tf)
+    renderer = get_renderer(settings.renderer)
+    texture = _look(texture, target, rest, gaze, tf, reuse=renderer.name == "cpu")
     n_faced = len(vertices)
     head_drawn = None
     if with_head:
@@ -574,7 +603,6 @@ def profile_view(target: Target, g: np.ndarray, triangles: np.ndarray,
         extra = np.ones(len(p) - n_faced)
         factor = np.concatenate([np.ones(n_layered), mouth_shade, extra])
         shading = factor if shading is None else shading * factor
-    renderer = get_renderer(settings.renderer)
     out = plain(size, size).copy()  # outside the window nothing is covered
     if head_drawn is not None:
         _draw_behind(out, renderer, screen, drawn, head_drawn, uv, texture, shading,
@@ -617,29 +645,20 @@ def _draw_behind(out: np.ndarray, renderer, screen: np.ndarray, face: np.ndarray
     colour, coverage, (x0, y0) = renderer.render_window(
         screen[:n], face, uv[:n], texture, size_x, size_y, shading=shade[1],
         supersample=supersample)
-    # Work in the box both cover, the head's scaled up to it.
+    # The head over the (plain) background at its own resolution, doubled into the view.
     h, w = head_cover.shape
     if head_cover.size:
-        bx0, by0 = int(np.floor(hx / f)), int(np.floor(hy / f))
-        bx1, by1 = min(size_x, int(np.ceil((hx + w) / f))), min(size_y, int(np.ceil((hy + h) / f)))
-        planes = _double(np.concatenate([head_colour, head_cover[..., None]], axis=2)
-                         )[:by1 - by0, :bx1 - bx0]
-    else:
-        bx0 = by0 = bx1 = by1 = 0
-        planes = np.zeros((0, 0, 4), np.float32)
+        under = out[int(hy / f), int(hx / f)].astype(np.float32)  # the plain background
+        flat = head_colour + under * (1 - head_cover[..., None])
+        bx0, by0 = int(round(hx / f)), int(round(hy / f))
+        big = _double(flat)[:size_y - by0, :size_x - bx0]
+        out[by0:by0 + big.shape[0], bx0:bx0 + big.shape[1]] = np.clip(
+            np.rint(big), 0, 255).astype(np.uint8)
     fh, fw = coverage.shape
-    X0, Y0 = min(bx0, x0) if planes.size else x0, min(by0, y0) if planes.size else y0
-    X1 = max(bx0 + planes.shape[1], x0 + fw)
-    Y1 = max(by0 + planes.shape[0], y0 + fh)
-    part = out[Y0:Y1, X0:X1].astype(np.float32)
-    if planes.size:
-        box = part[by0 - Y0:by0 - Y0 + planes.shape[0], bx0 - X0:bx0 - X0 + planes.shape[1]]
-        box *= 1 - planes[..., 3:]
-        box += planes[..., :3]
-    box = part[y0 - Y0:y0 - Y0 + fh, x0 - X0:x0 - X0 + fw]
-    box *= 1 - coverage[..., None]
-    box += colour
-    out[Y0:Y1, X0:X1] = np.clip(np.rint(part), 0, 255).astype(np.uint8)
+    part = out[y0:y0 + fh, x0:x0 + fw].astype(np.float32)
+    part *= 1 - coverage[..., None]
+    part += colour
+    out[y0:y0 + fh, x0:x0 + fw] = np.clip(np.rint(part), 0, 255).astype(np.uint8)
 
 
 #: The head's drawing resolution in a profile, as a fraction of the view's (doubled back,
@@ -649,16 +668,16 @@ HEAD_RESOLUTION = 0.5
 
 def _double(planes: np.ndarray) -> np.ndarray:
     """(2h, 2w, C) float32: bilinear doubling, pixel centres aligned (edges clamped)."""
-    out = planes
+    out = np.asarray(planes, dtype=np.float32)
     for axis in (0, 1):
-        lo = np.concatenate([np.take(out, [0], axis=axis), out], axis=axis)
-        hi = np.concatenate([out, np.take(out, [-1], axis=axis)], axis=axis)
-        n = out.shape[axis]
-        before = 0.75 * out + 0.25 * np.take(lo, range(n), axis=axis)
-        after = 0.75 * out + 0.25 * np.take(hi, range(1, n + 1), axis=axis)
-        out = np.stack([before, after], axis=axis + 1).reshape(
-            *out.shape[:axis], 2 * n, *out.shape[axis + 1:])
-    return out.astype(np.float32)
+        a = np.moveaxis(out, axis, 0)
+        before = np.concatenate([a[:1], a[:-1]])  # each row's neighbour above, clamped
+        after = np.concatenate([a[1:], a[-1:]])
+        doubled = np.empty((2 * len(a), *a.shape[1:]), np.float32)
+        doubled[0::2] = 0.75 * a + 0.25 * before
+        doubled[1::2] = 0.75 * a + 0.25 * after
+        out = np.moveaxis(doubled, 0, axis)
+    return out
 
 
 def grid(cells: list[np.ndarray], labels: list[str], *, columns: int | None = None

@@ -32,7 +32,7 @@ from .cpu import coverage_mask, sample_bilinear
 from .eyes import load_eyes
 
 __all__ = ["iris_circles", "eye_openings", "opening_pixels", "iris_shift", "gaze_texture",
-           "MAX_SHIFT", "STEPS"]
+           "gaze_patches", "paste_patches", "MAX_SHIFT", "STEPS"]
 
 #: The fractions of a pixel's shift tried, largest first, until its sample lies inside
 #: the opening.
@@ -125,27 +125,17 @@ def iris_shift(angles: np.ndarray, rest: np.ndarray, scale: float,
     return out
 
 
-def gaze_texture(texture: np.ndarray, openings: list[np.ndarray], irises: np.ndarray,
-                 shifts: np.ndarray) -> np.ndarray:
-    """A copy of ``texture`` with each iris moved inside its eye's opening.
+def gaze_patches(texture: np.ndarray, openings: list[np.ndarray], irises: np.ndarray,
+                 shifts: np.ndarray) -> list[tuple[tuple[int, int, int, int], np.ndarray,
+                                                   np.ndarray]]:
+    """Each eye's warped pixels: ``(box, inside, values)``, box ``(x0, y0, x1, y1)``, the
+    (h, w) pixels of the opening in it, and their new (N, 3) values (see the module).
 
-    Parameters
-    ----------
-    texture : (H, W, 3) array_like
-    openings : list of (k, 2) ndarray
-        :func:`eye_openings` in this texture's pixels.
-    irises : (2, 3) array_like
-        :func:`iris_circles` in this texture's pixels.
-    shifts : (2, 2) array_like
-        :func:`iris_shift` in this texture's pixels.
-
-    Returns
-    -------
-    (H, W, 3) ndarray
-        Of the texture's dtype.
+    Parameters are :func:`gaze_texture`'s.
     """
-    out = np.array(texture, copy=True)
-    h, w = out.shape[:2]
+    tex = np.asarray(texture)
+    h, w = tex.shape[:2]
+    out = []
     for opening, (cx, cy, radius), s in zip(openings, irises, shifts, strict=True):
         s = np.asarray(s, dtype=np.float64)
         if not np.isfinite(s).all() or np.hypot(*s) < 0.05 or radius <= 0:
@@ -172,6 +162,35 @@ def gaze_texture(texture: np.ndarray, openings: list[np.ndarray], irises: np.nda
             reach_in[take] = step
             found |= take
         q = np.column_stack([px - s[0] * fi * reach_in, py - s[1] * fi * reach_in])
-        part = out[y0:y1, x0:x1]
-        part[inside] = sample_bilinear(texture, q).astype(out.dtype)
+        out.append((box, inside, sample_bilinear(tex, q).astype(tex.dtype)))
+    return out
+
+
+def paste_patches(target: np.ndarray, patches: list) -> None:
+    """Write :func:`gaze_patches` into ``target`` (in place)."""
+    for (x0, y0, x1, y1), inside, values in patches:
+        target[y0:y1, x0:x1][inside] = values
+
+
+def gaze_texture(texture: np.ndarray, openings: list[np.ndarray], irises: np.ndarray,
+                 shifts: np.ndarray) -> np.ndarray:
+    """A copy of ``texture`` with each iris moved inside its eye's opening.
+
+    Parameters
+    ----------
+    texture : (H, W, 3) array_like
+    openings : list of (k, 2) ndarray
+        :func:`eye_openings` in this texture's pixels.
+    irises : (2, 3) array_like
+        :func:`iris_circles` in this texture's pixels.
+    shifts : (2, 2) array_like
+        :func:`iris_shift` in this texture's pixels.
+
+    Returns
+    -------
+    (H, W, 3) ndarray
+        Of the texture's dtype.
+    """
+    out = np.array(texture, copy=True)
+    paste_patches(out, gaze_patches(texture, openings, irises, shifts))
     return out
