@@ -135,10 +135,16 @@ def test_framing_holds_the_head(candide):
 
 
 @pytest.mark.parametrize("yaw", [40.0, -70.0])
-def test_other_turns_draw(candide, audrey, yaw):
+def test_other_turns_draw_a_head(candide, audrey, yaw):
+    """Turned the other way, or less: the head still covers more of the view than the
+    bare mask does in the same framing."""
     tri = candide.oriented_triangles()
     rest = candide.deform(sigma=audrey.shape_units, alpha=audrey.rest_alpha)
-    s = ViewSettings(size=200, yaw=yaw)
-    view = profile_view(audrey, rest, tri, s, profile_frame(rest, yaw, 200, triangles=tri),
-                        rest=rest)
-    assert view.shape == (200, 200, 3)
+    framing = profile_frame(rest, yaw, 200, triangles=tri)
+    covered = []
+    for head in (False, True):
+        view = profile_view(audrey, rest, tri, ViewSettings(size=200, yaw=yaw, head=head),
+                            framing, rest=rest)
+        covered.append(int((np.abs(view.astype(int) - compose.BACKGROUND).sum(axis=2)
+                            > 12).sum()))
+    assert covered[1] > 1.3 * covered[0], covered

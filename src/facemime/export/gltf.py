@@ -297,13 +297,13 @@ def gaze_targets(base: np.ndarray) -> np.ndarray:
 def gaze_weights(performance: Performance, base: np.ndarray) -> np.ndarray:
     """(n, 4) weights of :data:`GAZE_TARGETS`: the iris's shift at the driver's gaze
     relative to its rest (:func:`facemime.retarget.relative_gaze`), over the largest."""
-    from ..fitting.gaze import IRIS_ARM, directions_from_angles
+    from ..fitting.gaze import iris_offset
     from ..render.gaze import MAX_SHIFT
     from ..retarget import relative_gaze
 
-    d = directions_from_angles(relative_gaze(performance))  # (n, 2, 3)
-    shift = IRIS_ARM * d[..., :2] / MAX_SHIFT  # x across, y up, in the largest shifts
-    return np.clip(shift, -1.0, 1.0).reshape(len(d), 4)
+    moved = iris_offset(relative_gaze(performance), 1.0)  # (n, 2, 3), in eye widths
+    shift = moved[..., :2] / MAX_SHIFT  # x across, y up, in the largest shifts
+    return np.clip(shift, -1.0, 1.0).reshape(len(moved), 4)
 
 
 def _power_of_two(side: int, largest: int) -> int:

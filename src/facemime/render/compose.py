@@ -80,8 +80,9 @@ class ViewSettings:
     mouth : str
         How an open mouth's inside is drawn, one of
         :data:`~facemime.render.mouth.MOUTH_MODES`: ``synthetic`` (a cavity, teeth and
-        a tongue, :mod:`facemime.render.mouth`) or ``dark`` (the opening filled with
-        one colour).
+        a tongue, :mod:`facemime.render.mouth`), ``driver`` (in the front view, the
+        driver's own, given as :func:`front_view`'s ``driver``) or ``dark`` (the opening
+        filled with one colour, front view only).
     head : bool
         Close the mask into a head in the profile view: skull, temples and neck
         (:mod:`facemime.render.head`), with the rest mask.

@@ -27,7 +27,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..candide import rotation_matrix_degrees
-from ..fitting.gaze import IRIS_ARM, IRIS_CENTRES, IRIS_RIMS, directions_from_angles
+from ..fitting.gaze import IRIS_CENTRES, IRIS_RIMS, iris_offset
 from .cpu import coverage_mask, sample_bilinear
 from .eyes import load_eyes
 
@@ -116,8 +116,7 @@ def iris_shift(angles: np.ndarray, rest: np.ndarray, scale: float,
     out = np.zeros((2, 2))
     for e, eye in enumerate(load_eyes()):
         width = float(np.linalg.norm(rest[eye.outer] - rest[eye.inner]))
-        d = directions_from_angles(np.nan_to_num(np.asarray(angles, dtype=np.float64)[e]))
-        move = r @ (width * IRIS_ARM * (d - [0.0, 0.0, 1.0]))
+        move = r @ iris_offset(np.nan_to_num(np.asarray(angles, dtype=np.float64)[e]), width)
         shift = scale * np.array([move[0], -move[1]])
         longest = MAX_SHIFT * width * scale
         length = float(np.linalg.norm(shift))

@@ -36,6 +36,7 @@ draw the head: it composites the mask into the photo, which has its own.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from functools import cache
 
 import numpy as np
 
@@ -70,8 +71,15 @@ FAR_REACH = 0.5
 
 
 def border_loop(triangles: np.ndarray) -> tuple[int, ...]:
-    """The mask's outer border: its longest loop of edges in one triangle only, in order."""
-    tri = np.asarray(triangles, dtype=np.int64)
+    """The mask's outer border: its longest loop of edges in one triangle only, in order
+    (found once a mesh: the views ask every frame)."""
+    tri = np.ascontiguousarray(triangles, dtype=np.int64)
+    return _border_loop(tri.tobytes(), len(tri))
+
+
+@cache
+def _border_loop(triangles: bytes, n: int) -> tuple[int, ...]:
+    tri = np.frombuffer(triangles, np.int64).reshape(n, 3)
     edges = np.sort(np.concatenate([tri[:, [0, 1]], tri[:, [1, 2]], tri[:, [2, 0]]]), axis=1)
     keys, counts = np.unique(edges, axis=0, return_counts=True)
     neighbours: dict[int, list[int]] = {}
