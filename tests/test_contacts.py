@@ -225,7 +225,7 @@ def test_wide_eyes_open_by_at_most_half_and_the_strip_stays_below_the_crease(can
     margins = [v for eye in load_eyes() for v in eye.upper]
     for wide_open in (-0.2, -0.4):  # at -0.4 CANDIDE's own margin passes its crease
         raised = candide.deform(alpha=candide.full_alpha(["AUV6"], np.array([wide_open])))
-        layers = eye_layers(raised, rest, candide.oriented_triangles(), uv, 1.0)
+        layers = eye_layers(raised, rest, candide.oriented_triangles(), uv)
         rows = layers.vertices[layers.n_mask:][layers.blend > 0]
         top = np.maximum(raised[creases, 1], raised[margins, 1])
         assert np.all(rows[:, 1] <= top + 1e-12), (wide_open, rows[:, 1], top)

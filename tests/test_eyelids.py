@@ -9,18 +9,34 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from facemime.render.compose import ViewSettings, front_view, profile_frame, profile_view
-from facemime.render.cpu import rasterize
+from conftest import shared_file
+from facemime.render.compose import (
+    ViewSettings,
+    front_view,
+    profile_frame,
+    profile_view,
+)
+from facemime.render.cpu import rasterize, sample_bilinear
 from facemime.render.eyes import (
     LASH_STRIP,
+    LOWER_DROP,
+    PATCH,
+    PATCH_CREASE,
+    PATCH_EYE,
+    PATCH_GAP,
+    SKIN_CLEAR,
     TEXTURE_EASE,
     aperture,
+    band_uv,
     closure,
     eye_layers,
     eyeball_triangles,
     lash_overlays,
-    lid_uv,
+    lid_atlas,
+    lid_height,
     load_eyes,
+    lower_uv,
+    patch_frames,
     push_behind,
     shut_lids,
 )
@@ -80,44 +96,114 @@ def test_closure_follows_the_lids(candide):
     np.testing.assert_array_equal(shut_lids(rest), rest)
 
 
-def test_lid_texture_slides_with_closure(candide):
-    """At c = 0 nothing moves; at c = 1 the upper margin takes skin t + 1 bands above the
-    crease and the crease t bands, each eye by its own closure; the margin eased."""
-    rng = np.random.default_rng(20240611)
-    uv = candide.vertices[:, :2] * [200, -200] + [300, 300] + rng.normal(0, 0.5, (113, 2))
-    same, corners = lid_uv(uv, [0.0, 0.0], [2.0, 1.5])
-    np.testing.assert_array_equal(same, uv)
-    np.testing.assert_allclose(corners, [uv[[e.outer, e.inner]] for e in load_eyes()])
-    moved, _ = lid_uv(uv, [1.0, 0.0], [2.0, 1.5], strip=1.0)
+def _photo_uv(candide, seed=20240611):
+    rng = np.random.default_rng(seed)
+    return candide.vertices[:, :2] * [200, -200] + [300, 300] + rng.normal(0, 0.5, (113, 2))
+
+
+def test_lower_lid_and_crease_slide_in_the_photo(candide):
+    """At c = 0 nothing moves; at c = 1 the crease takes the skin t bands above it and the
+    lower margin tucks LOWER_DROP of the way under; each eye by its own closure, eased
+    (k = c ** TEXTURE_EASE)."""
+    uv = _photo_uv(candide)
+    np.testing.assert_array_equal(lower_uv(uv, [0.0, 0.0], [2.0, 1.5]), uv)
+    moved = lower_uv(uv, [1.0, 0.0], [2.0, 1.5])
     left, right = load_eyes()
     band = uv[list(left.crease)] - uv[list(left.upper)]
-    np.testing.assert_allclose(moved[list(left.upper)], uv[list(left.crease)] + 3.0 * band)
     np.testing.assert_allclose(moved[list(left.crease)], uv[list(left.crease)] + 2.0 * band)
-    untouched = np.setdiff1d(np.arange(113), left.upper + left.crease + left.lower)
+    np.testing.assert_allclose(moved[list(left.lower)], uv[list(left.lower)] + LOWER_DROP * (
+        uv[list(left.below)] - uv[list(left.lower)]))
+    untouched = np.setdiff1d(np.arange(113), left.crease + left.lower)
     np.testing.assert_array_equal(moved[untouched], uv[untouched])
-    # Part way, c = 0.25: the texture k = c ** TEXTURE_EASE = 0.5 of its way (early: the
-    # photo's lashes stretched over a lid read as open), the margin (eased) k ** 2.
     k = 0.25 ** TEXTURE_EASE
-    part, _ = lid_uv(uv, [0.25, 0.0], [2.0, 1.5], strip=1.0)
+    part = lower_uv(uv, [0.25, 0.0], [2.0, 1.5])
     np.testing.assert_allclose(part[list(left.crease)], uv[list(left.crease)] + 2 * k * band)
-    np.testing.assert_allclose(part[list(left.upper)], uv[list(left.upper)] + k ** 2 * (
-        uv[list(left.crease)] + 3.0 * band - uv[list(left.upper)]))
+
+
+def test_patch_frames_are_upright_similarities(candide):
+    """Each eye's patch is the photo rotated level, scaled and shifted, not mirrored: the
+    corners level, PATCH_EYE of the side apart and centred, the crease's middle at
+    PATCH_CREASE of the side; a rolled photo gives the same patch places."""
+    uv = _photo_uv(candide)
+    theta = np.radians(25)
+    rot = np.array([[np.cos(theta), -np.sin(theta)], [np.sin(theta), np.cos(theta)]])
+    rolled = (uv - 300) @ rot.T * 1.7 + [500, 400]
+    for points in (uv, rolled):
+        frames = patch_frames(points)
+        for e, eye in enumerate(load_eyes()):
+            a = frames[e, :, :2]
+            assert np.linalg.det(a) > 0
+            np.testing.assert_allclose(a @ a.T, np.eye(2) * (a @ a.T)[0, 0], atol=1e-9)
+            p = points[[eye.outer, eye.inner]] @ a.T + frames[e, :, 2]
+            assert p[0, 1] == pytest.approx(p[1, 1], abs=1e-9)
+            assert abs(p[0, 0] - p[1, 0]) == pytest.approx(PATCH_EYE * PATCH)
+            assert p[:, 0].mean() == pytest.approx(PATCH / 2)
+            crease = points[list(eye.crease)] @ a.T + frames[e, :, 2]
+            assert crease[:, 1].mean() == pytest.approx(PATCH_CREASE * PATCH)
+            assert (crease[:, 1] < p[0, 1]).all()  # above the corners: y down, upright
+    np.testing.assert_allclose(band_uv(uv, [0.7, 0.3], 2.0).strip,
+                               band_uv(rolled, [0.7, 0.3], 2.0).strip, atol=1e-6)
+
+
+def test_lid_atlas_holds_the_photo_and_skin_without_streaks(candide):
+    """Below the seam (the skin start over the crease) a patch is the photo, resampled;
+    above it the made skin, whose colour varies smoothly across the eye however striped
+    the photo is there, and which meets the photo's colour at the seam."""
+    uv = _photo_uv(candide)
+    yy, xx = np.mgrid[0:600, 0:600]
+    image = np.stack([120 + 100 * (xx % 6 < 3), 90 + 0 * xx, 60 + yy % 40], -1).astype(np.uint8)
+    atlas = lid_atlas(image, uv, 1.0)
+    assert atlas.shape == (PATCH, 2 * PATCH + PATCH_GAP, 3)
+    frames = patch_frames(uv)
+    for e in range(2):
+        patch = atlas[:, e * (PATCH + PATCH_GAP):e * (PATCH + PATCH_GAP) + PATCH]
+        below = np.array([[PATCH // 2 + 0.5, PATCH - 3.5],
+                          [PATCH // 3 + 0.5, PATCH * 4 // 5 + 0.5]])
+        a = frames[e]
+        photo = sample_bilinear(image, (below - a[:, 2]) @ np.linalg.inv(a[:, :2]).T)
+        for (x, y), want in zip(below, photo, strict=True):
+            np.testing.assert_allclose(patch[int(y), int(x)], want, atol=0.5)
+        top = patch[2:8, int(PATCH * 0.25):int(PATCH * 0.75), 0]  # high in the made skin
+        assert np.abs(np.diff(top, axis=1)).max() < 3.0  # the photo's stripes: 100 apart
+        assert 120 < top.mean() < 220  # between the stripes' two reds
+
+
+def test_lid_band_slides_into_the_made_skin(candide):
+    """band_uv: at c = 0 every band vertex at its rest place in its patch; at c = 1 the
+    crease and corners at the skin start, the strip's row the lid's height above it (into
+    the made skin), the margin where it was; the right eye in the second patch."""
+    uv = _photo_uv(candide)
+    frames = patch_frames(uv)
+    height = lid_height(uv, frames)
+    still, shut = band_uv(uv, [0.0, 0.0], 2.0), band_uv(uv, [1.0, 1.0], 2.0)
+    for e, eye in enumerate(load_eyes()):
+        shift = [e * (PATCH + PATCH_GAP), 0]
+        place = uv[list(eye.crease)] @ frames[e, :, :2].T + frames[e, :, 2] + shift
+        np.testing.assert_allclose(still.crease[e], place)
+        band = uv[list(eye.crease)] - uv[list(eye.upper)]
+        start = (uv[list(eye.crease)] + 2.0 * band) @ frames[e, :, :2].T + frames[e, :, 2] + shift
+        np.testing.assert_allclose(shut.crease[e], start)
+        np.testing.assert_allclose(shut.strip[e], start - [0, SKIN_CLEAR + height[e]])
+        np.testing.assert_allclose(shut.margin[e], still.margin[e])
+        assert (height[e] > 0) and (still.strip[e][:, 1] < still.margin[e][:, 1]).all()
 
 
 def test_layered_mesh_counts_indices_and_depth(candide):
     """The combined mesh: the mask's vertices, then the eyeball copies at rest, the upper
-    lids' corners and the lash strips' rows; the mask's triangles (the eye openings on
-    the copies, the lids' bands on the rows) and six more a strip; at rest the same
-    surface as the mask's; the eyeball pushed behind every lid triangle of its eye."""
+    lids' corners and creases and the lash strips' rows; the mask's triangles (the eye
+    openings on the copies, the lids' bands on the rows) and six more a strip; at rest
+    the same surface as the mask's, all of it textured from the photo; shut, the bands'
+    vertices (and only those) in the lid atlas; the eyeball pushed behind every lid
+    triangle of its eye."""
     tri = candide.oriented_triangles()
     rest = candide.vertices
     uv = rest[:, :2] * [200, -200] + [300, 300]
     g = _mask(candide, AUV6=1.2, AUV11=0.4)
-    layers = eye_layers(g, rest, tri, uv, 1.5)
+    layers = eye_layers(g, rest, tri, uv)
     ball = eyeball_triangles(tri)
     ball_vertices = np.unique(tri[ball])
     n = candide.n_vertices
-    assert layers.n_mask == n and len(layers.source) == len(ball_vertices) + 4 + 6
+    assert layers.n_mask == n and len(layers.source) == len(ball_vertices) + 4 + 6 + 6
     assert layers.triangles.shape == (len(tri) + 12, 3)
     assert layers.triangles.max() < len(layers.vertices)
     np.testing.assert_array_equal(layers.vertices[:n], shut_lids(g))
@@ -126,17 +212,28 @@ def test_layered_mesh_counts_indices_and_depth(candide):
     np.testing.assert_array_equal(layers.uv[n:][layers.eyeball], uv[ball_vertices])
     # The eye openings use only copies; nothing else uses them; the eyeball vertices of
     # the mask are left unused.
-    on_copies = (layers.triangles >= n).all(axis=1)
+    is_ball = np.concatenate([np.zeros(n, bool), layers.eyeball])
+    on_copies = is_ball[layers.triangles].all(axis=1)
+    assert not (is_ball[layers.triangles].any(axis=1) & ~on_copies).any()
     np.testing.assert_array_equal(layers.source[layers.triangles[on_copies] - n],
                                   tri[ball])
     eyeball = [v for eye in load_eyes() for v in eye.eyeball]
     assert not np.isin(layers.triangles, eyeball).any()
     np.testing.assert_allclose(layers.closure, [1, 1])
+    band = {v for eye in load_eyes() for v in (eye.outer, eye.inner, *eye.upper, *eye.crease)}
+    atlas = np.flatnonzero(layers.in_atlas)
+    assert len(atlas) == 2 * (2 + 3 + 3 + 3)
+    sources = np.concatenate([np.arange(n), layers.source])[atlas]
+    assert set(sources.tolist()) == band and not layers.in_atlas[n:][layers.eyeball].any()
+    # The triangles textured from the atlas use no vertex textured from the photo.
+    mixed = layers.in_atlas[layers.triangles]
+    assert (mixed.all(axis=1) | ~mixed.any(axis=1)).all()
     # At rest: the triangles away from the lids' bands are the mask's, point for point
     # and texel for texel; the strips' rows lie on their columns, LASH_STRIP of the way
     # to the crease, in place and in texture; the bands and strips cover what the bands
     # covered.
-    still = eye_layers(rest, rest, tri, uv, 1.5)
+    still = eye_layers(rest, rest, tri, uv)
+    assert not still.in_atlas.any()
     strip = still.blend > 0
     assert strip.sum() == 6 and (still.toward[strip] >= 0).all()
     src, dst = still.source[strip], still.toward[strip]
@@ -183,7 +280,8 @@ def test_lids_cover_the_eyeball_as_they_close(candide):
     for amount in (0.0, 0.5, 1.2):
         layers = eye_layers(_mask(candide, AUV6=amount), rest, tri, uv)
         owner, _ = _owners(layers)
-        on_copies = (layers.triangles >= layers.n_mask).all(axis=1)
+        ball = np.concatenate([np.zeros(layers.n_mask, bool), layers.eyeball])
+        on_copies = ball[layers.triangles].all(axis=1)
         seen.append(int(on_copies[owner[owner >= 0]].sum()))
     assert seen[0] > 1000 and 0.25 * seen[0] < seen[1] < 0.75 * seen[0]
     assert seen[2] == 0
@@ -258,6 +356,39 @@ def test_shut_eyes_read_as_shut(audrey, candide, renderer, tmp_path, landmarker_
     assert (closed > 0.5).all(), closed
     assert (squashed < 0.2).all(), squashed
     assert (at_rest < photo + 0.05).all(), (at_rest, photo)
+
+
+def _seen_closure(images, tmp_path, landmarker_path) -> np.ndarray:
+    """MediaPipe's closure of each image's eyes (mean of both), relative to the first."""
+    from facemime.judge import eye_aperture
+    from facemime.tracker import track
+
+    apertures = []
+    for i, image in enumerate(images):
+        Image.fromarray(image).save(tmp_path / f"{i}.png")
+        points = track(tmp_path / f"{i}.png", landmarker=landmarker_path).landmarks[:1, :, :2]
+        apertures.append(np.mean([eye_aperture(points, e)[0] for e in ("left", "right")]))
+    return 1.0 - np.array(apertures[1:]) / apertures[0]
+
+
+def test_hooded_eyes_read_as_shut(candide, renderer, tmp_path, landmarker_path):
+    """SeanConnery.jpg, whose photo shows almost no lid between lashes and brow: shut on
+    the mask (closure 1), MediaPipe sees its eyes 0.75 closed or more (observed 0.86 on
+    the CPU renderer; with the photo's own few rows of lid skin stretched over them, as
+    before the lid atlas, 0.63)."""
+    from facemime.retarget import Target
+
+    target = Target.from_photo(shared_file("data", "images", "SeanConnery.jpg"), candide,
+                               landmarker=landmarker_path)
+    tri = candide.oriented_triangles()
+    rest = candide.deform(sigma=target.shape_units, alpha=target.rest_alpha)
+    alpha = target.rest_alpha.copy()
+    alpha[candide.action_unit_index("AUV6")] += 1.3
+    shut = candide.deform(sigma=target.shape_units, alpha=alpha)
+    assert closure(shut_lids(shut), rest).min() == pytest.approx(1.0)
+    settings = ViewSettings(size=512, renderer=renderer)
+    views = [front_view(target, g, tri, settings, rest=rest) for g in (rest, shut)]
+    assert _seen_closure(views, tmp_path, landmarker_path)[0] >= 0.75
 
 
 def test_views_at_rest_are_unchanged_by_the_layers(audrey, candide, renderer):

@@ -32,7 +32,15 @@ from ..candide import rotation_matrix, vertex_normals
 from ..retarget import Target, model_to_image
 from . import get_renderer
 from .cpu import coverage_mask, mesh_window
-from .eyes import EyeLayers, eye_layers, lash_colour, lash_overlays, lid_skin, push_behind
+from .eyes import (
+    EyeLayers,
+    eye_layers,
+    lash_colour,
+    lash_overlays,
+    lid_atlas,
+    lid_skin,
+    push_behind,
+)
 from .gaze import eye_openings, gaze_patches, gaze_texture, iris_shift, paste_patches
 from .head import BAND_CELL, head_band, head_colours, head_mesh
 from .mouth import (
@@ -274,10 +282,13 @@ def _add_mouth(vertices: np.ndarray, triangles: np.ndarray, uv: np.ndarray, g: n
 
 
 @lru_cache(maxsize=16)
-def _eyes_of(target: Target) -> tuple[np.ndarray, np.ndarray]:
-    """Where the photo's lid skin starts (:func:`~facemime.render.eyes.lid_skin`) and its
-    lash colour (:func:`~facemime.render.eyes.lash_colour`): found once a target."""
-    return lid_skin(target.image, target.uv), lash_colour(target.image, target.uv)
+def _eyes_of(target: Target) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Where the photo's lid skin starts (:func:`~facemime.render.eyes.lid_skin`), its
+    lid patches (:func:`~facemime.render.eyes.lid_atlas`) and its lash colour
+    (:func:`~facemime.render.eyes.lash_colour`): found once a target."""
+    skin = lid_skin(target.image, target.uv)
+    return (skin, lid_atlas(target.image, target.uv, skin),
+            lash_colour(target.image, target.uv))
 
 
 def _layered(target: Target, g: np.ndarray, triangles: np.ndarray, rest: np.ndarray | None
@@ -289,6 +300,50 @@ def _layered(target: Target, g: np.ndarray, triangles: np.ndarray, rest: np.ndar
     return layers.vertices, layers.triangles, layers.uv, layers
 
 
+#: Gap between a texture and the lid atlas put beside it, texels.
+_LID_GAP = 4
+_LIDS: dict[int, tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]] = {}
+_LIDS_LOCK = threading.Lock()
+
+
+def _with_lids(texture: np.ndarray, target: Target) -> tuple[np.ndarray, np.ndarray]:
+    """``texture`` with the target's lid atlas to its right, and where the atlas starts
+    (texels); the same array for the same texture (the GL renderer keeps textures by
+    identity)."""
+    atlas = _eyes_of(target)[1]
+    with _LIDS_LOCK:
+        held = _LIDS.get(id(texture))
+        if held is not None and held[0] is texture and held[1] is atlas:
+            return held[2], held[3]
+    h, w = texture.shape[:2]
+    ah, aw = atlas.shape[:2]
+    out = np.zeros((max(h, ah), w + _LID_GAP + aw, texture.shape[2]), texture.dtype)
+    out[:h, :w] = texture
+    out[:ah, w + _LID_GAP:] = (atlas if texture.dtype != np.uint8
+                               else np.clip(np.rint(atlas), 0, 255))
+    out.setflags(write=False)
+    at = np.array([w + _LID_GAP, 0.0])
+    with _LIDS_LOCK:
+        if len(_LIDS) >= 16:
+            _LIDS.clear()
+        _LIDS[id(texture)] = (texture, atlas, out, at)
+    return out, at
+
+
+def _lids_into(texture: np.ndarray, uv: np.ndarray, target: Target,
+               layers: EyeLayers | None) -> tuple[np.ndarray, np.ndarray]:
+    """The texture and uv to draw with: where closing lids take their texture from the
+    lid atlas (:attr:`~facemime.render.eyes.EyeLayers.in_atlas`), the atlas beside the
+    texture and those vertices' uv pointed into it; else both as given."""
+    if layers is None or not layers.in_atlas.any():
+        return texture, uv
+    texture, at = _with_lids(texture, target)
+    uv = np.array(uv, dtype=np.float64)
+    mine = np.flatnonzero(layers.in_atlas)
+    uv[mine] = layers.uv[mine] + at
+    return texture, uv
+
+
 def _blend_lashes(image: np.ndarray, screen: np.ndarray, target: Target,
                   layers: EyeLayers | None) -> None:
     """Blend the lash lines of closing eyes into ``image``, a view's own (h, w, 3) uint8
@@ -296,7 +351,7 @@ def _blend_lashes(image: np.ndarray, screen: np.ndarray, target: Target,
     if layers is None or not (layers.closure > 0).any():
         return
     h, w = image.shape[:2]
-    colour = _eyes_of(target)[1].astype(np.float32)
+    colour = _eyes_of(target)[2].astype(np.float32)
     for alpha, box in lash_overlays(screen, layers, w, h):
         a = alpha[..., None].astype(np.float32)
         part = image[box].astype(np.float32) * (1 - a) + colour * a
@@ -444,6 +499,7 @@ def front_view(target: Target, g: np.ndarray, triangles: np.ndarray,
         n = len(vertices)
         vertices, triangles, uv, mouth = _add_mouth(vertices, triangles, uv, g, rest, to_pixels)
         shading = np.concatenate([np.ones(n), np.full(len(mouth.vertices), mouth.light)])
+    texture, uv = _lids_into(texture, uv, target, layers)
     renderer = get_renderer(settings.renderer)
     texture = _look(texture, target, rest, gaze, f, reuse=renderer.name == "cpu")
     if synthetic and settings.mouth == "driver" and driver is not None:
@@ -560,6 +616,7 @@ def profile_view(target: Target, g: np.ndarray, triangles: np.ndarray,
         if not with_head:
             texture, to_pixels = _with_mouth(target, None, None)
         vertices, drawn, uv, mouth = _add_mouth(vertices, drawn, uv, g, rest, to_pixels)
+    texture, uv = _lids_into(texture, uv, target, layers)
     renderer = get_renderer(settings.renderer)
     texture = _look(texture, target, rest, gaze, tf, reuse=renderer.name == "cpu")
     n_faced = len(vertices)

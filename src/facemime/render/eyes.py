@@ -13,17 +13,21 @@ views draw the eyes in three parts instead:
    is drawn without them, so where a lid moves over the opening the z-buffer shows the
    lid. Where a margin opens wider than at rest (AUV10), the layer's margin follows it
    and no hole opens. The upper margin stops at the lower one (:func:`shut_lids`).
-2. **Lid skin** (:func:`lid_uv`). With the closure of each eye
+2. **Lid skin** (:func:`lid_atlas`, :func:`band_uv`). With the closure of each eye
 
        c = clip(1 - a / a_rest, 0, 1),   a = mean over columns of (y_upper - y_lower)
 
-   (:func:`closure`; model units, the columns of ``data/eyes.txt``), the texture of
-   the upper lid slides up the photo, by ``k = c ** TEXTURE_EASE``: its crease and
-   corners by ``k t`` skin bands (``b = uv_crease - uv_upper``, the band at rest), to
-   where the photo's skin starts above its lashes (:func:`lid_skin`), its margin
-   (eased, ``k ** MARGIN_EASE`` of the way) to ``t + LID_STRIP`` bands. A shut lid
-   shows the photo's lid skin, never its lashes and iris stretched, and no dark line is
-   left where the photo's lashes were.
+   (:func:`closure`; model units, the columns of ``data/eyes.txt``), the upper lid's
+   band (corners, margin, crease; its own copies of the corners and crease, so the skin
+   above the crease keeps the photo's texture) takes its texture from a patch of its
+   own: the photo around the eye at and below the crease, and above it a lid skin
+   made from the colour of the photo's skin above its lashes (:func:`lid_skin`),
+   as tall as the shut lid. As the eye shuts, by ``k = c ** TEXTURE_EASE``, the
+   crease and corners slide into that skin and the lash strip's row (below) up it by
+   the lid's height: a shut lid shows unstretched skin, never the photo's lashes and
+   iris dragged into streaks, and no dark line where its lashes were. The lower
+   margin's texture slides under (:func:`lower_uv`). At rest the band keeps the
+   photo's own coordinates, so the view is the photo's.
 3. **The lash line** (:func:`lash_overlays`). A thin dark line along the current upper
    margin, corner to corner, thickest in the middle, of opacity
    ``LASH_OPACITY * c ** LASH_EASE``,
@@ -50,10 +54,13 @@ import numpy as np
 from .cpu import coverage_mask, rasterize, sample_bilinear, sample_positions
 
 __all__ = ["Eye", "EyeLayers", "load_eyes", "aperture", "closure", "shut_lids",
-           "eyeball_triangles", "lid_skin", "lid_uv", "eye_layers", "push_behind",
-           "lash_colour", "lash_overlays", "SKIN_REACH", "SKIN_LEVEL", "SKIN_DEFAULT",
-           "LID_STRIP", "MARGIN_EASE", "LOWER_DROP", "DEPTH_GAP", "LASH_HALF_WIDTH",
-           "LASH_TAPER", "LASH_OPACITY", "SLIT_POWER"]
+           "eyeball_triangles", "lid_skin", "eye_layers", "push_behind",
+           "lash_colour", "lash_overlays", "patch_frames", "lid_height", "lid_atlas",
+           "BandUV", "band_uv", "lower_uv", "SKIN_REACH", "SKIN_LEVEL", "SKIN_DEFAULT",
+           "LOWER_DROP", "PATCH", "PATCH_GAP", "PATCH_EYE", "PATCH_CREASE",
+           "SKIN_CLEAR", "SEAM_BLEND", "LID_SHADE", "UNDER_SHARE", "UNDER_ROWS",
+           "LID_ROUND", "SKIN_ROWS", "SKIN_SMOOTH", "DEPTH_GAP", "LASH_HALF_WIDTH", "LASH_TAPER",
+           "LASH_OPACITY", "SLIT_POWER"]
 
 #: How far above the crease :func:`lid_skin` looks for the photo's lid skin, in skin
 #: bands (``b = uv_crease - uv_upper`` at rest; the brow lies about 5 to 6 above).
@@ -63,10 +70,6 @@ SKIN_REACH = 4.0
 SKIN_LEVEL = 0.85
 #: Where the skin starts when the photo is not searched, in skin bands above the crease.
 SKIN_DEFAULT = 1.0
-#: How tall a strip of the photo's skin, in skin bands, a shut lid's band shows.
-LID_STRIP = 1.0
-#: The upper margin's texture slides ``k ** MARGIN_EASE`` of its way (the crease's ``k``).
-MARGIN_EASE = 2.0
 #: The lid's texture slides by ``k = c ** TEXTURE_EASE`` of a closure ``c``: early, since
 #: the photo's lashes and eyeliner, stretched over a lid half down, read as part of the
 #: opening (MediaPipe on a rendered audrey.jpg saw a lid at closure 0.5 as 0.25 closed
@@ -75,6 +78,38 @@ TEXTURE_EASE = 0.5
 #: The lash strip along each upper margin: this fraction of the lid's skin band at rest,
 #: carried down with the margin at its rest thickness (see :func:`_lash_strip`).
 LASH_STRIP = 0.35
+#: The lid atlas: a square patch an eye (:func:`lid_atlas`), this many texels a side,
+#: side by side with this gap.
+PATCH = 96
+PATCH_GAP = 4
+#: The eye's width (corner to corner) in its patch, a fraction of the side.
+PATCH_EYE = 0.6
+#: Where the middle of the crease lies in a patch, a fraction of its side from the top:
+#: the skin made above it is taller than any shut lid (crease to lower margin: 0.22 to
+#: 0.37 of the eye's width on four shared photos, audrey.jpg the tallest; her shut lids
+#: read the patch up to 15 texels from its top).
+PATCH_CREASE = 0.55
+#: The lash strip's row of a shut lid reads the made skin this many texels above the
+#: lid's height over the seam (where the photo's skin starts, :func:`lid_skin`).
+SKIN_CLEAR = 2.0
+#: The photo above the seam fades into the made skin over this share of the lid's height
+#: (at least 1.5 texels).
+SEAM_BLEND = 0.35
+#: The made skin darkens by this fraction from the crease to a shut lid's edge.
+LID_SHADE = 0.06
+#: Towards a shut lid's edge its skin takes on this share of the colour of the skin under
+#: the eye (between these many lower-lid bands below the lower margin): a lid as light
+#: as the skin under the brow read as a patch on a face darker around its eyes.
+UNDER_SHARE = 0.4
+UNDER_ROWS = (1.0, 2.0)
+#: ... and by this fraction from the middle of the eye to its corners (a lid is round).
+LID_ROUND = 0.04
+#: The made skin takes its colour from this many skin bands above where the photo's
+#: skin starts (:func:`lid_skin`): the rows it meets.
+SKIN_ROWS = 0.15
+#: The made skin's colour is smoothed across the eye by a Gaussian of this fraction of
+#: its width: the photo's lashes or a stray hair above the crease leave no streak.
+SKIN_SMOOTH = 0.12
 #: The lash line's opacity rises as ``c ** LASH_EASE``: it carries the lid's edge as
 #: soon as the photo's own lashes slide away.
 LASH_EASE = 0.5
@@ -276,21 +311,252 @@ def lid_skin(image: np.ndarray, uv: np.ndarray, *, reach: float = SKIN_REACH,
     return np.array(out)
 
 
-def lid_uv(uv: np.ndarray, c: np.ndarray, skin: np.ndarray | float = SKIN_DEFAULT, *,
-           strip: float = LID_STRIP, ease: float = MARGIN_EASE,
-           lower_drop: float = LOWER_DROP) -> tuple[np.ndarray, np.ndarray]:
-    """Texture coordinates of the lids, slid into the photo's skin as the eyes shut.
+def patch_frames(uv: np.ndarray) -> np.ndarray:
+    """The similarity that maps the photo around each eye into its lid patch.
 
-    With ``b = uv_crease - uv_upper`` (the upper lid's skin band at rest, per column),
-    ``t`` where the photo's lid skin starts (:func:`lid_skin`) and ``k = c **
-    TEXTURE_EASE``: the crease goes ``k`` of the way to ``uv_crease + t b`` and the
-    upper lid's corners to ``uv_corner + t b`` of their columns; the upper margin
-    ``k ** ease`` of the way to ``uv_crease + (t + strip) b``, a strip of skin mirrored
-    so that it joins the skin above the crease. Eased, the margin keeps the photo's
-    lashes while the lid is part way down (the band stays upright, lashes at its edge)
-    and turns to skin as the lash line takes over. The lower margin goes ``k`` of the
-    way to ``uv_lower + lower_drop (uv_below - uv_lower)``, so its pale rim tucks under
-    the upper lid.
+    The patch is :data:`PATCH` texels a side: the eye's corners level across it,
+    :data:`PATCH_EYE` of its width apart and centred, the mean of the crease row
+    :data:`PATCH_CREASE` of its side from the top. A rotation, a scale and a shift, with
+    no mirror: the photo seen upright.
+
+    Parameters
+    ----------
+    uv : (V, 2) array_like
+        The fitted vertices in the photo, pixels (y down).
+
+    Returns
+    -------
+    (2, 2, 3) ndarray
+        For the left and right eye, ``A`` with ``p = A[:, :2] @ x + A[:, 2]``: photo
+        pixels ``x`` to texels ``p`` of the eye's patch (y down).
+    """
+    uv = np.asarray(uv, dtype=np.float64)
+    out = np.zeros((2, 2, 3))
+    for e, eye in enumerate(load_eyes()):
+        a, b = sorted((uv[eye.outer], uv[eye.inner]), key=lambda q: q[0])
+        axis = b - a
+        width = max(float(np.linalg.norm(axis)), 1e-9)
+        ex = axis / width
+        rot = np.array([ex, [-ex[1], ex[0]]])  # rows: across the eye, down the face
+        s = PATCH_EYE * PATCH / width
+        linear = s * rot
+        middle = linear @ (0.5 * (a + b))
+        crease = (linear @ uv[list(eye.crease)].T).T.mean(axis=0)
+        out[e, :, :2] = linear
+        out[e, :, 2] = [PATCH / 2 - middle[0], PATCH_CREASE * PATCH - crease[1]]
+    return out
+
+
+def _to_patch(frame: np.ndarray, points: np.ndarray) -> np.ndarray:
+    return np.asarray(points, dtype=np.float64) @ frame[:, :2].T + frame[:, 2]
+
+
+def _skin_start(uv: np.ndarray, eye: Eye, t: float) -> np.ndarray:
+    """(n + 2, 2) photo pixels where the skin starts above an eye's crease, corner to corner:
+    ``t`` bands above each crease vertex (:func:`lid_skin`), the corners as far up as
+    their columns' neighbours."""
+    band = uv[list(eye.crease)] - uv[list(eye.upper)]
+    ends = uv[[eye.outer, eye.inner]] + t * band[[0, -1]]
+    start = uv[list(eye.crease)] + t * band
+    return np.concatenate([ends[:1], start, ends[1:]])
+
+
+def _seam(frame: np.ndarray, uv: np.ndarray, eye: Eye, t: float
+          ) -> tuple[np.ndarray, np.ndarray]:
+    """(x, y) in a patch where the photo's part ends and the made skin begins, corner to
+    corner, sorted by x: the skin start (:func:`_skin_start`)."""
+    p = _to_patch(frame, _skin_start(uv, eye, t))
+    order = np.argsort(p[:, 0])
+    return p[order, 0], p[order, 1]
+
+
+def lid_height(uv: np.ndarray, frames: np.ndarray | None = None) -> np.ndarray:
+    """(2,) how tall each shut upper lid is in its patch: crease to lower margin, texels,
+    the mean over the columns (the skin a shut lid shows, unstretched)."""
+    uv = np.asarray(uv, dtype=np.float64)
+    frames = patch_frames(uv) if frames is None else frames
+    out = []
+    for e, eye in enumerate(load_eyes()):
+        cr, lo = (_to_patch(frames[e], uv[list(ids)]) for ids in (eye.crease, eye.lower))
+        out.append(max(float((lo[:, 1] - cr[:, 1]).mean()), 1.0))
+    return np.array(out)
+
+
+def lid_atlas(image: np.ndarray, uv: np.ndarray, skin: np.ndarray | float = SKIN_DEFAULT
+              ) -> np.ndarray:
+    """The lid patches of a photo: each eye as the photo shows it, with skin above.
+
+    A shut lid needs skin as tall as the eye it covers, and a photo seldom has that much
+    between its crease and brow (obama4_crop.jpg: a fold 2 pixels above the fitted
+    margin, the brow a few pixels above it); stretched, the little there is made a pale
+    lid of vertical streaks. Each patch (:func:`patch_frames`) holds the photo at and
+    below the crease, and above it a lid skin made for the purpose: per column, the
+    median colour of the photo's skin where it starts above the crease (``uv_crease +
+    [t, t + SKIN_ROWS] b``, :func:`lid_skin`: the rows the photo's part ends on),
+    smoothed across the eye, taking on :data:`UNDER_SHARE` of the colour under the eye
+    and darkening by :data:`LID_SHADE` towards the top (the shut lid's lash edge, see
+    :func:`band_uv`), and by :data:`LID_ROUND` towards the corners. The photo fades into
+    it over :data:`SEAM_BLEND` of the lid's height above that seam.
+
+    Parameters
+    ----------
+    image : (H, W, 3) array_like
+        The photo.
+    uv : (V, 2) array_like
+        The fitted vertices in it, pixels.
+    skin : (2,) array_like or float
+        ``t`` of each eye (:func:`lid_skin`).
+
+    Returns
+    -------
+    (PATCH, 2 PATCH + PATCH_GAP, 3) ndarray of float32
+        The left eye's patch, a gap, the right eye's; 0..255.
+    """
+    uv = np.asarray(uv, dtype=np.float64)
+    image = np.asarray(image)
+    skin = np.broadcast_to(np.asarray(skin, dtype=np.float64), (2,))
+    frames = patch_frames(uv)
+    height = lid_height(uv, frames)
+    atlas = np.zeros((PATCH, 2 * PATCH + PATCH_GAP, 3), np.float32)
+    centres = np.arange(PATCH) + 0.5
+    px, py = np.meshgrid(centres, centres)
+    for e, eye in enumerate(load_eyes()):
+        frame = frames[e]
+        inverse = np.linalg.inv(frame[:, :2])
+        texels = np.stack([px.ravel(), py.ravel()], axis=1)
+        photo = sample_bilinear(image, (texels - frame[:, 2]) @ inverse.T)
+        photo = photo.astype(np.float32).reshape(PATCH, PATCH, 3)
+        # The skin's colour along the crease, from where the photo's skin starts above it.
+        s = np.linspace(0.0, 1.0, 25)
+        fold = _along(uv[list(eye.fold)], s)
+        bands = uv[list(eye.crease)] - uv[list(eye.upper)]
+        band = _along(np.concatenate([bands[:1], bands, bands[-1:]]), s)
+        tau = np.linspace(skin[e], skin[e] + SKIN_ROWS, 4)
+        points = fold[:, None] + tau[None, :, None] * band[:, None]
+        colour = np.median(sample_bilinear(image, points.reshape(-1, 2)).astype(np.float64)
+                           .reshape(len(s), len(tau), 3), axis=1)
+        colour = _smooth_rows(colour, SKIN_SMOOTH * len(s))
+        # ... and of the skin under the eye, which a shut lid's lower half takes on.
+        under = _along(uv[[eye.outer, *eye.lower, eye.inner]], s)
+        drops = uv[list(eye.below)] - uv[list(eye.lower)]
+        drop = _along(np.concatenate([drops[:1], drops, drops[-1:]]), s)
+        tau_under = np.linspace(UNDER_ROWS[0], UNDER_ROWS[1], 4)
+        points = under[:, None] + tau_under[None, :, None] * drop[:, None]
+        low = np.median(sample_bilinear(image, points.reshape(-1, 2)).astype(np.float64)
+                        .reshape(len(s), len(tau_under), 3), axis=1)
+        low = _smooth_rows(low, SKIN_SMOOTH * len(s))
+        at = _to_patch(frame, fold)[:, 0]
+        top, bottom = (_columns(centres, at, values) for values in (colour, low))
+        cx, cy = _seam(frame, uv, eye, skin[e])
+        above = np.interp(centres, cx, cy)[None, :] - py  # texels above the seam
+        u = (px - PATCH * (1 - PATCH_EYE) / 2) / (PATCH * PATCH_EYE)  # 0..1 corner to corner
+        down = np.clip((above - SKIN_CLEAR) / height[e], 0.0, 1.0)[..., None]
+        shade = ((1.0 - LID_SHADE * down[..., 0])
+                 * (1.0 - LID_ROUND * np.clip(2 * u - 1, -1.0, 1.0) ** 2))
+        made = (top[None] * (1 - UNDER_SHARE * down) + bottom[None] * UNDER_SHARE * down
+                ) * shade[..., None]
+        w = np.clip(above / max(1.5, SEAM_BLEND * height[e]), 0.0, 1.0)[..., None]
+        x0 = e * (PATCH + PATCH_GAP)
+        atlas[:, x0:x0 + PATCH] = photo * (1 - w) + made.astype(np.float32) * w
+    return atlas
+
+
+def _columns(centres: np.ndarray, at: np.ndarray, values: np.ndarray) -> np.ndarray:
+    """(len(centres), C) values sampled at patch x ``at`` (any order), interpolated to
+    each texel column's centre, ends held."""
+    order = np.argsort(at)
+    return np.stack([np.interp(centres, at[order], values[order, i])
+                     for i in range(values.shape[1])], axis=1)
+
+
+def _smooth_rows(values: np.ndarray, sigma: float) -> np.ndarray:
+    """(n, C) values smoothed along n by a Gaussian of ``sigma`` rows, ends held."""
+    n = len(values)
+    r = max(1, int(np.ceil(3 * sigma)))
+    k = np.exp(-0.5 * (np.arange(-r, r + 1) / max(sigma, 1e-9)) ** 2)
+    k /= k.sum()
+    padded = np.concatenate([np.repeat(values[:1], r, 0), values, np.repeat(values[-1:], r, 0)])
+    return np.stack([np.convolve(padded[:, i], k, mode="valid") for i in range(values.shape[1])],
+                    axis=1)[:n]
+
+
+@dataclass(frozen=True, eq=False)
+class BandUV:
+    """Where each upper lid's band takes its texture, in the lid atlas (texels).
+
+    Attributes
+    ----------
+    corners : (2, 2, 2) ndarray
+        Each eye's outer and inner corner.
+    crease, margin, strip : (2, n, 2) ndarray
+        The crease row, the upper margin and the lash strip's row, one a column.
+    """
+
+    corners: np.ndarray
+    crease: np.ndarray
+    margin: np.ndarray
+    strip: np.ndarray
+
+
+def band_uv(uv: np.ndarray, c: np.ndarray, skin: np.ndarray | float = SKIN_DEFAULT
+            ) -> BandUV:
+    """The upper lids' texture in the lid atlas (:func:`lid_atlas`), slid as they shut.
+
+    With ``P(x)`` a photo point's place in its eye's patch, ``H`` the lid's height there
+    (:func:`lid_height`) and ``k = c ** TEXTURE_EASE``: the crease and the corners go
+    ``k`` of the way to where the photo's skin starts above them (``uv + t b``, as the
+    skin above the crease does in the photo, :func:`lower_uv`), so the two meet without
+    a seam and the photo's lashes above the fitted crease slide away; the lash strip's
+    row from ``LASH_STRIP`` of the way up the band ``k`` of the way to ``SKIN_CLEAR +
+    H`` above the crease's goal, into the made skin; the margin keeps its rest place
+    (the photo's lashes, at the lid's edge). A shut lid so shows skin as tall as
+    itself, unstretched.
+
+    Parameters
+    ----------
+    uv : (V, 2) array_like
+        Rest texture coordinates in the photo, pixels.
+    c : (2,) array_like
+        Closure of each eye (:func:`closure`).
+    skin : (2,) array_like or float
+        ``t`` of each eye (:func:`lid_skin`).
+
+    Returns
+    -------
+    BandUV
+        Texels of the atlas (the right eye's patch ``PATCH + PATCH_GAP`` to the right).
+    """
+    uv = np.asarray(uv, dtype=np.float64)
+    skin = np.broadcast_to(np.asarray(skin, dtype=np.float64), (2,))
+    frames = patch_frames(uv)
+    height = lid_height(uv, frames)
+    parts: dict[str, list[np.ndarray]] = {"corners": [], "crease": [], "margin": [],
+                                          "strip": []}
+    for e, eye in enumerate(load_eyes()):
+        k = float(np.asarray(c)[e]) ** TEXTURE_EASE
+        shift = np.array([e * (PATCH + PATCH_GAP), 0.0])
+        corners, crease, margin = (_to_patch(frames[e], uv[list(ids)]) + shift for ids in
+                                   ([eye.outer, eye.inner], eye.crease, eye.upper))
+        start_row = _to_patch(frames[e], _skin_start(uv, eye, float(skin[e]))) + shift
+        start = margin + LASH_STRIP * (crease - margin)
+        goal = start_row[1:-1] + np.array([0.0, -(SKIN_CLEAR + height[e])])
+        parts["corners"].append(corners + k * (start_row[[0, -1]] - corners))
+        parts["crease"].append(crease + k * (start_row[1:-1] - crease))
+        parts["margin"].append(margin)
+        parts["strip"].append(start + k * (goal - start))
+    return BandUV(**{name: np.stack(v) for name, v in parts.items()})
+
+
+def lower_uv(uv: np.ndarray, c: np.ndarray, skin: np.ndarray | float = SKIN_DEFAULT, *,
+             lower_drop: float = LOWER_DROP) -> np.ndarray:
+    """Texture coordinates of the mask in the photo as the eyes shut.
+
+    With ``k = c ** TEXTURE_EASE``: the crease goes ``k`` of the way to ``uv_crease + t
+    b`` (``b = uv_crease - uv_upper``, ``t`` where the photo's skin starts,
+    :func:`lid_skin`), so the skin above it covers the photo's lashes where the fit put
+    the crease among them; the lower margin ``k`` of the way to ``uv_lower + lower_drop
+    (uv_below - uv_lower)``, so its pale rim tucks under the upper lid. All else keeps
+    its rest place (the upper lids' bands take theirs from :func:`band_uv`).
 
     Parameters
     ----------
@@ -299,31 +565,24 @@ def lid_uv(uv: np.ndarray, c: np.ndarray, skin: np.ndarray | float = SKIN_DEFAUL
     c : (2,) array_like
         Closure of the left and right eye (:func:`closure`).
     skin : (2,) array_like or float
-        ``t`` of each eye, skin bands above the crease.
-    strip, ease, lower_drop : float
-        See :data:`LID_STRIP`, :data:`MARGIN_EASE`, :data:`LOWER_DROP`.
+        ``t`` of each eye.
+    lower_drop : float
+        See :data:`LOWER_DROP`.
 
     Returns
     -------
-    uv : (V, 2) ndarray
-        A copy, margins and crease slid; equal to the rest ones at ``c = 0``.
-    corners : (2, 2, 2) ndarray
-        The upper lid's own outer and inner corner of each eye (the other triangles at
-        the corners keep the rest ones).
+    (V, 2) ndarray
+        A copy; equal to ``uv`` at ``c = 0``.
     """
     uv = np.asarray(uv, dtype=np.float64)
     out = uv.copy()
-    corners = np.zeros((2, 2, 2))
     skin = np.broadcast_to(np.asarray(skin, dtype=np.float64), (2,))
     for e, eye in enumerate(load_eyes()):
-        ce, t = float(np.asarray(c)[e]) ** TEXTURE_EASE, float(skin[e])
+        k = float(np.asarray(c)[e]) ** TEXTURE_EASE
         up, cr, lo, be = list(eye.upper), list(eye.crease), list(eye.lower), list(eye.below)
-        band = uv[cr] - uv[up]
-        out[cr] = uv[cr] + ce * t * band
-        out[up] = uv[up] + ce ** ease * (uv[cr] + (t + strip) * band - uv[up])
-        out[lo] = uv[lo] + ce * lower_drop * (uv[be] - uv[lo])
-        corners[e] = uv[[eye.outer, eye.inner]] + ce * t * band[[0, -1]]
-    return out, corners
+        out[cr] = uv[cr] + k * skin[e] * (uv[cr] - uv[up])
+        out[lo] = uv[lo] + k * lower_drop * (uv[be] - uv[lo])
+    return out
 
 
 @dataclass(frozen=True, eq=False)
@@ -332,8 +591,9 @@ class EyeLayers:
 
     The first ``V`` vertices are the animated mask's (lids shut at most, see
     :func:`shut_lids`), then ``E`` extra ones: copies of rest-mask vertices for the
-    eyeball layer, then of the animated corners for the upper lids (the same places,
-    texture coordinates of their own).
+    eyeball layer, then of the animated corners and crease rows for the upper lids'
+    bands (the same places, texture coordinates of their own), then the lash strips'
+    rows.
 
     Attributes
     ----------
@@ -341,14 +601,16 @@ class EyeLayers:
         Model coordinates.
     triangles : (T, 3) ndarray of int64
         The mask's triangles, as many: the eye openings on the eyeball copies, the
-        upper lids' (those at a corner with a margin or crease vertex) on their own
-        corners.
+        upper lids' bands (those of corners, margin and crease only) on their own
+        corners and crease rows; then six a lash strip.
     uv : (V + E, 2) ndarray
-        Texture pixels, slid by :func:`lid_uv`; the eyeball's at rest.
+        Texture pixels: the photo's, the lower margins slid (:func:`lower_uv`), the
+        eyeball's at rest; where :attr:`in_atlas`, texels of the lid atlas
+        (:func:`band_uv`).
     source : (E,) ndarray of int64
         The mask vertex each extra vertex is a copy of.
     eyeball : (E,) ndarray of bool
-        Whether it is in the eyeball layer (else an upper lid's corner).
+        Whether it is in the eyeball layer (else part of an upper lid's band).
     copy_eye : (E,) ndarray of int64
         The eye of each extra vertex: 0 left, 1 right.
     triangle_eye : (T,) ndarray of int64
@@ -360,6 +622,9 @@ class EyeLayers:
         An extra vertex between two of the mask's (the lash strip's row, on its
         column): it lies ``blend`` of the way from ``source`` to ``toward`` (shading
         takes its normal so); -1 and 0 for the copies.
+    in_atlas : (V + E,) ndarray of bool
+        The vertices of the bands of closing eyes (``c > 0``), whose ``uv`` are in the
+        lid atlas (:func:`lid_atlas`), not the photo; none at rest.
     """
 
     vertices: np.ndarray
@@ -372,6 +637,7 @@ class EyeLayers:
     closure: np.ndarray
     toward: np.ndarray
     blend: np.ndarray
+    in_atlas: np.ndarray
 
     @property
     def n_mask(self) -> int:
@@ -409,7 +675,8 @@ def eye_layers(g: np.ndarray, rest: np.ndarray, triangles: np.ndarray, uv: np.nd
     Returns
     -------
     EyeLayers
-        Its depths still the model's: see :func:`push_behind`.
+        Its depths still the model's: see :func:`push_behind`. The upper lids' bands of
+        closing eyes take their texture from the lid atlas (:attr:`EyeLayers.in_atlas`).
     """
     rest = np.asarray(rest, dtype=np.float64)
     g = shut_lids(g)
@@ -417,7 +684,8 @@ def eye_layers(g: np.ndarray, rest: np.ndarray, triangles: np.ndarray, uv: np.nd
     n = len(g)
     eyes = load_eyes()
     c = closure(g, rest)
-    mask_uv, corner_uv = lid_uv(uv, c, skin)
+    rest_uv = np.asarray(uv, dtype=np.float64)
+    mask_uv = lower_uv(rest_uv, c, skin)
     # The eyeball layer: the eye openings' vertices, copied from the rest mask.
     ball = eyeball_triangles(tri)
     ball_source = np.unique(tri[ball])
@@ -430,46 +698,68 @@ def eye_layers(g: np.ndarray, rest: np.ndarray, triangles: np.ndarray, uv: np.nd
     assert (ball_eye >= 0).all(), "an eye-opening triangle uses a vertex of no eye"
     ball_of = np.full(n, -1, dtype=np.int64)
     ball_of[ball_source] = n + np.arange(len(ball_source))
-    # The upper lids' triangles at the corners (with an upper-margin or crease vertex)
-    # on copies of the corners, after the eyeball's.
+    # The upper lids' bands (corners, margin and crease only) on copies of their corners
+    # and crease rows, after the eyeball's: they take their own texture.
     corner_source = np.array([[eye.outer, eye.inner] for eye in eyes]).ravel()
-    corner_of = np.arange(n)
-    corner_of[corner_source] = n + len(ball_source) + np.arange(len(corner_source))
-    lid = ~ball & np.isin(tri, [v for eye in eyes for v in eye.upper + eye.crease]).any(axis=1)
-    triangles_out = np.where(lid[:, None], corner_of[tri], tri)
+    crease_source = np.array([v for eye in eyes for v in eye.crease])
+    band_of = np.arange(n)
+    band_of[corner_source] = n + len(ball_source) + np.arange(len(corner_source))
+    band_of[crease_source] = n + len(ball_source) + len(corner_source) + np.arange(
+        len(crease_source))
+    in_band = ~ball & np.isin(tri, [v for eye in eyes for v in
+                                    (eye.outer, eye.inner, *eye.upper, *eye.crease)]).all(axis=1)
+    triangles_out = np.where(in_band[:, None], band_of[tri], tri)
     triangles_out[ball] = ball_of[tri[ball]]
     # The lash strip: a row a fixed way above each upper margin, moving with it.
-    rest_uv = np.asarray(uv, dtype=np.float64)
-    first = n + len(ball_source) + len(corner_source)
-    strip = _lash_strip(g, rest, rest_uv, c, skin, triangles_out, first)
+    first = n + len(ball_source) + len(corner_source) + len(crease_source)
+    strip = _lash_strip(g, rest, triangles_out, first,
+                        np.concatenate([ball_source, corner_source, crease_source]),
+                        band_of[corner_source].reshape(2, 2),
+                        band_of[crease_source].reshape(2, -1))
+    # Where each band vertex takes its texture: the photo at rest, else the lid atlas.
+    atlas = band_uv(rest_uv, c, skin)
+    upper = np.array([list(eye.upper) for eye in eyes])
+    closing = c > 0
+    strip_uv = np.concatenate([rest_uv[list(eye.upper)] + LASH_STRIP * (
+        rest_uv[list(eye.crease)] - rest_uv[list(eye.upper)]) for eye in eyes])
+    corner_uv = rest_uv[corner_source].reshape(2, 2, 2)
+    crease_uv = rest_uv[crease_source].reshape(2, -1, 2)
+    in_atlas = np.zeros(first + len(strip.source), dtype=bool)
     mask_uv = mask_uv.copy()
-    upper = [v for eye in eyes for v in eye.upper]
-    mask_uv[upper] = rest_uv[upper]  # the margins keep the photo's lashes
-    source = np.concatenate([ball_source, corner_source, strip.source])
-    copy_eye = np.concatenate([ball_eye, np.repeat([0, 1], 2), strip.eye])
+    strip_uv = strip_uv.reshape(2, -1, 2)
+    for e in np.flatnonzero(closing):
+        mask_uv[upper[e]] = atlas.margin[e]
+        corner_uv[e], crease_uv[e], strip_uv[e] = atlas.corners[e], atlas.crease[e], atlas.strip[e]
+        in_atlas[upper[e]] = True
+        in_atlas[n + len(ball_source) + 2 * e + np.arange(2)] = True
+        k = len(upper[e])
+        in_atlas[n + len(ball_source) + len(corner_source) + k * e + np.arange(k)] = True
+        in_atlas[first + k * e + np.arange(k)] = True
+    source = np.concatenate([ball_source, corner_source, crease_source, strip.source])
+    copy_eye = np.concatenate([ball_eye, np.repeat([0, 1], 2),
+                               np.repeat([0, 1], len(crease_source) // 2), strip.eye])
     triangles_out = np.concatenate([strip.band, strip.triangles])
+    n_copies = len(ball_source) + len(corner_source) + len(crease_source)
     return EyeLayers(
         vertices=np.concatenate([g, _outline(g, rest)[ball_source], g[corner_source],
-                                 strip.vertices]),
+                                 g[crease_source], strip.vertices]),
         triangles=triangles_out,
         uv=np.concatenate([mask_uv, rest_uv[ball_source], corner_uv.reshape(-1, 2),
-                           strip.uv]),
+                           crease_uv.reshape(-1, 2), strip_uv.reshape(-1, 2)]),
         source=source,
         eyeball=np.arange(len(source)) < len(ball_source),
         copy_eye=copy_eye,
         triangle_eye=np.concatenate([label, copy_eye])[triangles_out].max(axis=1),
         closure=c,
-        toward=np.concatenate([np.full(len(ball_source) + len(corner_source), -1),
-                               strip.toward]),
-        blend=np.concatenate([np.zeros(len(ball_source) + len(corner_source)),
-                              np.full(len(strip.toward), LASH_STRIP)]),
+        toward=np.concatenate([np.full(n_copies, -1), strip.toward]),
+        blend=np.concatenate([np.zeros(n_copies), np.full(len(strip.toward), LASH_STRIP)]),
+        in_atlas=in_atlas,
     )
 
 
 @dataclass(frozen=True, eq=False)
 class _Strip:
     vertices: np.ndarray  # (S, 3) model coordinates
-    uv: np.ndarray  # (S, 2)
     source: np.ndarray  # (S,) the margin vertex each is above
     toward: np.ndarray  # (S,) the crease vertex of its column
     eye: np.ndarray  # (S,)
@@ -477,8 +767,8 @@ class _Strip:
     triangles: np.ndarray  # (6 per eye, 3) the strip's own
 
 
-def _lash_strip(g: np.ndarray, rest: np.ndarray, uv: np.ndarray, c: np.ndarray,
-                skin: np.ndarray | float, triangles: np.ndarray, first: int) -> _Strip:
+def _lash_strip(g: np.ndarray, rest: np.ndarray, triangles: np.ndarray, first: int,
+                copies: np.ndarray, corners: np.ndarray, creases: np.ndarray) -> _Strip:
     """A strip along each upper margin that keeps the photo's lashes at the lid's edge.
 
     Stretching the whole lid band as the lid comes down stretches the photo's lashes
@@ -487,29 +777,27 @@ def _lash_strip(g: np.ndarray, rest: np.ndarray, uv: np.ndarray, c: np.ndarray,
     each margin vertex, in its column, moves with the margin (thinned with the band
     where a raised lid shortens it, so it never passes the crease): the strip below it keeps
     its rest thickness and the photo's lashes, and the band above it, between the row
-    and the crease, takes the lid skin (the row's texture slides ``k = c **
-    TEXTURE_EASE`` of the way to where the margin's would, :func:`lid_uv`). At rest
-    every new vertex lies on a column edge, where it is drawn and textured as the mask
-    there, so the view is the photo's.
+    and the crease, takes the lid skin (:func:`band_uv`). At rest every new vertex lies
+    on a column edge, where it is drawn and textured as the mask there, so the view is
+    the photo's.
 
     Parameters
     ----------
     g, rest : (V, 3) ndarray
         The animated (lids shut at most) and the rest mask.
-    uv : (V, 2) ndarray
-        Rest texture coordinates.
-    c : (2,) ndarray
-        Closure of each eye.
-    skin : (2,) array_like or float
-        As :func:`lid_uv`'s.
     triangles : (T, 3) ndarray of int
         The layered mesh's triangles so far.
     first : int
         Index the strip's first vertex takes in the layered mesh.
+    copies : (first - V,) ndarray of int
+        The mask vertex each copy before it is of.
+    corners : (2, 2) ndarray of int
+        The layered mesh's outer and inner corner of each upper lid's band.
+    creases : (2, n) ndarray of int
+        The layered mesh's crease row of each band.
     """
-    skin = np.broadcast_to(np.asarray(skin, dtype=np.float64), (2,))
     band = triangles.copy()
-    moved, at_rest, uvs, sources, toward, owner, strips = [], [], [], [], [], [], []
+    moved, at_rest, sources, toward, owner, strips = [], [], [], [], [], []
     for e, eye in enumerate(load_eyes()):
         up, cr = list(eye.upper), list(eye.crease)
         row = first + len(sources) + np.arange(len(up))
@@ -520,30 +808,26 @@ def _lash_strip(g: np.ndarray, rest: np.ndarray, uv: np.ndarray, c: np.ndarray,
         thin = np.clip(band_now / np.where(band_rest > 1e-9, band_rest, np.inf), 0.0, 1.0)
         moved.append(g[up] + offset * thin[:, None])
         at_rest.append(rest[up] + LASH_STRIP * (rest[cr] - rest[up]))
-        start = uv[up] + LASH_STRIP * (uv[cr] - uv[up])
-        goal = uv[cr] + (skin[e] + LID_STRIP) * (uv[cr] - uv[up])
-        uvs.append(start + float(c[e]) ** TEXTURE_EASE * (goal - start))
         sources += up
         toward += cr
         owner += [e] * len(up)
         # The band's triangles (those with a crease vertex) move onto the strip's row.
-        in_band = np.isin(triangles, cr).any(axis=1)
+        in_band = np.isin(triangles, creases[e]).any(axis=1)
         for u, s in zip(up, row, strict=True):
             band[in_band] = np.where(band[in_band] == u, s, band[in_band])
-        chain, top = [eye.outer, *up, eye.inner], [eye.outer, *row, eye.inner]
+        outer, inner = corners[e]
+        chain, top = [outer, *up, inner], [outer, *row, inner]
         for i in range(len(chain) - 1):
             for t in ((chain[i], chain[i + 1], top[i + 1]), (chain[i], top[i + 1], top[i])):
                 if len(set(t)) == 3:
                     strips.append(t)
     tri = np.array(strips, dtype=np.int64)
     # Wind the strip as the mask is wound: the band's triangles' sign, at rest.
-    points = np.zeros((first + len(sources), 3))
-    points[:len(rest)] = rest
-    points[first:] = np.concatenate(at_rest)
+    points = np.concatenate([rest, rest[copies], *at_rest])
     want = np.sign(np.median(_signed_area(points, band[np.isin(band, np.arange(
         first, first + len(sources))).any(axis=1)])))
     tri = np.where((np.sign(_signed_area(points, tri)) == want)[:, None], tri, tri[:, ::-1])
-    return _Strip(np.concatenate(moved), np.concatenate(uvs), np.array(sources, np.int64),
+    return _Strip(np.concatenate(moved), np.array(sources, np.int64),
                   np.array(toward, np.int64), np.array(owner, np.int64), band, tri)
 
 
