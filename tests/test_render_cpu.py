@@ -6,7 +6,14 @@ import numpy as np
 import pytest
 
 from facemime.candide import vertex_normals
-from facemime.render.cpu import rasterize, render_textured, sample_bilinear
+from facemime.render.cpu import (
+    coverage_fraction,
+    coverage_mask,
+    rasterize,
+    render_textured,
+    sample_bilinear,
+    sample_positions,
+)
 
 
 def _triangle(z: float = 0.0) -> np.ndarray:
@@ -188,3 +195,27 @@ def test_window_of_an_offscreen_mesh_is_empty():
     colour, coverage, _ = render_window(screen, tri, uv, _checker(), 96, 96)
     assert coverage.size == 0 and colour.shape[2] == 3
     assert not render_textured(screen, tri, uv, _checker(), 96, 96)[1].any()
+
+
+def test_coverage_fraction_is_the_mean_of_shifted_masks():
+    """One stacked scan gives exactly what a coverage mask a sample gives, averaged: with
+    triangles that cross the image's edges (each stacked copy clipped to its own rows, so
+    none spills into its neighbour's), flat edges on pixel centres, both windings."""
+    rng = np.random.default_rng(7)
+    width, height = 90, 70
+    for cull_back in (True, False):
+        for _ in range(10):
+            centre = np.repeat(rng.uniform(-10, 100, (40, 2)), 3, axis=0)
+            v = np.column_stack([centre + rng.normal(0, 8, (120, 2)), rng.normal(size=120)])
+            v[:9, 1] = np.round(v[:9, 1]) + 0.5
+            tri = np.arange(120).reshape(40, 3)
+            samples = sample_positions(2)
+            want = np.zeros((height, width), np.float32)
+            for ox, oy in samples:
+                want += coverage_mask(v + [0.5 - ox, 0.5 - oy, 0.0], tri, width, height,
+                                      cull_back=cull_back)
+            want /= np.float32(len(samples))
+            got = coverage_fraction(v, tri, width, height, samples, cull_back=cull_back)
+            assert got.dtype == np.float32 and got.shape == (height, width)
+            np.testing.assert_array_equal(got, want)
+            assert 0 < (got > 0).mean() < 1

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = ["Raster", "rasterize", "sample_bilinear", "render_textured", "render_window",
-           "full_frame", "mesh_window", "coverage_mask"]
+           "full_frame", "mesh_window", "coverage_mask", "coverage_fraction"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -47,7 +47,8 @@ class _Spans:
     """Row spans of triangles: the pixel columns ``c0 .. c0 + length - 1`` of ``row``.
 
     ``tri`` indexes the kept triangles (``ids`` maps them back); ``al`` and ``offset``
-    give the barycentrics along the row, ``w_i = al_i x + offset_i``; depth is
+    (three arrays each, one a barycentric) give the barycentrics along the row,
+    ``w_i = al[i] x + offset[i]``; depth is
     ``za x + zrow``.
     """
 
@@ -56,19 +57,22 @@ class _Spans:
     row: np.ndarray
     c0: np.ndarray
     length: np.ndarray
-    al: np.ndarray
-    offset: np.ndarray
+    al: tuple[np.ndarray, ...]
+    offset: tuple[np.ndarray, ...]
     za: np.ndarray
     zrow: np.ndarray
 
 
 def _spans(screen: np.ndarray, triangles: np.ndarray, width: int, height: int,
-           cull_back: bool) -> _Spans | None:
+           cull_back: bool, bands: tuple[np.ndarray, np.ndarray] | None = None
+           ) -> _Spans | None:
     """Scan conversion by spans.
 
     For each triangle and each pixel row it crosses, the columns whose centres satisfy
     all three edge functions are found in closed form, so nothing outside a triangle
-    is ever generated. None when nothing is covered.
+    is ever generated. None when nothing is covered. ``bands`` (first row, row past the
+    last, one pair a triangle) clips each triangle to rows of its own (several images
+    stacked in one); by default all of ``0 .. height - 1``.
     """
     v = np.asarray(screen, dtype=np.float64)
     tri = np.asarray(triangles, dtype=np.int64)
@@ -76,8 +80,10 @@ def _spans(screen: np.ndarray, triangles: np.ndarray, width: int, height: int,
     # Twice the signed area in the y-down screen: negative for faces towards the viewer.
     area = (b[:, 0] - a[:, 0]) * (c[:, 1] - a[:, 1]) - (b[:, 1] - a[:, 1]) * (c[:, 0] - a[:, 0])
     ys = np.stack([a[:, 1], b[:, 1], c[:, 1]], axis=1)
-    y0 = np.clip(np.ceil(ys.min(axis=1) - 0.5), 0, height).astype(np.int64)
-    y1 = np.clip(np.floor(ys.max(axis=1) - 0.5), -1, height - 1).astype(np.int64)
+    top, bottom = (0, height) if bands is None else bands
+    y0 = np.clip(np.ceil(ys.min(axis=1) - 0.5), top, bottom).astype(np.int64)
+    y1 = np.clip(np.floor(ys.max(axis=1) - 0.5), np.subtract(top, 1),
+                 np.subtract(bottom, 1)).astype(np.int64)
     keep = (np.abs(area) > 1e-12) & (y1 >= y0) & np.isfinite(area)
     if cull_back:
         keep &= area < 0
@@ -101,13 +107,19 @@ def _spans(screen: np.ndarray, triangles: np.ndarray, width: int, height: int,
     row = np.repeat(y0[ids], rows) + (np.arange(t.size) - np.repeat(np.cumsum(rows) - rows,
                                                                      rows))
     yc = row + 0.5
-    offset = beta[t] * yc[:, None] + gamma[t]  # (R, 3): w_i = alpha_i x + offset_i
-    al = alpha[t]
+    # w_i = alpha_i x + offset_i along each row, column by column: gathers and
+    # reductions over a short last axis are slow in numpy.
+    al = tuple(alpha[:, i][t] for i in range(3))
+    offset = tuple(beta[:, i][t] * yc + gamma[:, i][t] for i in range(3))
+    lo = np.full(len(t), -np.inf)
+    hi = np.full(len(t), np.inf)
+    flat_ok = np.ones(len(t), bool)
     with np.errstate(divide="ignore", invalid="ignore"):
-        bound = -offset / al
-    lo = np.where(al > 0, bound, -np.inf).max(axis=1)
-    hi = np.where(al < 0, bound, np.inf).min(axis=1)
-    flat_ok = np.where(al == 0, offset >= 0, True).all(axis=1)
+        for a_i, o_i in zip(al, offset, strict=True):
+            bound = -o_i / a_i
+            np.maximum(lo, np.where(a_i > 0, bound, -np.inf), out=lo)
+            np.minimum(hi, np.where(a_i < 0, bound, np.inf), out=hi)
+            flat_ok &= (a_i != 0) | (o_i >= 0)
     c0 = np.clip(np.ceil(lo - 0.5), 0, width).astype(np.int64)
     c1 = np.clip(np.floor(hi - 0.5), -1, width - 1).astype(np.int64)
     length = np.where(flat_ok, np.maximum(c1 - c0 + 1, 0), 0)
@@ -123,7 +135,10 @@ def coverage_mask(screen: np.ndarray, triangles: np.ndarray, width: int, height:
     Marks each span's ends in a difference image and sums along the rows, so the cost
     follows the number of spans, not of pixels.
     """
-    spans = _spans(screen, triangles, width, height, cull_back)
+    return _span_mask(_spans(screen, triangles, width, height, cull_back), width, height)
+
+
+def _span_mask(spans: _Spans | None, width: int, height: int) -> np.ndarray:
     if spans is None:
         return np.zeros((height, width), bool)
     size = height * (width + 1)
@@ -132,6 +147,29 @@ def coverage_mask(screen: np.ndarray, triangles: np.ndarray, width: int, height:
     diff = np.bincount(start, minlength=size) - np.bincount(start + spans.length[used],
                                                             minlength=size)
     return np.cumsum(diff.reshape(height, width + 1), axis=1)[:, :width] > 0
+
+
+def coverage_fraction(screen: np.ndarray, triangles: np.ndarray, width: int, height: int,
+                      samples: tuple[tuple[float, float], ...], *, cull_back: bool = True
+                      ) -> np.ndarray:
+    """(H, W) float32: the share of each pixel's ``samples`` that (front-facing) triangles
+    cover.
+
+    The mean of :func:`coverage_mask` of the mesh shifted so that each sample (x, y in
+    the pixel, 0..1, y down) falls on the pixel centres, in one scan: the shifted
+    copies are stacked as images one above the other, each clipped to its own rows.
+    """
+    s = np.asarray(screen, dtype=np.float64)
+    tri = np.asarray(triangles, dtype=np.int64)
+    n = len(samples)
+    shifts = np.array([[0.5 - ox, 0.5 - oy + i * height, 0.0]
+                       for i, (ox, oy) in enumerate(samples)])
+    stacked = (s[None] + shifts[:, None]).reshape(-1, 3)
+    tris = (tri[None] + (np.arange(n) * len(s))[:, None, None]).reshape(-1, 3)
+    top = np.repeat(np.arange(n) * height, len(tri))
+    spans = _spans(stacked, tris, width, n * height, cull_back, (top, top + height))
+    mask = _span_mask(spans, width, n * height).reshape(n, height, width)
+    return mask.sum(axis=0, dtype=np.float32) / np.float32(n)
 
 
 def _fragments(screen: np.ndarray, triangles: np.ndarray, width: int, height: int,
@@ -151,10 +189,10 @@ def _fragments(screen: np.ndarray, triangles: np.ndarray, width: int, height: in
     first = np.repeat(np.cumsum(length) - length, length)
     px = np.repeat(c0, length) + (np.arange(total) - first)
     xc = (px + 0.5).astype(np.float32)
-    w0 = np.repeat(al[:, 0].astype(np.float32), length) * xc
-    w0 += np.repeat(offset[:, 0].astype(np.float32), length)
-    w1 = np.repeat(al[:, 1].astype(np.float32), length) * xc
-    w1 += np.repeat(offset[:, 1].astype(np.float32), length)
+    w0 = np.repeat(al[0].astype(np.float32), length) * xc
+    w0 += np.repeat(offset[0].astype(np.float32), length)
+    w1 = np.repeat(al[1].astype(np.float32), length) * xc
+    w1 += np.repeat(offset[1].astype(np.float32), length)
     z = np.repeat(spans.za.astype(np.float32), length) * xc
     z += np.repeat(spans.zrow.astype(np.float32), length)
     owner = np.repeat(spans.ids[spans.tri], length)
@@ -382,13 +420,7 @@ def render_window(
     local = s.copy()
     local[:, 0] -= x0
     local[:, 1] -= y0
-    cov = np.zeros((wh, ww), np.float32)
-    for ox, oy in sample_positions(k):
-        shifted = local.copy()  # the pixel centre of the shifted image is the sample
-        shifted[:, 0] += 0.5 - ox
-        shifted[:, 1] += 0.5 - oy
-        cov += coverage_mask(shifted, triangles, ww, wh)
-    cov /= np.float32(len(sample_positions(k)))
+    cov = coverage_fraction(local, triangles, ww, wh, sample_positions(k))
 
     pixel, ids, w0, w1 = _fragments(local, triangles, ww, wh, True)
     tri = np.asarray(triangles, dtype=np.int64)

@@ -51,7 +51,7 @@ from importlib import resources
 
 import numpy as np
 
-from .cpu import coverage_mask, rasterize, sample_bilinear, sample_positions
+from .cpu import coverage_fraction, rasterize, sample_bilinear, sample_positions
 
 __all__ = ["Eye", "EyeLayers", "load_eyes", "aperture", "closure", "shut_lids",
            "eyeball_triangles", "lid_skin", "eye_layers", "push_behind",
@@ -947,11 +947,8 @@ def _slit_coverage(upper: np.ndarray, lower: np.ndarray, height: int, width: int
     j = np.arange(n - 1)
     tris = np.concatenate([np.stack([j, j + 1, n + j + 1], axis=1),
                            np.stack([j, n + j + 1, n + j], axis=1)])
-    cov = np.zeros((height, width))
-    for ox, oy in sample_positions(k):
-        cov += coverage_mask(pts + [0.5 - ox, 0.5 - oy, 0.0], tris, width, height,
-                             cull_back=False)
-    return cov / len(sample_positions(k))
+    return coverage_fraction(pts, tris, width, height, sample_positions(k),
+                             cull_back=False).astype(np.float64)
 
 
 def lash_overlays(screen: np.ndarray, layers: EyeLayers, width: int, height: int, *,
