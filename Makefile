@@ -5,7 +5,14 @@ PYTHON ?= python3
 VENV ?= .venv
 PY := $(VENV)/bin/python
 SHARED ?= ../shared
+# The models in ../shared where it exists; elsewhere facemime finds them itself (the
+# user cache, then the official addresses).
+ifneq ($(wildcard $(SHARED)/models/candide3.wfm),)
 export FACEMIME_CANDIDE ?= $(SHARED)/models/candide3.wfm
+endif
+ifneq ($(wildcard $(SHARED)/models/face_landmarker.task),)
+export FACEMIME_LANDMARKER ?= $(SHARED)/models/face_landmarker.task
+endif
 NPM ?= npm
 # The npm tools (package.json: the glTF validator, three.js and esbuild for the viewer)
 # are installed where npm exists; without it their tests are skipped.
@@ -13,12 +20,12 @@ HAVE_NPM := $(shell command -v $(NPM) 2>/dev/null)
 
 VIEWER_JS := src/facemime/viewer/static/viewer.js
 
-.PHONY: test demo lint bench clean npm viewer
+.PHONY: test demo lint bench clean npm viewer dist
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[test]'
+	$(PY) -m pip install --quiet -e '.[test,demo]'
 	$(PY) -m pip check
 	touch $@
 
@@ -44,6 +51,11 @@ demo: $(VENV)/.installed
 	$(VENV)/bin/facemime models
 	$(VENV)/bin/facemime demo -o demo/demo.mp4 --still demo/demo.png
 
+# The wheel and sdist, with the viewer's JavaScript in them (it needs npm).
+dist: $(VENV)/.installed viewer
+	rm -rf dist
+	$(PY) -m build --outdir dist .
+
 lint: $(VENV)/.installed
 	$(PY) -m ruff check src tests benchmarks tools
 
@@ -54,4 +66,4 @@ bench: $(VENV)/.installed
 	$(PY) benchmarks/bench_export.py
 
 clean:
-	rm -rf $(VENV) demo .pytest_cache .ruff_cache .hypothesis node_modules src/facemime/viewer/static
+	rm -rf $(VENV) demo dist build .pytest_cache .ruff_cache .hypothesis node_modules src/facemime/viewer/static

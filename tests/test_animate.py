@@ -207,6 +207,20 @@ def test_demo_writes_video_and_still(tmp_path, candide_path, landmarker_path, ca
     assert "demo:" in capsys.readouterr().out
 
 
+def test_demo_without_scikit_image_says_how(tmp_path, monkeypatch, capsys):
+    """scikit-image is the demo extra: without it the demo exits 2 with one line that says
+    how to install it, and writes nothing."""
+    import sys
+
+    monkeypatch.setitem(sys.modules, "skimage", None)  # import skimage raises ImportError
+    out = tmp_path / "demo.mp4"
+    assert main(["demo", "-o", str(out), "-q"]) == 2
+    err = capsys.readouterr().err
+    assert one_error_line(err).startswith("facemime: error: ")
+    assert "pip install 'facemime[demo]'" in err
+    assert list(tmp_path.iterdir()) == []
+
+
 def test_profile_occlusion_the_nose_hides_the_far_cheek(candide):
     """CANDIDE turned by 70 degrees: triangles of the far cheek lose pixels to the nose.
 

@@ -55,8 +55,9 @@ def viewer_script() -> Path:
     path = Path(str(resources.files(__package__) / "static" / "viewer.js"))
     if not path.is_file():
         raise ViewerNotBuiltError(
-            f"the viewer's JavaScript is not built ({path} is missing): run 'make viewer' "
-            "in the facemime source folder (it needs npm)")
+            f"this facemime has no viewer JavaScript ({path} is missing): it was built "
+            "without npm; install a wheel made by 'make dist', or run 'make viewer' in a "
+            "source folder")
     return path
 
 
