@@ -7,6 +7,7 @@ import pytest
 from PIL import Image
 
 from conftest import one_error_line, shared_file
+from facemime.candide import rotation_matrix_degrees
 from facemime.cli import main
 from facemime.errors import InputError
 from facemime.fitting import fit
@@ -292,9 +293,34 @@ def test_head_motion_follows_the_driver(grid_perf, audrey, candide):
     np.testing.assert_allclose(translation, audrey.translation)
     i = int(np.nanargmax(np.abs(grid_perf.rotation[:, 2] - grid_perf.rotation[k, 2])))
     scale, rotation, _ = _head_pose(grid_perf, audrey, i)
-    np.testing.assert_allclose(rotation - audrey.rotation,
-                               grid_perf.rotation[i] - grid_perf.rotation[k])
+    # The target turns by what the driver turned since its neutral frame: composed.
+    moved = rotation_matrix_degrees(rotation) @ rotation_matrix_degrees(audrey.rotation).T
+    np.testing.assert_allclose(moved, rotation_matrix_degrees(grid_perf.rotation[i])
+                               @ rotation_matrix_degrees(grid_perf.rotation[k]).T, atol=1e-12)
     assert scale / audrey.scale == pytest.approx(grid_perf.scale[i] / grid_perf.scale[k])
+
+
+def test_head_motion_composes_rotations(grid_perf, audrey):
+    """A target photo turned 20 degrees, a driver whose neutral frame is turned 45 and
+    which then nods by 20 and rolls by 10: the target turns by the same rotation
+    (R_i R_k^T R_t), which adding and subtracting the angles misses by degrees."""
+    import dataclasses
+
+    from facemime.animate import _head_pose
+
+    k = grid_perf.neutral_frame
+    i = (k + 1) % grid_perf.n_frames
+    rotation = np.array(grid_perf.rotation, dtype=np.float64)
+    rotation[k], rotation[i] = [45.0, 0.0, 0.0], [45.0, 20.0, 10.0]
+    perf = dataclasses.replace(grid_perf, rotation=rotation)
+    target = dataclasses.replace(audrey, rotation=np.array([20.0, 0.0, 0.0]))
+    _, turned, _ = _head_pose(perf, target, i)
+    want = (rotation_matrix_degrees(rotation[i]) @ rotation_matrix_degrees(rotation[k]).T
+            @ rotation_matrix_degrees(target.rotation))
+    np.testing.assert_allclose(rotation_matrix_degrees(turned), want, atol=1e-12)
+    added = rotation_matrix_degrees(target.rotation + rotation[i] - rotation[k])
+    error = np.degrees(np.arccos(np.clip((np.trace(added.T @ want) - 1) / 2, -1, 1)))
+    assert error > 5.0, error
 
 
 def test_animate_options_together(grid_clip, tmp_path, candide_path, landmarker_path):

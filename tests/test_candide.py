@@ -13,9 +13,12 @@ import pytest
 from facemime.candide import (
     CandideModel,
     deform,
+    euler_degrees,
+    model_to_image,
     oriented_triangles,
-    pose_vertices,
+    relative_rotation,
     rotation_matrix,
+    rotation_matrix_degrees,
 )
 
 TOL = 1e-6  # coordinates in the file have 6 decimals
@@ -363,40 +366,43 @@ def test_rotation_axes(angles, axis, image) -> None:
     np.testing.assert_allclose(rotation_matrix(yaw, pitch, roll) @ axis, image, atol=1e-15)
 
 
-def test_pose_vertices_matches_loop() -> None:
-    """pose_vertices gives R s g + t, checked vertex by vertex in a loop (batched)."""
+def test_model_to_image_matches_loop() -> None:
+    """model_to_image gives s R g + t with y flipped to the image's (down), vertex by
+    vertex in a loop, batched over poses; one pose gives (V, 3)."""
     rng = np.random.default_rng(31)
     shaped = rng.standard_normal((3, 9, 3))
-    rotation = rotation_matrix(*rng.uniform(-np.pi, np.pi, size=(3, 3)))
+    angles = rng.uniform(-80, 80, size=(3, 3))
     scale = rng.uniform(0.5, 300.0, size=3)
-    translation = rng.standard_normal((3, 3)) * 100
-    out = pose_vertices(shaped, rotation, scale, translation)
+    translation = rng.standard_normal((3, 2)) * 100
+    out = model_to_image(shaped, scale, angles, translation)
     assert out.shape == (3, 9, 3)
     for b in range(3):
+        r = rotation_matrix(*np.radians(angles[b]))
         for v in range(9):
-            expected = rotation[b] @ (scale[b] * shaped[b, v]) + translation[b]
-            np.testing.assert_allclose(out[b, v], expected, rtol=1e-13, atol=1e-12)
+            p = scale[b] * (r @ shaped[b, v])
+            expected = [p[0] + translation[b, 0], -p[1] + translation[b, 1], p[2]]
+            np.testing.assert_allclose(out[b, v], expected, rtol=1e-13, atol=1e-9)
+    one = model_to_image(shaped[0], scale[0], angles[0], translation[0])
+    np.testing.assert_allclose(one, out[0], atol=1e-12)
 
 
-def test_pose_vertices_single_and_broadcast(candide: CandideModel) -> None:
-    """One mask with one pose gives (V, 3); one mask with four poses gives (4, V, 3)."""
-    rng = np.random.default_rng(32)
-    g = candide.vertices
-    r = rotation_matrix(0.2, -0.1, 0.05)
-    one = pose_vertices(g, r, 2.0, [1.0, 2.0, 3.0])
-    assert one.shape == (113, 3)
-    np.testing.assert_allclose(one, 2.0 * g @ r.T + [1.0, 2.0, 3.0], atol=1e-12)
-    rs = rotation_matrix(*rng.uniform(-1, 1, size=(3, 4)))
-    many = pose_vertices(g, rs, np.full(4, 2.0), np.zeros((4, 3)))
-    assert many.shape == (4, 113, 3)
-    for b in range(4):
-        np.testing.assert_allclose(many[b], 2.0 * g @ rs[b].T, atol=1e-12)
+def test_euler_degrees_inverts_rotation_matrix_degrees() -> None:
+    """Angles to a matrix and back (yaw within +-90), and relative_rotation composes:
+    R_rel R_k = R_i."""
+    rng = np.random.default_rng(33)
+    angles = np.column_stack([rng.uniform(-89, 89, 50), rng.uniform(-179, 179, (50, 2))])
+    np.testing.assert_allclose(euler_degrees(rotation_matrix_degrees(angles)), angles,
+                               atol=1e-9)
+    rel = relative_rotation(angles, angles[0])
+    np.testing.assert_allclose(rel @ rotation_matrix_degrees(angles[0]),
+                               rotation_matrix_degrees(angles), atol=1e-12)
+    np.testing.assert_allclose(rel[0], np.eye(3), atol=1e-12)
 
 
 def test_pose_identity_keeps_vertices(candide: CandideModel) -> None:
-    """Identity rotation, scale 1 and no translation give the vertices back exactly."""
-    out = pose_vertices(candide.vertices, np.eye(3), 1.0, np.zeros(3))
-    assert np.array_equal(out, candide.vertices)
+    """No rotation, scale 1 and no translation give the vertices back, y flipped."""
+    out = model_to_image(candide.vertices, 1.0, np.zeros(3), np.zeros(2))
+    assert np.array_equal(out, candide.vertices * [1.0, -1.0, 1.0])
 
 
 # -- mesh quirks of the official file ----------------------------------------------------

@@ -238,21 +238,43 @@ def test_quaternions_round_trip():
 
 
 def test_head_motion_channels(candide, performance, tmp_path):
-    """Head motion: rotation, translation and scale relative to the neutral frame."""
+    """Head motion: rotation, translation and scale relative to the neutral frame; the
+    rotation the composed ``R_i R_k^T`` on every frame with a face."""
     [out] = export(performance, tmp_path / "h.glb", model=candide, head_motion=True)
     gltf = load_glb(out)
     _, q = sampler_of(gltf, "rotation")
     _, t = sampler_of(gltf, "translation")
     _, s = sampler_of(gltf, "scale")
     p, k = performance, performance.neutral_frame
+    ref = rotation_matrix(*np.radians(p.rotation[k]))
+    for i in np.flatnonzero(p.success):
+        moved = rotation_matrix(*np.radians(p.rotation[i])) @ ref.T
+        assert_allclose(q[i], quaternions(moved), atol=1e-6)
     for i in (0, 5, 20, 39):
-        yaw, pitch, roll = np.radians(p.rotation[i] - p.rotation[k])
-        assert_allclose(q[i], quaternions(rotation_matrix(yaw, pitch, roll)), atol=1e-6)
         dx, dy = (p.translation[i] - p.translation[k]) / p.scale[k]
         assert_allclose(t[i], [dx, -dy, 0.0], atol=1e-5)
         assert_allclose(s[i], [p.scale[i] / p.scale[k]] * 3, rtol=1e-6)
     assert_allclose(q[k], [0, 0, 0, 1], atol=1e-7)
     assert np.isfinite(q).all() and np.isfinite(t).all() and np.isfinite(s).all()
+
+
+def test_head_track_composes_rotations(performance):
+    """A driver whose neutral frame is turned 45 degrees and which then nods by 20 and
+    rolls by 10: the head track holds the rotation between the two poses, R_i R_k^T,
+    which subtracting the angles misses by degrees."""
+    import dataclasses
+
+    k = performance.neutral_frame
+    i = (k + 1) % performance.n_frames
+    rotation = np.array(performance.rotation, dtype=np.float64)
+    rotation[k], rotation[i] = [45.0, 0.0, 0.0], [45.0, 20.0, 10.0]
+    p = dataclasses.replace(performance, rotation=rotation)
+    _, q, _ = head_track(p)
+    moved = rotation_matrix(*np.radians(rotation[i])) @ rotation_matrix(
+        *np.radians(rotation[k])).T
+    assert_allclose(q[i], quaternions(moved), atol=1e-9)
+    subtracted = quaternions(rotation_matrix(*np.radians(rotation[i] - rotation[k])))
+    assert 2 * np.degrees(np.arccos(min(1.0, abs(float(subtracted @ q[i]))))) > 5.0
 
 
 def test_head_track_depth_shows_as_scale():

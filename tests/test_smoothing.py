@@ -153,3 +153,29 @@ def test_lag_at_speech_onsets_at_most_a_frame(candide, landmarker_path):
     assert len(shifts) >= 3, shifts
     assert np.max(np.abs(shifts)) <= 1.0, shifts
     assert np.ptp(b) > 0.85 * np.ptp(a)
+
+
+def test_rotations_smooth_on_the_rotation_group():
+    """A head rolling steadily through 180 degrees at 50 degrees a second (its roll angle
+    jumps from +179 to -179): smoothed as rotations, every frame stays within a degree of
+    the true pose (measured 0.54; smoothed angle by angle, as before, 1.66 near the
+    jump). A still, tilted head stays where it is."""
+    from facemime.candide import rotation_matrix_degrees
+    from facemime.fitting import _smooth_pose
+
+    n = 60
+    t = np.arange(n) / 25.0
+    truth = np.column_stack([np.full(n, 10.0), np.full(n, -5.0), 150.0 + t * 50.0])
+    wrapped = truth.copy()
+    wrapped[:, 2] = (wrapped[:, 2] + 180.0) % 360.0 - 180.0
+    assert (np.abs(np.diff(wrapped[:, 2])) > 300).any()
+    ok = np.ones(n, bool)
+    args = (np.zeros((n, 3)), np.full(n, 100.0), np.zeros((n, 0)), t, ok, np.zeros(0),
+            "offline", ("yaw", "pitch", "roll", "tx", "ty", "tz", "scale"))
+    rotation = _smooth_pose(wrapped, *args)[0]
+    r_out, r_true = rotation_matrix_degrees(rotation), rotation_matrix_degrees(truth)
+    cos = (np.trace(np.swapaxes(r_out, -1, -2) @ r_true, axis1=-2, axis2=-1) - 1) / 2
+    error = np.degrees(np.arccos(np.clip(cos, -1, 1)))
+    assert error.max() < 1.0, error.max()
+    still = np.tile([25.0, 12.0, -30.0], (n, 1))
+    np.testing.assert_allclose(_smooth_pose(still, *args)[0], still, atol=1e-9)

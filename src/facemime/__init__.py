@@ -30,7 +30,7 @@ __version__ = "0.1.0"
 
 import logging
 
-from .candide import CandideModel, deform, oriented_triangles, pose_vertices, rotation_matrix
+from .candide import CandideModel, deform, model_to_image, oriented_triangles, rotation_matrix
 from .correspondence import Correspondences, load_correspondences
 from .errors import (
     FacemimeError,
@@ -68,7 +68,7 @@ __all__ = [
     "load_candide",
     "open_frames",
     "oriented_triangles",
-    "pose_vertices",
+    "model_to_image",
     "read_wfm",
     "resolve_candide",
     "resolve_landmarker",

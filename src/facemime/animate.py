@@ -16,7 +16,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .candide import CandideModel
+from .candide import CandideModel, euler_degrees, relative_rotation, rotation_matrix_degrees
 from .contacts import contact_alpha
 from .draw import draw_mesh
 from .performance import Performance
@@ -158,7 +158,9 @@ def _head_pose(performance: Performance, target: Target, i: int
     if not performance.success[i]:
         return target.scale, target.rotation, target.translation
     ratio = performance.scale[i] / performance.scale[k]
-    rotation = target.rotation + performance.rotation[i] - performance.rotation[k]
+    # The driver's motion since its neutral frame, then the photo's own pose.
+    moved = relative_rotation(performance.rotation[i], performance.rotation[k])
+    rotation = euler_degrees(moved @ rotation_matrix_degrees(target.rotation))
     shift = (performance.translation[i, :2] - performance.translation[k, :2]) * (
         target.scale / performance.scale[k])
     return target.scale * ratio, rotation, target.translation + shift

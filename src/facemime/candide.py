@@ -8,7 +8,7 @@ triangles with linear shape units ``S`` (who the person is) and animation units 
     g = R s (g0 + S sigma + A alpha) + t                                 (Eq. 1)
 
 This module holds the model data (:class:`CandideModel`) and the pure, batched maths
-of Eq. 1 (:func:`deform`, :func:`pose_vertices`). Reading and writing ``.wfm`` files
+of Eq. 1 (:func:`deform`, and the pose :func:`model_to_image`). Reading and writing ``.wfm`` files
 lives in :mod:`facemime.wfm`; finding the file lives in :mod:`facemime.models`.
 
 Coordinates are the model's own: x to the subject's left (the viewer's right), y up,
@@ -37,8 +37,10 @@ import numpy as np
 
 from ._arrays import readonly
 
-__all__ = ["CandideModel", "deform", "pose_vertices", "rotation_matrix", "oriented_triangles",
-           "vertex_normals", "rotation_matrix_degrees", "model_to_image"]
+__all__ = ["CandideModel", "deform", "rotation_matrix", "oriented_triangles",
+           "vertex_normals", "rotation_matrix_degrees", "euler_degrees", "relative_rotation",
+           "rotation_vector", "rotation_from_vector", "mean_rotation",
+           "model_to_image"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -321,6 +323,97 @@ def rotation_matrix_degrees(angles: np.ndarray) -> np.ndarray:
     return rotation_matrix(a[..., 0], a[..., 1], a[..., 2])
 
 
+def euler_degrees(rotation: np.ndarray) -> np.ndarray:
+    """(..., 3) ``[yaw, pitch, roll]`` in degrees of ``R = Rz(roll) Ry(yaw) Rx(pitch)``:
+    the inverse of :func:`rotation_matrix_degrees` (yaw in [-90, 90])."""
+    r = np.asarray(rotation, dtype=np.float64)
+    yaw = -np.arcsin(np.clip(r[..., 2, 0], -1.0, 1.0))
+    pitch = np.arctan2(r[..., 2, 1], r[..., 2, 2])
+    roll = np.arctan2(r[..., 1, 0], r[..., 0, 0])
+    return np.degrees(np.stack([yaw, pitch, roll], axis=-1))
+
+
+def relative_rotation(angles: np.ndarray, reference: np.ndarray) -> np.ndarray:
+    """The rotations that take a reference pose to each pose: ``R_i R_k^T``.
+
+    Rotations compose by multiplying; subtracting Euler angles is right only for turns
+    about one axis (a target photo turned 20 degrees and a driver turned 45 came out
+    6.6 to 11.2 degrees wrong that way).
+
+    Parameters
+    ----------
+    angles : (..., 3) array_like
+        ``[yaw, pitch, roll]`` of each pose, degrees.
+    reference : (3,) array_like
+        The reference pose (the driver's neutral frame), degrees.
+
+    Returns
+    -------
+    (..., 3, 3) ndarray
+    """
+    r_ref = rotation_matrix_degrees(reference)
+    return rotation_matrix_degrees(angles) @ r_ref.T
+
+
+def _vee(m: np.ndarray) -> np.ndarray:
+    """(..., 3) the vector of the skew part of (..., 3, 3) matrices: ``(m - m^T) / 2``."""
+    return 0.5 * np.stack([m[..., 2, 1] - m[..., 1, 2], m[..., 0, 2] - m[..., 2, 0],
+                           m[..., 1, 0] - m[..., 0, 1]], axis=-1)
+
+
+def rotation_vector(rotation: np.ndarray) -> np.ndarray:
+    """(..., 3) axis times angle (radians) of rotations: the log map, angles in [0, pi].
+
+    Parameters
+    ----------
+    rotation : (..., 3, 3) array_like
+
+    Returns
+    -------
+    (..., 3) ndarray
+        The inverse of :func:`rotation_from_vector` for angles under pi.
+    """
+    r = np.asarray(rotation, dtype=np.float64)
+    cos = np.clip((np.trace(r, axis1=-2, axis2=-1) - 1.0) / 2.0, -1.0, 1.0)
+    angle = np.arccos(cos)
+    w = _vee(r)
+    sin = np.sin(angle)
+    small = sin < 1e-6
+    factor = np.where(small, 1.0 + angle ** 2 / 6.0, angle / np.where(small, 1.0, sin))
+    out = w * factor[..., None]
+    # Near a half turn the skew part vanishes: the axis from R + I instead.
+    half = (sin < 1e-6) & (cos < 0)
+    if half.any():
+        b = (r[half] + np.eye(3)) / 2.0
+        col = np.argmax(np.linalg.norm(b, axis=-2), axis=-1)
+        axis = np.take_along_axis(b, col[:, None, None], axis=-1)[..., 0]
+        axis /= np.linalg.norm(axis, axis=-1, keepdims=True)
+        sign = np.where((axis * w[half]).sum(-1) < 0, -1.0, 1.0)[:, None]
+        out[half] = axis * angle[half][:, None] * sign
+    return out
+
+
+def rotation_from_vector(vector: np.ndarray) -> np.ndarray:
+    """(..., 3, 3) rotations of axis-times-angle vectors (radians): the exp map (Rodrigues)."""
+    v = np.asarray(vector, dtype=np.float64)
+    angle = np.linalg.norm(v, axis=-1)
+    k = np.zeros(v.shape[:-1] + (3, 3))
+    k[..., 0, 1], k[..., 0, 2], k[..., 1, 2] = -v[..., 2], v[..., 1], -v[..., 0]
+    k[..., 1, 0], k[..., 2, 0], k[..., 2, 1] = v[..., 2], -v[..., 1], v[..., 0]
+    small = angle < 1e-8
+    safe = np.where(small, 1.0, angle)
+    a = np.where(small, 1.0, np.sin(safe) / safe)[..., None, None]
+    b = np.where(small, 0.5, (1.0 - np.cos(safe)) / safe ** 2)[..., None, None]
+    return np.eye(3) + a * k + b * (k @ k)
+
+
+def mean_rotation(rotation: np.ndarray) -> np.ndarray:
+    """(3, 3) the rotation nearest the mean of (n, 3, 3) rotations (chordal mean, SVD)."""
+    u, _, vt = np.linalg.svd(np.asarray(rotation, dtype=np.float64).mean(axis=0))
+    d = np.sign(np.linalg.det(u @ vt))
+    return u @ np.diag([1.0, 1.0, d]) @ vt
+
+
 def model_to_image(g: np.ndarray, scale: np.ndarray, rotation_deg: np.ndarray,
                    translation: np.ndarray) -> np.ndarray:
     """Model coordinates to image pixels, the convention of the fits.
@@ -347,37 +440,6 @@ def model_to_image(g: np.ndarray, scale: np.ndarray, rotation_deg: np.ndarray,
     posed = s * (g @ np.swapaxes(r, -1, -2)) * np.array([1.0, -1.0, 1.0])
     t = np.asarray(translation, dtype=np.float64)[..., :2]
     return posed + np.concatenate([t, np.zeros(t.shape[:-1] + (1,))], axis=-1)[..., None, :]
-
-
-def pose_vertices(
-    shaped: np.ndarray,
-    rotation: np.ndarray,
-    scale: np.ndarray,
-    translation: np.ndarray,
-) -> np.ndarray:
-    """Apply the global motion of Eq. 1: ``R s g + t``.
-
-    Parameters
-    ----------
-    shaped : (..., V, 3) array_like
-        Output of :func:`deform`.
-    rotation : (..., 3, 3) array_like
-        Rotation matrices.
-    scale : (...) array_like
-        Isotropic scale (e.g. pixels per model unit).
-    translation : (..., 3) array_like
-        Translation, in the units of the scaled model.
-
-    Returns
-    -------
-    (..., V, 3) ndarray
-    """
-    shaped = np.asarray(shaped, dtype=np.float64)
-    rotation = np.asarray(rotation, dtype=np.float64)
-    scale = np.asarray(scale, dtype=np.float64)
-    translation = np.asarray(translation, dtype=np.float64)
-    rotated = np.einsum("...ij,...vj->...vi", rotation, shaped)
-    return scale[..., None, None] * rotated + translation[..., None, :]
 
 
 def oriented_triangles(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:

@@ -31,7 +31,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..candide import CandideModel, rotation_matrix_degrees
+from ..candide import CandideModel, euler_degrees, relative_rotation, rotation_matrix_degrees
 from ..candide import vertex_normals as mask_normals
 from ..errors import InputError, UsageError
 from ..io import PendingFile
@@ -165,7 +165,8 @@ def weight_track(performance: Performance, *, relative: bool = False) -> np.ndar
 def head_track(performance: Performance) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The head's motion relative to the driver's neutral frame, in glTF node terms.
 
-    Rotation: the angles minus the neutral frame's, ``R = Rz(roll) Ry(yaw) Rx(pitch)``.
+    Rotation: the motion since the neutral frame, ``R_i R_k^T`` (``R = Rz(roll) Ry(yaw)
+    Rx(pitch)`` of each frame's angles; composed, not the angles subtracted).
     Translation: the image displacement of the model origin divided by the neutral
     frame's scale, so in model units, with y up, and z = 0: the fits are weak
     perspective, so coming nearer shows as the scale, the ratio of the frame's scale to
@@ -191,7 +192,9 @@ def head_track(performance: Performance) -> tuple[np.ndarray, np.ndarray, np.nda
     moved = np.zeros((p.n_frames, 3))
     moved[:, 0] = (t[:, 0] - t[k, 0]) / s0
     moved[:, 1] = -(t[:, 1] - t[k, 1]) / s0
-    angles = p.rotation - p.rotation[k]
+    angles = np.full((p.n_frames, 3), np.nan)
+    ok = np.isfinite(p.rotation).all(axis=1)
+    angles[ok] = euler_degrees(relative_rotation(p.rotation[ok], p.rotation[k]))
     log_scale = np.log(p.scale / s0)[:, None]
     filled = fill_missing(np.column_stack([moved, angles, log_scale]), p.success, p.time)
     scale = np.repeat(np.exp(filled[:, 6:7]), 3, axis=1)

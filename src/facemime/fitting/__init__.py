@@ -29,7 +29,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ..candide import CandideModel, model_to_image, rotation_matrix_degrees
+from ..candide import (
+    CandideModel,
+    mean_rotation,
+    model_to_image,
+    rotation_from_vector,
+    rotation_matrix_degrees,
+    rotation_vector,
+)
 from ..correspondence import Correspondences, load_correspondences
 from ..errors import InputError, NoFaceError, UsageError
 from ..landmarks import Track
@@ -295,9 +302,17 @@ def _finite_or_none(values: np.ndarray) -> list[float | None]:
 
 def _smooth_pose(rotation, translation, scale, actions, time, ok, unit_size, mode,
                  channels):
-    """Smooth the fitted channels in comparable units (see :mod:`facemime.smoothing`)."""
+    """Smooth the fitted channels in comparable units (see :mod:`facemime.smoothing`).
+
+    Rotations are smoothed on the rotation group: as axis-angle vectors (degrees) about
+    their mean rotation, so a roll through 180 degrees (where the angles jump by 360)
+    smooths as the small turn it is.
+    """
     face = float(np.median(scale[ok]))
-    table = np.column_stack([rotation, translation / face, scale / face,
+    mean = mean_rotation(rotation_matrix_degrees(rotation[ok]))
+    turned = np.full_like(rotation, np.nan)
+    turned[ok] = np.degrees(rotation_vector(mean.T @ rotation_matrix_degrees(rotation[ok])))
+    table = np.column_stack([turned, translation / face, scale / face,
                              actions * unit_size])
     table[~ok] = np.nan
     params = channel_parameters(channels)
@@ -305,7 +320,9 @@ def _smooth_pose(rotation, translation, scale, actions, time, ok, unit_size, mod
     out = smooth(table, time, params, mode)
     after = jitter(out, ok)
     out[~ok] = np.nan
-    return (out[:, :3], out[:, 3:6] * face, out[:, 6] * face,
+    rotation = np.full_like(rotation, np.nan)
+    rotation[ok] = euler_degrees(mean @ rotation_from_vector(np.radians(out[ok, :3])))
+    return (rotation, out[:, 3:6] * face, out[:, 6] * face,
             out[:, 7:] / np.where(unit_size > 0, unit_size, 1.0), before, after)
 
 

@@ -40,7 +40,7 @@ from importlib import resources
 import numpy as np
 
 from .._arrays import readonly
-from ..candide import CandideModel, vertex_normals
+from ..candide import CandideModel, euler_degrees, vertex_normals
 
 __all__ = [
     "IMAGE_FLIP",
@@ -170,15 +170,6 @@ def rotate_small(omega: np.ndarray, rotation: np.ndarray) -> np.ndarray:
     sin, cos = np.sin(theta)[:, None, None], (1.0 - np.cos(theta))[:, None, None]
     step = np.eye(3) + sin * kx + cos * (kx @ kx)
     return step @ rotation
-
-
-def euler_degrees(rotation: np.ndarray) -> np.ndarray:
-    """(..., 3) ``[yaw, pitch, roll]`` in degrees of ``R = Rz(roll) Ry(yaw) Rx(pitch)``."""
-    r = np.asarray(rotation, dtype=np.float64)
-    yaw = -np.arcsin(np.clip(r[..., 2, 0], -1.0, 1.0))
-    pitch = np.arctan2(r[..., 2, 1], r[..., 2, 2])
-    roll = np.arctan2(r[..., 1, 0], r[..., 0, 0])
-    return np.degrees(np.stack([yaw, pitch, roll], axis=-1))
 
 
 @dataclass(frozen=True, eq=False)
