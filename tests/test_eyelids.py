@@ -337,7 +337,8 @@ def _blinks(image: np.ndarray, path, landmarker_path) -> np.ndarray:
 
 def test_shut_eyes_read_as_shut(audrey, candide, renderer, tmp_path, landmarker_path):
     """audrey.jpg with "Eyes closed" at 1.2, front view: MediaPipe's eyeBlink scores rise
-    above 0.5 on both eyes (observed 0.63 and 0.56 on either renderer; the squashed eye
+    above 0.5 on both eyes (observed 0.63 and 0.52 on the CPU renderer, 0.64 and 0.54 on
+    GL, with the lid atlas; 0.63 and 0.56 before it; the squashed eye
     openings drawn without the rest mask, 0.06 and 0.02). At rest they stay as low as the
     photo's own (0.01, 0.004)."""
     tri = candide.oriented_triangles()

@@ -213,6 +213,8 @@ def test_frame_stepping_and_play(page, performance):
     page.page.click("#play")
     page.page.wait_for_function("facemimeViewer.state().frame >= 24", timeout=20_000)
     page.page.click("#play")
+    # The click is handled by the page's event loop: on a loaded machine, a moment later.
+    page.page.wait_for_function("!facemimeViewer.state().playing", timeout=5_000)
     stopped = page.state()
     assert not stopped["playing"]
     time.sleep(0.3)
