@@ -33,16 +33,22 @@ def grid_perf(grid_clip, candide, landmarker_path) -> Performance:
     return fit(track(grid_clip, landmarker=landmarker_path), candide, vertices=True)
 
 
-def test_target_from_photo(audrey, candide):
-    """A target photo: its fitted vertices lie on the face, and re-projecting the neutral
-    mask with its own pose gives back its texture coordinates."""
-    h, w = audrey.image.shape[:2]
+def test_target_from_photo(audrey, candide, landmarker_path):
+    """A target photo: its texture coordinates are its fitted mask posed in the photo, and
+    that mask's eye and mouth corners lie where MediaPipe, run on the photo on its own,
+    puts them (within 6% of the eye-corner distance; observed at most 3.5%)."""
     assert audrey.uv.shape == (113, 2)
-    assert (audrey.uv[:, 0] > 0).all() and (audrey.uv[:, 0] < w).all()
-    assert (audrey.uv[:, 1] > 0).all() and (audrey.uv[:, 1] < h).all()
     g = candide.deform(sigma=audrey.shape_units, alpha=audrey.rest_alpha)
     screen = model_to_image(g, audrey.scale, audrey.rotation, audrey.translation)
     np.testing.assert_allclose(screen[:, :2], audrey.uv, atol=1e-6)
+    seen = track(shared_file("data", "images", "audrey.jpg"),
+                 landmarker=landmarker_path).landmarks[0, :, :2]
+    # CANDIDE's outer and inner eye corners and outer lip corners, subject's left then
+    # right, and MediaPipe's same points.
+    pairs = {20: 263, 53: 33, 23: 362, 56: 133, 31: 291, 64: 61}
+    eyes = np.linalg.norm(seen[263] - seen[33])
+    off = [np.linalg.norm(audrey.uv[v] - seen[m]) / eyes for v, m in pairs.items()]
+    assert max(off) < 0.06, off
 
 
 def test_target_without_a_face_is_an_input_error(candide, landmarker_path):
@@ -199,12 +205,23 @@ def test_demo_writes_video_and_still(tmp_path, candide_path, landmarker_path, ca
     """facemime demo: the astronaut animated by the script, as MP4 and a still."""
     import av
 
+    from facemime.animate import demo_performance
+    from facemime.models import load_candide
+
     out = tmp_path / "demo.mp4"
     assert main(["demo", "-o", str(out), "--size", "96", "-q"]) == 0
     assert out.exists() and (tmp_path / "demo.png").exists()
     with av.open(str(out)) as container:
-        n = sum(1 for _ in container.decode(video=0))
-    assert n > 150
+        frames = [f.to_ndarray(format="rgb24") for f in container.decode(video=0)]
+    script = demo_performance(load_candide(candide_path))
+    assert len(frames) == script.n_frames  # every frame of the script, none dropped
+    # The face moves: frames differ from the first (neutral) one, the most at the
+    # script's strongest expression, which is the still.
+    change = [np.abs(f.astype(int) - frames[0].astype(int)).mean() for f in frames]
+    strongest = int(np.nanargmax(np.nansum(np.abs(script.actions), axis=1)))
+    assert change[strongest] > 1.0 and max(change) > 1.0
+    still = np.asarray(Image.open(tmp_path / "demo.png").convert("RGB")).astype(int)
+    assert np.abs(still - frames[strongest].astype(int)).mean() < 3.0  # H.264 aside
     assert "demo:" in capsys.readouterr().out
 
 

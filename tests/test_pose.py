@@ -16,7 +16,7 @@ from facemime.canonical import N_CANONICAL, canonical_mesh, parse_geometry_metad
 from facemime.correspondence import load_correspondences
 from facemime.errors import ModelError, UsageError
 from facemime.fitting import fit, fit_points, fit_pose_points, mediapipe_rotation
-from facemime.fitting.dense import MAX_DISTANCE, derive_dense_table, format_table, vertex_regions
+from facemime.fitting.dense import derive_dense_table, format_table, vertex_regions
 from facemime.fitting.identity import fit_identity, visible_shape_units
 from facemime.fitting.neutral import estimate_neutral
 from facemime.fitting.pose import (
@@ -143,7 +143,6 @@ def test_dense_regions_follow_the_action_units(candide, dense):
     assert regions[88] == regions[89] == "lip_corners"
     pairs = dict(zip(dense.vertices.tolist(), dense.landmarks.tolist(), strict=True))
     assert pairs[87] == 13 and pairs[40] == 14  # MediaPipe's inner lips, upper and lower
-    assert MAX_DISTANCE <= 0.1
 
 
 # -- the Gauss-Newton fit -----------------------------------------------------------------
@@ -636,3 +635,19 @@ def _main() -> None:  # pragma: no cover - python tests/test_pose.py
 
 if __name__ == "__main__":  # pragma: no cover
     _main()
+
+
+def test_frame_confidence_from_residual_and_view():
+    """confidence = fit * view: the residual's Gaussian (0.88 at 2.5% of the eye-corner
+    distance, 0.61 at 5%, 0.14 at 10%), the share of points in the frame ramped from 0 at
+    half to 1 at all; 0 without a fit; and the points inside a frame counted."""
+    from facemime.fitting.confidence import frame_confidence, inside_fraction
+
+    q = np.array([0.0, 0.025, 0.05, 0.1, 0.05, 0.05, 0.05, np.nan])
+    inside = np.array([1.0, 1.0, 1.0, 1.0, 0.75, 0.5, 0.2, 1.0])
+    c = frame_confidence(q, inside)
+    np.testing.assert_allclose(c[:4], [1.0, 0.8825, 0.6065, 0.1353], atol=1e-4)
+    np.testing.assert_allclose(c[4:], [0.6065 * 0.5, 0.0, 0.0, 0.0], atol=1e-4)
+    points = np.array([[[10, 10], [50, 20], [-1, 5], [30, 41]]], dtype=float)
+    np.testing.assert_allclose(inside_fraction(points, 40, 40), [0.25])  # one of four in
+    np.testing.assert_allclose(inside_fraction(points, 0, 0), [1.0])

@@ -180,10 +180,19 @@ def test_window_holds_everything_the_mesh_covers():
     assert 0 < x0 and 0 < y0 and x1 < 96 and y1 < 96  # a real window, not the frame
     # Its border pixels are uncovered: the window is one pixel wider than the mesh.
     assert not coverage[[0, -1]].any() and not coverage[:, [0, -1]].any()
-    full_colour, full_coverage = render_textured(screen, tri, uv, _checker(), 96, 96)
-    placed = full_frame((colour, coverage, (x0, y0)), 96, 96)
-    assert placed[0].tobytes() == full_colour.tobytes()
-    assert placed[1].tobytes() == full_coverage.tobytes()
+    # Against the whole frame drawn without a window: the coverage of every pixel, and
+    # the colour of every pixel whose centre the mesh covers (raster, barycentrics,
+    # texture), are the window's; outside it nothing is covered.
+    placed_colour, placed_coverage = full_frame((colour, coverage, (x0, y0)), 96, 96)
+    np.testing.assert_array_equal(
+        placed_coverage, coverage_fraction(screen, tri, 96, 96, sample_positions(2)))
+    raster = rasterize(screen, tri, 96, 96)
+    inside = raster.covered
+    corners = np.asarray(tri)[raster.triangle[inside]]
+    at = np.einsum("pk,pkc->pc", raster.bary[inside], np.asarray(uv)[corners])
+    want = sample_bilinear(_checker(), at) * placed_coverage[inside][:, None]
+    np.testing.assert_allclose(placed_colour[inside], want, atol=0.01)  # float32 weights
+    assert inside.sum() > 1000 and not placed_coverage[:y0].any() and not placed_coverage[y1:].any()
 
 
 def test_window_of_an_offscreen_mesh_is_empty():

@@ -844,15 +844,8 @@ def test_fuzz_mutations_of_official_file(official_lines: tuple[str, ...], data) 
         back = parse_wfm(format_wfm(model))
         for name in ARRAY_FIELDS:
             assert np.array_equal(getattr(back, name), getattr(model, name)), name
-        for name in TEXT_FIELDS:
-            if name == "shape_unit_names":
-                # Known gap: an unnamed shape unit is written as "# SUk" and comes back
-                # named "SUk" (test_unnamed_shape_unit_round_trips below); either is
-                # accepted here so that this test does not change when that is fixed.
-                renamed = tuple(n or f"SU{k}" for k, n in enumerate(model.shape_unit_names))
-                assert back.shape_unit_names in (model.shape_unit_names, renamed)
-            else:
-                assert getattr(back, name) == getattr(model, name), name
+        for name in TEXT_FIELDS:  # unnamed shape units too (test_unnamed_shape_unit_...)
+            assert getattr(back, name) == getattr(model, name), name
 
 
 @settings(max_examples=300, deadline=None)
