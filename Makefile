@@ -20,7 +20,7 @@ HAVE_NPM := $(shell command -v $(NPM) 2>/dev/null)
 
 VIEWER_JS := src/facemime/viewer/static/viewer.js
 
-.PHONY: test demo lint bench clean npm viewer dist
+.PHONY: test test-fast demo lint bench clean npm viewer dist
 
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -45,6 +45,11 @@ viewer: $(VIEWER_JS)
 test: $(VENV)/.installed $(if $(HAVE_NPM),viewer)
 	$(PY) -m ruff check src tests benchmarks tools
 	$(PY) -m pytest
+
+# The tests that do not run the landmarker over whole videos (pytest -m "not slow").
+test-fast: $(VENV)/.installed $(if $(HAVE_NPM),viewer)
+	$(PY) -m ruff check src tests benchmarks tools
+	$(PY) -m pytest -m "not slow"
 
 demo: $(VENV)/.installed
 	mkdir -p demo

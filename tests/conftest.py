@@ -12,12 +12,23 @@ SHARED = Path(os.environ.get("FACEMIME_SHARED", ROOT.parent / "shared"))
 VIDEOS = SHARED / "data" / "videos"
 IMAGES = SHARED / "data" / "images"
 
-# make test sets FACEMIME_CANDIDE relative to the project root: pin it absolute, so
-# tests that change folder still find it.
-if os.environ.get("FACEMIME_CANDIDE"):
-    _candide = Path(os.environ["FACEMIME_CANDIDE"])
-    if not _candide.is_absolute():
-        os.environ["FACEMIME_CANDIDE"] = str((ROOT / _candide).resolve())
+# make test sets FACEMIME_CANDIDE and FACEMIME_LANDMARKER relative to the project root:
+# pin them absolute, so tests that change folder still find them.
+for _name in ("FACEMIME_CANDIDE", "FACEMIME_LANDMARKER"):
+    if os.environ.get(_name) and not Path(os.environ[_name]).is_absolute():
+        os.environ[_name] = str((ROOT / os.environ[_name]).resolve())
+
+#: Fixtures that run the landmarker over a whole shared video (or use what it gave): a
+#: test that asks for one is marked ``slow`` (``make test-fast`` leaves those out).
+VIDEO_FIXTURES = frozenset({"shared_track", "video_default", "grid_clip", "grid_perf",
+                            "grid_track", "clip_tracks", "default_track", "default_perf",
+                            "real"})
+
+
+def pytest_collection_modifyitems(config, items):  # noqa: ARG001 - pytest's hook signature
+    for item in items:
+        if VIDEO_FIXTURES & set(getattr(item, "fixturenames", ())):
+            item.add_marker(pytest.mark.slow)
 
 
 def shared_file(*parts: str) -> Path:

@@ -23,7 +23,8 @@ def judged(driver: str, target: str, shared_track, candide_path, tmp_path):
     from facemime.cli import main
     from facemime.tracker import track
 
-    clip = shared_file("data", "videos", *driver.split("/"))
+    # The driver's track, saved: animate fits it as it would the video, untracked again.
+    clip = shared_track(driver).save(tmp_path / "driver.npz")
     face = target if target == "self" else str(shared_file("data", "images", target))
     out = tmp_path / "front.mp4"
     assert main(["animate", str(clip), "--target", face, "--views", "front", "--no-driver",

@@ -387,8 +387,8 @@ def test_empty_action_unit_list_fits_shape_and_pose(candide):
 # -- 3. default.wmv -----------------------------------------------------------------------
 
 @pytest.fixture(scope="module")
-def default_perf(video_default, candide, landmarker_path):
-    return fit(track(video_default, landmarker=landmarker_path), candide)
+def default_perf(shared_track, candide):
+    return fit(shared_track("default.wmv"), candide)
 
 
 def test_default_wmv_fits_every_frame(default_perf):
@@ -413,8 +413,8 @@ def grid_clip():
 
 
 @pytest.fixture(scope="module")
-def grid_track(grid_clip, landmarker_path):
-    return track(grid_clip, landmarker=landmarker_path)
+def grid_track(shared_track):
+    return shared_track("grid/id2_vcd_swwp2s.mpg")
 
 
 def test_grid_jaw_drop_follows_speech(grid_track, candide):

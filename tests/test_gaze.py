@@ -173,7 +173,7 @@ def test_a_clip_drives_the_targets_gaze(candide_path, tmp_path, shared_track):
     from facemime.judge import judge_animation
     from facemime.tracker import track
 
-    clip = shared_file("data", "videos", "ytc_0417_02_003_bill_clinton.avi")
+    clip = shared_track("ytc_0417_02_003_bill_clinton.avi").save(tmp_path / "driver.npz")
     out = tmp_path / "front.mp4"
     assert main(["animate", str(clip), "--target", str(shared_file("data", "images",
                                                                    "audrey.jpg")),

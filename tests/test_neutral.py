@@ -485,16 +485,13 @@ JAW_BOUND = 0.04
 
 
 @pytest.fixture(scope="module")
-def real(landmarker_path, candide):
-    """Each clip tracked and fitted once (skipped if the clip is missing)."""
-    from facemime.tracker import track
-
+def real(shared_track, candide):
+    """Each clip tracked once a session and fitted once (skipped if the clip is missing)."""
     cache = {}
 
     def get(name):
         if name not in cache:
-            tracked = track(shared_file("data", "videos", *CLIPS[name].split("/")),
-                            landmarker=landmarker_path)
+            tracked = shared_track(CLIPS[name])
             cache[name] = (tracked, fit(tracked, candide))
         return cache[name]
 

@@ -204,10 +204,9 @@ def clip_row(name: str, tracked: Track, model: CandideModel) -> ClipRow:
 
 
 @pytest.fixture(scope="module")
-def clip_tracks(landmarker_path):
-    """The five clips, tracked once (about 2,000 frames, 35 s on 2 cores)."""
-    return {name: track(shared_file("data", "videos", name), landmarker=landmarker_path)
-            for name in CLIPS}
+def clip_tracks(shared_track):
+    """The five clips, tracked once a session (about 2,000 frames, 35 s on 2 cores)."""
+    return {name: shared_track(name) for name in CLIPS}
 
 
 @pytest.fixture(scope="module")

@@ -110,8 +110,8 @@ def still_runs(landmarks: np.ndarray, quantile: float = 0.3, least: int = 5) -> 
 
 
 @pytest.fixture(scope="module")
-def default_track(landmarker_path):
-    return track(shared_file("data", "videos", "default.wmv"), landmarker=landmarker_path)
+def default_track(shared_track):
+    return shared_track("default.wmv")
 
 
 def test_jitter_halved_on_still_stretches(default_track, candide):

@@ -77,8 +77,8 @@ def test_face_boxes_shape():
 
 # -- real media ------------------------------------------------------------------------
 @pytest.fixture(scope="module")
-def default_track(video_default, landmarker_path) -> Track:
-    return track(video_default, landmarker=landmarker_path)
+def default_track(shared_track) -> Track:
+    return shared_track("default.wmv")
 
 
 def test_default_wmv_face_in_nearly_every_frame(default_track):
@@ -196,13 +196,13 @@ def test_never_jumps_to_another_person(tmp_path, landmarker_path):
     "ytc_1192_01_006_julia_roberts.avi",
     "ytc_1461_01_021_noam_chomsky.avi",
 ])
-def test_youtube_clips_follow_one_face(landmarker_path, name):
+def test_youtube_clips_follow_one_face(shared_track, name):
     """Broadcast clips: faces in most frames, and no jump between consecutive frames.
 
     Between frames with a face, the face centre moves less than half a face width
     (a jump to another person would move it by more).
     """
-    t = track(shared_file("data", "videos", name), landmarker=landmarker_path)
+    t = shared_track(name)
     assert t.n_found >= 0.5 * t.n_frames
     boxes = face_boxes(t.landmarks[t.success])
     centres = 0.5 * (boxes[:, :2] + boxes[:, 2:])
