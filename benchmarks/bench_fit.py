@@ -34,7 +34,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_track import DEFAULT_VIDEOS, bare_loop, paired_runs  # noqa: E402
+from bench_track import DEFAULT_VIDEOS, bare_loop, paired_runs
 
 
 def synthetic_points(model, table, n: int, seed: int = 5) -> np.ndarray:

@@ -189,7 +189,7 @@ def judgement_faces(out: Path, driver: Driver, label: str) -> np.ndarray:
     return first_frames(Track.load(out / f"{stem}.npz"), driver.track.n_frames).success
 
 
-def teeth(video: Path, track) -> np.ndarray:  # noqa: ANN001 - a facemime Track
+def teeth(video: Path, track) -> np.ndarray:
     """(n,) the share of each frame's mouth opening that is teeth (facemime.judge)."""
     from facemime.frames import open_frames
     from facemime.judge import teeth_track

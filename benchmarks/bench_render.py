@@ -39,7 +39,7 @@ from pathlib import Path
 import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from bench_track import DEFAULT_VIDEOS, bare_loop  # noqa: E402
+from bench_track import DEFAULT_VIDEOS, bare_loop
 
 ROOT = Path(__file__).resolve().parents[1]
 TARGET = ROOT.parent / "shared" / "data" / "images" / "audrey.jpg"

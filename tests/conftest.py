@@ -25,7 +25,7 @@ VIDEO_FIXTURES = frozenset({"shared_track", "video_default", "grid_clip", "grid_
                             "real"})
 
 
-def pytest_collection_modifyitems(config, items):  # noqa: ARG001 - pytest's hook signature
+def pytest_collection_modifyitems(config, items):
     for item in items:
         if VIDEO_FIXTURES & set(getattr(item, "fixturenames", ())):
             item.add_marker(pytest.mark.slow)

@@ -116,11 +116,11 @@ class Server:
             def __init__(self, *args, **kwargs):
                 super().__init__(*args, directory=str(root), **kwargs)
 
-            def do_GET(self):  # noqa: N802 - the http.server name
+            def do_GET(self):
                 server.requests.append(self.path)
                 super().do_GET()
 
-            def log_message(self, format, *args):  # noqa: A002 - silence request logging
+            def log_message(self, format, *args):
                 pass
 
         self.httpd = http.server.ThreadingHTTPServer(("127.0.0.1", 0), Handler)

@@ -878,7 +878,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return EXIT_INTERRUPTED
     except BrokenPipeError:
         return EXIT_OK
-    except Exception as exc:  # noqa: BLE001 - the last line of defence: no tracebacks
+    except Exception as exc:
         if verbosity >= 2:
             raise
         sys.stderr.write(f"facemime: error: internal error: {type(exc).__name__}: {exc} "

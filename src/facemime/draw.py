@@ -121,7 +121,7 @@ def draw_mesh(
 
 
 @lru_cache(maxsize=8)
-def _font(size: int):  # noqa: ANN202 - a PIL font
+def _font(size: int):
     from PIL import ImageFont
 
     try:

@@ -61,7 +61,7 @@ class Face:
     transform: np.ndarray
 
 
-def _import_mediapipe():  # noqa: ANN202 - module objects
+def _import_mediapipe():
     # Quiet MediaPipe's native logging unless the user asked for debug output.
     if not log.isEnabledFor(logging.DEBUG):
         os.environ.setdefault("GLOG_minloglevel", "2")

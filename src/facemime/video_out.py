@@ -135,7 +135,7 @@ class VideoWriter:
             if self._error is None:
                 try:
                     self._encode(*item)
-                except BaseException as exc:  # noqa: BLE001 - handed to the caller
+                except BaseException as exc:
                     self._error = exc
 
     def _raise_worker_error(self) -> None:

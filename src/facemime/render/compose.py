@@ -682,7 +682,7 @@ def profile_view(target: Target, g: np.ndarray, triangles: np.ndarray,
     return out
 
 
-def _draw_behind(out: np.ndarray, renderer, screen: np.ndarray, face: np.ndarray,  # noqa: ANN001
+def _draw_behind(out: np.ndarray, renderer, screen: np.ndarray, face: np.ndarray,
                  head: np.ndarray, uv: np.ndarray, texture: np.ndarray,
                  shading: np.ndarray | None, supersample: int) -> None:
     """Draw the head, then the face over it, into ``out`` (a view's uint8 canvas).

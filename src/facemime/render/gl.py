@@ -144,7 +144,7 @@ class GLRenderer:
 
     name = "gl"
 
-    def __init__(self, ctx, gl_thread: ThreadPoolExecutor):  # noqa: ANN001 - moderngl.Context
+    def __init__(self, ctx, gl_thread: ThreadPoolExecutor):
         import moderngl
 
         self._moderngl = moderngl
@@ -327,12 +327,12 @@ class GLRenderer:
         return (data, np.asarray(triangles, dtype=np.int64), texture,
                 float(np.abs(s[:, 2]).max(initial=0.0) * 1.01 + 1.0))
 
-    def _on_gl_thread(self, call, *args):  # noqa: ANN001, ANN202
+    def _on_gl_thread(self, call, *args):
         """Run ``call(*args)`` on the GL thread, with this context current; its result."""
         if self._released:
             raise RuntimeError("the GL renderer has been released")
 
-        def run():  # noqa: ANN202
+        def run():
             with self.ctx:  # current on this thread (another renderer's may have been)
                 return call(*args)
 
@@ -376,7 +376,7 @@ class GLRenderer:
             ibo.release()
         return raw
 
-    def _composite_front(self, resolved, width: int, height: int, front: dict):  # noqa: ANN001, ANN202
+    def _composite_front(self, resolved, width: int, height: int, front: dict):
         """The two passes of the front view; returns the framebuffer that holds it."""
         ctx = self.ctx
         rows, rows_fbo, out_fbo = self._pass_buffers(width, height)
@@ -465,10 +465,10 @@ def _make_renderer(gl_thread: ThreadPoolExecutor) -> GLRenderer:
             ctx = moderngl.create_standalone_context(backend="egl")
         else:
             ctx = moderngl.create_standalone_context()
-    except Exception as exc:  # noqa: BLE001 - moderngl raises bare Exceptions here
+    except Exception as exc:
         raise GLUnavailable(f"no OpenGL context: {exc}") from exc
     try:
         return GLRenderer(ctx, gl_thread)
-    except Exception as exc:  # noqa: BLE001 - e.g. no GLSL 3.30: the context is unusable
+    except Exception as exc:
         ctx.release()
         raise GLUnavailable(f"the OpenGL context cannot run the shaders: {exc}") from exc

@@ -206,7 +206,7 @@ class _Handler(http.server.SimpleHTTPRequestHandler):
                       ".js": "text/javascript", ".glb": "model/gltf-binary",
                       ".json": "application/json", ".mp4": "video/mp4"}
 
-    def log_message(self, format: str, *args) -> None:  # noqa: A002 - the base's name
+    def log_message(self, format: str, *args) -> None:
         log.debug("%s - %s", self.address_string(), format % args)
 
     def end_headers(self) -> None:
@@ -237,7 +237,7 @@ class _Handler(http.server.SimpleHTTPRequestHandler):
             self.end_headers()
             return None
         end = min(end, size - 1)
-        f = open(path, "rb")  # noqa: SIM115 - closed by copyfile's caller
+        f = open(path, "rb")
         f.seek(start)
         self.send_response(206)
         self.send_header("Content-Type", self.guess_type(str(path)))
