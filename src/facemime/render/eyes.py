@@ -719,15 +719,12 @@ def eye_layers(g: np.ndarray, rest: np.ndarray, triangles: np.ndarray, uv: np.nd
     # Where each band vertex takes its texture: the photo at rest, else the lid atlas.
     atlas = band_uv(rest_uv, c, skin)
     upper = np.array([list(eye.upper) for eye in eyes])
-    closing = c > 0
-    strip_uv = np.concatenate([rest_uv[list(eye.upper)] + LASH_STRIP * (
-        rest_uv[list(eye.crease)] - rest_uv[list(eye.upper)]) for eye in eyes])
+    crease = np.array([list(eye.crease) for eye in eyes])
+    strip_uv = rest_uv[upper] + LASH_STRIP * (rest_uv[crease] - rest_uv[upper])  # (2, n, 2)
     corner_uv = rest_uv[corner_source].reshape(2, 2, 2)
-    crease_uv = rest_uv[crease_source].reshape(2, -1, 2)
+    crease_uv = rest_uv[crease]
     in_atlas = np.zeros(first + len(strip.source), dtype=bool)
-    mask_uv = mask_uv.copy()
-    strip_uv = strip_uv.reshape(2, -1, 2)
-    for e in np.flatnonzero(closing):
+    for e in np.flatnonzero(c > 0):
         mask_uv[upper[e]] = atlas.margin[e]
         corner_uv[e], crease_uv[e], strip_uv[e] = atlas.corners[e], atlas.crease[e], atlas.strip[e]
         in_atlas[upper[e]] = True
