@@ -462,6 +462,32 @@ def performance(candide, table, su_keep):
                               "height": 480})
 
 
+def test_files_store_the_source_name_and_find_it_beside_them(performance, candide, tmp_path):
+    """PERF.json and the glTF's extras keep the driver's file name, not the folders it
+    was in; the driver is then found as written or beside the PERF.json, or not at all."""
+    import dataclasses
+
+    from facemime.export.gltf import build_gltf
+    from facemime.performance import find_source
+
+    moved = dataclasses.replace(performance, source={**performance.source,
+                                                     "path": str(tmp_path / "a" / "clip.mp4")})
+    (tmp_path / "b").mkdir()
+    saved = moved.save(tmp_path / "b" / "perf.json")
+    doc = json.loads(saved.read_text("utf-8"))
+    assert doc["source"]["path"] == "clip.mp4"
+    assert moved.source["path"] == str(tmp_path / "a" / "clip.mp4")  # the record keeps it
+    extras = build_gltf(moved, candide).document["asset"]["extras"]
+    assert extras["source"]["path"] == "clip.mp4"
+    loaded = Performance.load(saved)
+    assert find_source(loaded.source, beside=saved) is None
+    (tmp_path / "b" / "clip.mp4").write_bytes(b"x")
+    assert find_source(loaded.source, beside=saved) == tmp_path / "b" / "clip.mp4"
+    (tmp_path / "a").mkdir()
+    (tmp_path / "a" / "clip.mp4").write_bytes(b"y")
+    assert find_source(moved.source, beside=saved) == tmp_path / "a" / "clip.mp4"
+
+
 def test_performance_json_round_trip(performance, tmp_path):
     """save/load keep every array (NaN where failed), ids and names; JSON has null, no NaN."""
     path = performance.save(tmp_path / "perf.json")

@@ -406,7 +406,7 @@ def _cmd_animate(args: argparse.Namespace) -> int:
     from .fitting import fit
     from .io import check_writable
     from .models import load_candide
-    from .performance import Performance
+    from .performance import Performance, find_source
     from .retarget import Target, self_frame
 
     out = check_writable(args.output)
@@ -433,11 +433,11 @@ def _cmd_animate(args: argparse.Namespace) -> int:
     landmarks = None  # the driver's MediaPipe landmarks, where it was tracked here
     if args.input.lower().endswith(".json"):
         performance = Performance.load(args.input)
-        driver_path = performance.source.get("path") or None
-        if driver_path and not Path(driver_path).exists():
-            log.warning("the driver video %s is not there: showing the targets only",
-                        driver_path)
-            driver_path = None
+        found = find_source(performance.source, beside=args.input)
+        driver_path = None if found is None else str(found)
+        if found is None and performance.source.get("path"):
+            log.warning("the driver video %s is not there (nor beside %s): showing the "
+                        "targets only", performance.source["path"], args.input)
     else:
         neutral = _neutral_from(args, model, None)
         tracked = _track_or_load(args)
@@ -809,7 +809,7 @@ def _cmd_view(args: argparse.Namespace) -> int:
 
     from .errors import InputError
     from .models import load_candide
-    from .performance import Performance
+    from .performance import Performance, find_source
     from .viewer import ViewServer, build_view, viewer_script
 
     viewer_script()  # fail first if the page's JavaScript was never built
@@ -825,11 +825,12 @@ def _cmd_view(args: argparse.Namespace) -> int:
         raise
     driver = None
     if not args.no_driver:
-        driver = args.driver or performance.source.get("path") or None
-        if driver and not args.driver and not Path(driver).is_file():
-            log.warning("the driver video %s is not there: showing the face only "
-                        "(--driver VIDEO names it)", driver)
-            driver = None
+        found = find_source(performance.source, beside=args.input)
+        driver = args.driver or (None if found is None else str(found))
+        if driver is None and performance.source.get("path"):
+            log.warning("the driver video %s is not there (nor beside %s): showing the "
+                        "face only (--driver VIDEO names it)", performance.source["path"],
+                        args.input)
     folder = None
     try:
         model = load_candide(args.candide)

@@ -37,9 +37,33 @@ from ._arrays import readonly
 from .errors import InputError
 from .io import atomic_output
 
-__all__ = ["Performance", "PERFORMANCE_FORMAT", "RegionNeutrality"]
+__all__ = ["Performance", "PERFORMANCE_FORMAT", "RegionNeutrality", "portable_source",
+           "find_source"]
 
 PERFORMANCE_FORMAT = "facemime.performance/1"
+
+
+def portable_source(source: dict) -> dict:
+    """A source record as files store it: the video's file name, not the folders it was
+    in (which say things about the user's machine and break when files move)."""
+    out = dict(source)
+    path = out.get("path")
+    if path and path != "demo script":
+        out["path"] = Path(str(path)).name
+    return out
+
+
+def find_source(source: dict, beside: str | os.PathLike[str] | None = None) -> Path | None:
+    """The driver video a source record names, where it is: as written (an older file's
+    full path, or relative to the working folder), else beside ``beside`` (the PERF.json
+    that holds the record); None where neither has it."""
+    path = source.get("path")
+    if not path:
+        return None
+    candidates = [Path(str(path))]
+    if beside is not None:
+        candidates.append(Path(beside).parent / Path(str(path)).name)
+    return next((c for c in candidates if c.is_file()), None)
 _FRAME_ARRAYS = ("time", "success", "scale", "rotation", "translation", "actions", "residual",
                  "eye_distance")
 
@@ -292,7 +316,7 @@ class Performance:
             frames["gaze_deg"] = _json_values(self.gaze)
         doc = {
             "format": PERFORMANCE_FORMAT,
-            "source": dict(self.source),
+            "source": portable_source(self.source),
             "model": dict(self.model),
             "method": self.method,
             "neutral_frame": int(self.neutral_frame),

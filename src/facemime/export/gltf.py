@@ -35,7 +35,7 @@ from ..candide import CandideModel, euler_degrees, relative_rotation, rotation_m
 from ..candide import vertex_normals as mask_normals
 from ..errors import InputError, UsageError
 from ..io import PendingFile
-from ..performance import Performance
+from ..performance import Performance, portable_source
 from ..render.mouth import lip_backs, mouth_atlas, mouth_interior, photo_tone
 from ..retarget import Target, ease_low_confidence, fill_missing, relative_actions
 
@@ -552,7 +552,8 @@ def build_gltf(performance: Performance, model: CandideModel, *, target: Target 
     doc["accessors"] = pack.accessors
     doc["buffers"] = [{"byteLength": len(blob)}]
     doc["asset"]["extras"] = {
-        "source": {k: performance.source.get(k) for k in ("path", "frames", "fps")},
+        "source": {k: portable_source(performance.source).get(k)
+                   for k in ("path", "frames", "fps")},
         "units": "CANDIDE-3 model units; the mask is about 2 units tall",
         "head_motion": bool(head_motion),
         "weights": "relative to the neutral frame" if relative else "as fitted",
