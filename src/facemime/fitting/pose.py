@@ -40,7 +40,7 @@ from importlib import resources
 import numpy as np
 
 from .._arrays import readonly
-from ..candide import CandideModel, euler_degrees, vertex_normals
+from ..candide import CandideModel, euler_degrees, rotation_from_vector, vertex_normals
 
 __all__ = [
     "IMAGE_FLIP",
@@ -161,15 +161,7 @@ def visibility_weights(rotation: np.ndarray, normals: np.ndarray) -> np.ndarray:
 
 def rotate_small(omega: np.ndarray, rotation: np.ndarray) -> np.ndarray:
     """``exp([omega]x) R`` for (n, 3) rotation vectors (radians) and (n, 3, 3) ``R``."""
-    theta = np.linalg.norm(omega, axis=1)
-    safe = np.where(theta > 1e-12, theta, 1.0)
-    k = omega / safe[:, None]
-    kx = np.zeros((len(omega), 3, 3))
-    kx[:, 0, 1], kx[:, 0, 2], kx[:, 1, 2] = -k[:, 2], k[:, 1], -k[:, 0]
-    kx[:, 1, 0], kx[:, 2, 0], kx[:, 2, 1] = k[:, 2], -k[:, 1], k[:, 0]
-    sin, cos = np.sin(theta)[:, None, None], (1.0 - np.cos(theta))[:, None, None]
-    step = np.eye(3) + sin * kx + cos * (kx @ kx)
-    return step @ rotation
+    return rotation_from_vector(omega) @ rotation
 
 
 @dataclass(frozen=True, eq=False)

@@ -420,10 +420,10 @@ def lid_atlas(image: np.ndarray, uv: np.ndarray, skin: np.ndarray | float = SKIN
     atlas = np.zeros((PATCH, 2 * PATCH + PATCH_GAP, 3), np.float32)
     centres = np.arange(PATCH) + 0.5
     px, py = np.meshgrid(centres, centres)
+    texels = np.stack([px.ravel(), py.ravel()], axis=1)
     for e, eye in enumerate(load_eyes()):
         frame = frames[e]
         inverse = np.linalg.inv(frame[:, :2])
-        texels = np.stack([px.ravel(), py.ravel()], axis=1)
         photo = sample_bilinear(image, (texels - frame[:, 2]) @ inverse.T)
         photo = photo.astype(np.float32).reshape(PATCH, PATCH, 3)
         # The skin's colour along the crease, from where the photo's skin starts above it.
