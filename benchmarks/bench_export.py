@@ -32,7 +32,7 @@ def main() -> int:
     args = parser.parse_args()
 
     from facemime.export import export
-    from facemime.models import load_candide
+    from facemime.model.files import load_candide
 
     model = load_candide()
     rng = np.random.default_rng(3)

@@ -57,9 +57,9 @@ def synthetic_points(model, table, n: int, seed: int = 5) -> np.ndarray:
 
 
 def bench_throughput(n: int, runs: int) -> None:
-    from facemime.correspondence import load_correspondences
     from facemime.fitting import fit_points
-    from facemime.models import load_candide
+    from facemime.fitting.correspondence import load_correspondences
+    from facemime.model.files import load_candide
 
     model = load_candide()
     table = load_correspondences("mediapipe_candide_paper")
@@ -85,8 +85,8 @@ def synthetic_pose(model, table, units, n: int, seed: int = 7, start_deg: float 
     0.6); 0.5 px noise in x, y and 1.5 px in depth; each start is the true rotation
     turned about a random axis by ``start_deg`` degrees RMS per axis.
     """
-    from facemime.candide import rotation_matrix
     from facemime.fitting.pose import rotate_small
+    from facemime.model.candide import rotation_matrix
 
     rng = np.random.default_rng(seed)
     angles = np.radians(np.stack([rng.uniform(-45, 45, n), rng.uniform(-25, 25, n),
@@ -115,11 +115,11 @@ def pose_one_core(n: int, runs: int, track_path: Path | None) -> None:
     """The child process of :func:`bench_pose`: numpy here loads single-threaded."""
     if hasattr(os, "sched_setaffinity"):
         os.sched_setaffinity(0, {min(os.sched_getaffinity(0))})
-    from facemime.correspondence import load_correspondences
     from facemime.fitting import fit
+    from facemime.fitting.correspondence import load_correspondences
     from facemime.fitting.pose import PoseProblem, load_unit_set, solve_pose
-    from facemime.landmarks import Track
-    from facemime.models import load_candide
+    from facemime.model.files import load_candide
+    from facemime.tracking.track import Track
 
     model = load_candide()
     table = load_correspondences("mediapipe_candide_dense")
@@ -163,8 +163,8 @@ def bench_pose(n: int, runs: int, video: Path) -> None:
         args = [sys.executable, __file__, "--pose-child", "--pose-frames", str(n),
                 "--runs", str(runs)]
         if video.is_file():
-            from facemime.models import resolve_landmarker
-            from facemime.tracker import track
+            from facemime.model.files import resolve_landmarker
+            from facemime.tracking.tracker import track
 
             path = track(video, landmarker=resolve_landmarker(download=False).path).save(
                 Path(tmp) / "track.npz")
@@ -174,8 +174,8 @@ def bench_pose(n: int, runs: int, video: Path) -> None:
 
 def bench_video(video: Path, runs: int) -> None:
     from facemime.fitting import fit
-    from facemime.models import load_candide, resolve_landmarker
-    from facemime.tracker import track
+    from facemime.model.files import load_candide, resolve_landmarker
+    from facemime.tracking.tracker import track
 
     model = load_candide()
     landmarker = resolve_landmarker(download=False).path

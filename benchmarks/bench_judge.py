@@ -100,7 +100,7 @@ def first_frames(track, n: int | None):
 
 def driver_track(video: Path, out: Path, tracks: Path | None):
     """The video's track: from ``tracks``, from the cache in ``out``, or tracked now."""
-    from facemime.landmarks import Track
+    from facemime.tracking.track import Track
 
     cached = out / "tracks" / f"{video.stem}.npz"
     if not cached.is_file():
@@ -120,14 +120,14 @@ class Driver:
 
     label: str
     animate_input: Path
-    track: object  # facemime.landmarks.Track, cut to --max-frames
+    track: object  # facemime.tracking.track.Track, cut to --max-frames
 
 
 def prepare_driver(name: str, out: Path, max_frames: int | None,
                    tracks: Path | None) -> Driver:
     """The driver's animate input and its track, cut to ``max_frames``."""
-    from facemime.landmarks import Track
     from facemime.performance import Performance
+    from facemime.tracking.track import Track
 
     path = find(name, VIDEOS)
     if not path.is_file():
@@ -169,7 +169,7 @@ def judge_pair(driver: Driver, target: str, label: str, out: Path, renderer: str
                extra: tuple[str, ...] = ()):
     """Animate, track and judge one pair: (judgement, animate seconds, track seconds)."""
     from facemime.judge import judge_animation
-    from facemime.landmarks import Track
+    from facemime.tracking.track import Track
 
     stem = f"{Path(driver.label).stem}__{Path(label).stem}"
     video, tracked = out / f"{stem}.mp4", out / f"{stem}.npz"
@@ -183,7 +183,7 @@ def judge_pair(driver: Driver, target: str, label: str, out: Path, renderer: str
 
 def judgement_faces(out: Path, driver: Driver, label: str) -> np.ndarray:
     """(n,) the rendered target's frames with a face (its track, as judged)."""
-    from facemime.landmarks import Track
+    from facemime.tracking.track import Track
 
     stem = f"{Path(driver.label).stem}__{Path(label).stem}"
     return first_frames(Track.load(out / f"{stem}.npz"), driver.track.n_frames).success
@@ -191,8 +191,8 @@ def judgement_faces(out: Path, driver: Driver, label: str) -> np.ndarray:
 
 def teeth(video: Path, track) -> np.ndarray:
     """(n,) the share of each frame's mouth opening that is teeth (facemime.judge)."""
-    from facemime.frames import open_frames
     from facemime.judge import teeth_track
+    from facemime.tracking.frames import open_frames
 
     return teeth_track((f.image for f in open_frames(video)), track)
 

@@ -49,9 +49,9 @@ GOALS = {"views gl": ("frames/s", 300.0), "views cpu": ("frames/s", 20.0),
 
 def measure_views(size: int, frames: int, renderer: str) -> float:
     """Frames per second of front + profile views of one target, one thread."""
-    from facemime.models import load_candide
+    from facemime.model.files import load_candide
     from facemime.render.compose import ViewSettings, front_view, profile_frame, profile_view
-    from facemime.retarget import Target
+    from facemime.retarget.target import Target
 
     model = load_candide()
     target = Target.from_photo(TARGET, model)
@@ -84,13 +84,13 @@ def measure_views(size: int, frames: int, renderer: str) -> float:
 
 def measure_frames(video: Path, size: int, frames: int, renderer: str) -> float:
     """Milliseconds per frame of ``animation_frames`` (driver, front, profile, grid)."""
-    from facemime.animate import AnimationOptions, animation_frames
     from facemime.fitting import fit
-    from facemime.frames import open_frames
-    from facemime.models import load_candide
+    from facemime.model.files import load_candide
     from facemime.render.compose import ViewSettings
-    from facemime.retarget import Target
-    from facemime.tracker import track
+    from facemime.retarget.animate import AnimationOptions, animation_frames
+    from facemime.retarget.target import Target
+    from facemime.tracking.frames import open_frames
+    from facemime.tracking.tracker import track
 
     model = load_candide()
     target = Target.from_photo(TARGET, model)
@@ -118,7 +118,7 @@ def measure_animate(video: Path, renderer: str) -> float:
 
 def measure_bare(video: Path) -> float:
     """Seconds of the bare detector loop over the video."""
-    from facemime.models import resolve_landmarker
+    from facemime.model.files import resolve_landmarker
 
     landmarker = resolve_landmarker(download=False).path
     start = time.perf_counter()

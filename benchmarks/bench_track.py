@@ -58,7 +58,7 @@ def bare_loop(video: Path, model: Path) -> int:
 
 
 def facemime_track(video: Path, model: Path) -> int:
-    from facemime.tracker import track
+    from facemime.tracking.tracker import track
 
     return track(video, landmarker=model).n_frames
 
@@ -105,7 +105,7 @@ def main() -> int:
     parser.add_argument("--runs", type=int, default=7)
     args = parser.parse_args()
 
-    from facemime.models import resolve_landmarker
+    from facemime.model.files import resolve_landmarker
 
     model = resolve_landmarker(download=False).path
     videos = [v for v in args.videos if v.is_file()]

@@ -66,7 +66,7 @@ def candide_path() -> Path:
 @pytest.fixture(scope="session")
 def candide(candide_path):
     """The official model, read once."""
-    from facemime.wfm import read_wfm
+    from facemime.model.wfm import read_wfm
 
     return read_wfm(candide_path)
 
@@ -75,7 +75,7 @@ def candide(candide_path):
 def landmarker_path() -> Path:
     """The MediaPipe face landmarker bundle, or skip."""
     from facemime.errors import FacemimeError
-    from facemime.models import resolve_landmarker
+    from facemime.model.files import resolve_landmarker
 
     try:
         return resolve_landmarker(download=False).path
@@ -96,7 +96,7 @@ def shared_track(landmarker_path):
     Skips where the video is missing. Tests that only read a track share it instead of
     running the landmarker over the same clip again.
     """
-    from facemime.tracker import track
+    from facemime.tracking.tracker import track
 
     tracks: dict[str, object] = {}
 
@@ -112,7 +112,7 @@ def shared_track(landmarker_path):
 @pytest.fixture(scope="session")
 def audrey(candide, landmarker_path):
     """audrey.jpg as a target (the landmarker fits it)."""
-    from facemime.retarget import Target
+    from facemime.retarget.target import Target
 
     return Target.from_photo(shared_file("data", "images", "audrey.jpg"), candide,
                              landmarker=landmarker_path)

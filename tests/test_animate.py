@@ -7,14 +7,14 @@ import pytest
 from PIL import Image
 
 from conftest import one_error_line, shared_file
-from facemime.candide import rotation_matrix_degrees
 from facemime.cli import main
 from facemime.errors import InputError
 from facemime.fitting import fit
+from facemime.model.candide import rotation_matrix_degrees
 from facemime.performance import Performance
 from facemime.render.compose import ViewSettings, front_view, profile_frame, profile_view
-from facemime.retarget import Target, fill_missing, model_to_image, relative_actions
-from facemime.tracker import track
+from facemime.retarget.target import Target, fill_missing, model_to_image, relative_actions
+from facemime.tracking.tracker import track
 
 
 @pytest.fixture(scope="module")
@@ -205,8 +205,8 @@ def test_demo_writes_video_and_still(tmp_path, candide_path, landmarker_path, ca
     """facemime demo: the astronaut animated by the script, as MP4 and a still."""
     import av
 
-    from facemime.animate import demo_performance
-    from facemime.models import load_candide
+    from facemime.model.files import load_candide
+    from facemime.retarget.animate import demo_performance
 
     out = tmp_path / "demo.mp4"
     assert main(["demo", "-o", str(out), "--size", "96", "-q"]) == 0
@@ -246,7 +246,7 @@ def test_profile_occlusion_the_nose_hides_the_far_cheek(candide):
     would cover on their own, some are owned by nearer triangles, among them triangles
     of the nose (around the tip, vertex 5).
     """
-    from facemime.candide import rotation_matrix
+    from facemime.model.candide import rotation_matrix
     from facemime.render.cpu import rasterize
 
     tri = candide.oriented_triangles()
@@ -288,7 +288,7 @@ def test_several_faces_in_a_target_warns(candide, landmarker_path, caplog):
 
 def test_driver_running_short_keeps_the_layout(audrey, candide):
     """A driver video shorter than its performance: every frame keeps the same size."""
-    from facemime.animate import AnimationOptions, animation_frames, demo_performance
+    from facemime.retarget.animate import AnimationOptions, animation_frames, demo_performance
 
     perf = demo_performance(candide)
     options = AnimationOptions(views=("front",), settings=ViewSettings(size=64))
@@ -301,7 +301,7 @@ def test_driver_running_short_keeps_the_layout(audrey, candide):
 def test_head_motion_follows_the_driver(grid_perf, audrey, candide):
     """--head-motion: the target's pose is its own at the driver's neutral frame and
     moves by the driver's change of rotation, scale and position elsewhere."""
-    from facemime.animate import _head_pose
+    from facemime.retarget.animate import _head_pose
 
     k = grid_perf.neutral_frame
     scale, rotation, translation = _head_pose(grid_perf, audrey, k)
@@ -323,7 +323,7 @@ def test_head_motion_composes_rotations(grid_perf, audrey):
     (R_i R_k^T R_t), which adding and subtracting the angles misses by degrees."""
     import dataclasses
 
-    from facemime.animate import _head_pose
+    from facemime.retarget.animate import _head_pose
 
     k = grid_perf.neutral_frame
     i = (k + 1) % grid_perf.n_frames
@@ -355,9 +355,9 @@ def test_animate_options_together(grid_clip, tmp_path, candide_path, landmarker_
 def test_driver_cell_is_the_drawn_frame_resized(grid_perf, grid_clip, candide):
     """The driver cell: the fitted mesh drawn on the full frame, then resized (bilinear)
     and centred, as drawing, resizing and pasting one after the other would give."""
-    from facemime.animate import _driver_cell
-    from facemime.draw import draw_mesh
-    from facemime.frames import open_frames
+    from facemime.render.draw import draw_mesh
+    from facemime.retarget.animate import _driver_cell
+    from facemime.tracking.frames import open_frames
 
     image = next(f.image for f in open_frames(grid_clip) if f.index == 10)
     mesh = grid_perf.vertices_2d[10]
@@ -392,8 +392,8 @@ def test_seam_blur_is_twice_a_box_blur_along_each_axis():
 
 def test_grid_pastes_each_cell_with_its_label():
     """The grid holds each cell with its label, as draw_label draws it, in order."""
-    from facemime.draw import draw_label
     from facemime.render.compose import BACKGROUND, LABEL_COLOUR, grid
+    from facemime.render.draw import draw_label
 
     rng = np.random.default_rng(7)
     cells = [rng.integers(0, 256, (64, 64, 3), dtype=np.uint8) for _ in range(3)]

@@ -1,4 +1,4 @@
-"""Tests of :mod:`facemime.candide`: the model, Eq. 1 and the mesh quirks of CANDIDE-3.1.6.
+"""Tests of :mod:`facemime.model.candide`: the model, Eq. 1 and the mesh quirks of CANDIDE-3.1.6.
 
 The official file is named by ``FACEMIME_CANDIDE`` (relative paths are taken from the
 project root); tests that need it skip when it is missing. The maths tests that do not
@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from facemime.candide import (
+from facemime.model.candide import (
     CandideModel,
     deform,
     euler_degrees,

@@ -14,7 +14,7 @@ from PIL import Image
 
 from conftest import ROOT, one_error_line, shared_file
 from facemime.cli import main
-from facemime.landmarks import Track
+from facemime.tracking.track import Track
 
 
 @pytest.fixture(scope="module")
@@ -89,7 +89,7 @@ def test_overlay_png_from_track(grid_track, tmp_path, capsys):
     drawn = np.asarray(Image.open(out).convert("RGB"))
     assert drawn.shape == (288, 360, 3)
     t = Track.load(grid_track)
-    from facemime.frames import open_frames
+    from facemime.tracking.frames import open_frames
 
     original = next(f.image for f in open_frames(t.source) if f.index == 40)
     changed = np.any(drawn != original, axis=2)
@@ -192,7 +192,7 @@ def test_video_writer_round_trip(tmp_path, background):
     """VideoWriter, encoding in a thread or not: every frame, in order, odd sizes padded."""
     import av
 
-    from facemime.video_out import VideoWriter
+    from facemime.io.video import VideoWriter
 
     out = tmp_path / "v.mp4"
     with VideoWriter(out, fps=25, background=background) as video:
@@ -209,7 +209,7 @@ def test_video_writer_round_trip(tmp_path, background):
 
 def test_video_writer_discards_on_error(tmp_path):
     """An exception while writing leaves neither the video nor a temporary file."""
-    from facemime.video_out import VideoWriter
+    from facemime.io.video import VideoWriter
 
     with pytest.raises(RuntimeError), VideoWriter(tmp_path / "v.mp4", fps=25) as video:
         video.write(np.zeros((32, 32, 3), np.uint8))

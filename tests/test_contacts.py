@@ -6,8 +6,9 @@ import numpy as np
 import pytest
 
 from conftest import shared_file
-from facemime.animate import target_meshes
-from facemime.contacts import (
+from facemime.performance import Performance
+from facemime.retarget.animate import target_meshes
+from facemime.retarget.contacts import (
     TOUCH_MARGIN,
     contact_alpha,
     contact_geometry,
@@ -16,8 +17,7 @@ from facemime.contacts import (
     lip_gaps,
     mouth_width,
 )
-from facemime.performance import Performance
-from facemime.retarget import Target
+from facemime.retarget.target import Target
 
 
 def scripted(model, units: tuple[str, ...], actions: np.ndarray, sigma: np.ndarray
@@ -160,7 +160,7 @@ def test_real_driver_onto_a_photo(candide, landmarker_path):
     closure at the driver's closed frames 0.89, without contacts 0.70; 40 crossed
     frames without contacts, none with them)."""
     from facemime.fitting import fit
-    from facemime.tracker import track
+    from facemime.tracking.tracker import track
 
     clip = shared_file("data", "videos", "grid", "bbaf2n.mpg")
     photo = shared_file("data", "images", "audrey.jpg")
@@ -188,7 +188,7 @@ def test_self_target_takes_a_closed_mouth_frame(candide):
     import dataclasses
 
     from facemime.performance import RegionNeutrality
-    from facemime.retarget import self_frame
+    from facemime.retarget.target import self_frame
 
     perf = dataclasses.replace(
         scripted(candide, ("AUV11",), np.zeros((10, 1)), np.zeros(candide.n_shape_units)),
@@ -211,8 +211,8 @@ def test_wide_eyes_open_by_at_most_half_and_the_strip_stays_below_the_crease(can
     """A driver whose eyes rest narrowed and then open wide (closure -1) opens the target's
     lids by at most MAX_WIDENING of their rest aperture; and a raised lid thins the lash
     strip, so its row never passes the crease."""
-    from facemime.contacts import MAX_WIDENING
     from facemime.render.eyes import eye_layers, load_eyes
+    from facemime.retarget.contacts import MAX_WIDENING
 
     rest = candide.deform()
     narrow = candide.deform(alpha=candide.full_alpha(["AUV6"], np.array([0.7])))
@@ -236,8 +236,8 @@ def test_lids_close_by_the_fraction_of_what_is_seen(candide):
     """A photo whose visible lids (MediaPipe's) open 1.25 times as wide as its mask's: the
     ratio is measured from the landmarks and the fitted vertices, and the mask closes by
     the driver's fraction of the visible opening, so it is shut from c = 0.8 on."""
-    from facemime.contacts import EYES, lid_ratio
-    from facemime.landmarks import LEFT_LIDS, RIGHT_LIDS
+    from facemime.retarget.contacts import EYES, lid_ratio
+    from facemime.tracking.track import LEFT_LIDS, RIGHT_LIDS
 
     rng = np.random.default_rng(11)
     vertices = rng.uniform(0, 400, (candide.n_vertices, 2))

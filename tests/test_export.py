@@ -12,7 +12,6 @@ import pytest
 from numpy.testing import assert_allclose
 
 from conftest import one_error_line, shared_file
-from facemime.candide import rotation_matrix
 from facemime.cli import main
 from facemime.errors import InputError, UsageError
 from facemime.export import export
@@ -24,9 +23,10 @@ from facemime.export.gltf import (
     quaternions,
     vertex_normals,
 )
+from facemime.model.candide import rotation_matrix
 from facemime.performance import Performance
 from facemime.render.mouth import lip_backs
-from facemime.retarget import Target, fill_missing
+from facemime.retarget.target import Target, fill_missing
 from jstools import describe, validate_gltf
 
 UNITS = ("AUV0", "AUV11", "AUV2", "AUV3", "AUV14", "AUV5")
@@ -479,8 +479,8 @@ def test_cli_export_errors(performance, tmp_path, capsys):
 def test_cli_export_real_target(tmp_path, capsys, landmarker_path):
     """A real photo as target: textured glTF that the validator passes."""
     photo = shared_file("data", "images", "audrey.jpg")
-    from facemime.animate import demo_performance
-    from facemime.models import load_candide
+    from facemime.model.files import load_candide
+    from facemime.retarget.animate import demo_performance
 
     perf = tmp_path / "demo.json"
     demo_performance(load_candide()).save(perf)

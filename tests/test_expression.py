@@ -21,7 +21,7 @@ pytestmark = pytest.mark.slow
 def judged(driver: str, target: str, shared_track, candide_path, tmp_path):
     """The judgement of ``driver`` (a shared video) animating ``target`` (or ``self``)."""
     from facemime.cli import main
-    from facemime.tracker import track
+    from facemime.tracking.tracker import track
 
     # The driver's track, saved: animate fits it as it would the video, untracked again.
     clip = shared_track(driver).save(tmp_path / "driver.npz")

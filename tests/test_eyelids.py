@@ -40,7 +40,7 @@ from facemime.render.eyes import (
     push_behind,
     shut_lids,
 )
-from facemime.retarget import model_to_image
+from facemime.retarget.target import model_to_image
 
 
 def _mask(candide, **units: float) -> np.ndarray:
@@ -326,7 +326,7 @@ def test_lash_line_only_where_the_eye_is_nearest(candide):
 # --- on a real photo, both renderers --------------------------------------------------
 
 def _blinks(image: np.ndarray, path, landmarker_path) -> np.ndarray:
-    from facemime.tracker import track
+    from facemime.tracking.tracker import track
 
     Image.fromarray(image).save(path)
     tracked = track(path, landmarker=landmarker_path)
@@ -362,7 +362,7 @@ def test_shut_eyes_read_as_shut(audrey, candide, renderer, tmp_path, landmarker_
 def _seen_closure(images, tmp_path, landmarker_path) -> np.ndarray:
     """MediaPipe's closure of each image's eyes (mean of both), relative to the first."""
     from facemime.judge import eye_aperture
-    from facemime.tracker import track
+    from facemime.tracking.tracker import track
 
     apertures = []
     for i, image in enumerate(images):
@@ -377,7 +377,7 @@ def test_hooded_eyes_read_as_shut(candide, renderer, tmp_path, landmarker_path):
     the mask (closure 1), MediaPipe sees its eyes 0.75 closed or more (observed 0.86 on
     the CPU renderer; with the photo's own few rows of lid skin stretched over them, as
     before the lid atlas, 0.63)."""
-    from facemime.retarget import Target
+    from facemime.retarget.target import Target
 
     target = Target.from_photo(shared_file("data", "images", "SeanConnery.jpg"), candide,
                                landmarker=landmarker_path)

@@ -66,10 +66,9 @@ import json
 import numpy as np
 import pytest
 
-from facemime.candide import rotation_matrix
-from facemime.correspondence import TABLES, load_correspondences, parse_correspondences
 from facemime.errors import InputError, NoFaceError, UsageError
 from facemime.fitting import PAPER_ACTION_UNITS, fit, fit_points, paper_shape_units
+from facemime.fitting.correspondence import TABLES, load_correspondences, parse_correspondences
 from facemime.fitting.neutral import choose_neutral_frame, expression_scores, head_angles
 from facemime.fitting.paper import (
     LEFT_EYE_CORNERS,
@@ -77,8 +76,9 @@ from facemime.fitting.paper import (
     design_matrix,
     observable_units,
 )
-from facemime.landmarks import N_BLENDSHAPES, N_LANDMARKS, Track
+from facemime.model.candide import rotation_matrix
 from facemime.performance import PERFORMANCE_FORMAT, Performance
+from facemime.tracking.track import N_BLENDSHAPES, N_LANDMARKS, Track
 
 PAPER_SHAPE_UNITS = ("SU1", "SU2", "SU3", "SU4", "SU5", "SU8", "SU9", "SU11")
 # AUV6 (eyes closed) and two FAP units; every one moves table points in x/y, and

@@ -25,15 +25,15 @@ import pytest
 from PIL import Image
 
 from conftest import IMAGES, SHARED, VIDEOS, one_error_line, shared_file
-from facemime.candide import CandideModel
 from facemime.cli import main
-from facemime.correspondence import Correspondences, load_correspondences
 from facemime.fitting import PAPER_ACTION_UNITS, fit, fit_points
-from facemime.frames import open_frames
-from facemime.landmarks import Track
+from facemime.fitting.correspondence import Correspondences, load_correspondences
+from facemime.model.candide import CandideModel
 from facemime.performance import PERFORMANCE_FORMAT, Performance
-from facemime.subject import face_boxes
-from facemime.tracker import Landmarker, track
+from facemime.tracking.frames import open_frames
+from facemime.tracking.subject import face_boxes
+from facemime.tracking.track import Track
+from facemime.tracking.tracker import Landmarker, track
 
 #: Outer eye corners in the 0-based 68-point order (subject's right, subject's left).
 OUTER_EYE_68 = (36, 45)
@@ -555,8 +555,8 @@ def _main() -> None:  # pragma: no cover - python tests/test_fitting_real.py
     import os
     import tempfile
 
-    from facemime.models import resolve_landmarker
-    from facemime.wfm import read_wfm
+    from facemime.model.files import resolve_landmarker
+    from facemime.model.wfm import read_wfm
 
     model = read_wfm(os.environ.get("FACEMIME_CANDIDE", SHARED / "models" / "candide3.wfm"))
     landmarker = resolve_landmarker(download=False).path

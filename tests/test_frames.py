@@ -10,7 +10,7 @@ from PIL import Image
 
 from conftest import shared_file
 from facemime.errors import InputError
-from facemime.frames import natural_key, open_frames
+from facemime.tracking.frames import natural_key, open_frames
 from media import corrupt, stripes, write_video
 
 

@@ -9,7 +9,6 @@ import pytest
 from PIL import Image
 
 from conftest import shared_file
-from facemime.candide import rotation_matrix_degrees
 from facemime.fitting.gaze import (
     CENTRE_BEHIND,
     EYE_CORNERS,
@@ -19,9 +18,10 @@ from facemime.fitting.gaze import (
     directions_from_angles,
     gaze_angles,
 )
+from facemime.model.candide import rotation_matrix_degrees
 from facemime.render.compose import ViewSettings, front_view, profile_frame, profile_view
 from facemime.render.gaze import gaze_texture, iris_shift
-from facemime.retarget import relative_gaze, rest_gaze
+from facemime.retarget.target import relative_gaze, rest_gaze
 from test_export import make_performance
 
 _P = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])
@@ -129,7 +129,7 @@ def test_the_target_looks_where_asked(candide, audrey, landmarker_path, tmp_path
     finds the turn within 3 degrees (both eyes' mean; measured 16.0 and -12.4). Vertical
     turns are read at a third (10 degrees up read 3.3): left as it is, not tuned to."""
     from facemime.fitting import fit
-    from facemime.tracker import track
+    from facemime.tracking.tracker import track
 
     rest = candide.deform(sigma=audrey.shape_units, alpha=audrey.rest_alpha)
     tri = candide.oriented_triangles()
@@ -171,7 +171,7 @@ def test_a_clip_drives_the_targets_gaze(candide_path, tmp_path, shared_track):
     render, follows the driver's (yaw r 0.91, gain 0.76 measured; without gaze r -0.34)."""
     from facemime.cli import main
     from facemime.judge import judge_animation
-    from facemime.tracker import track
+    from facemime.tracking.tracker import track
 
     clip = shared_track("ytc_0417_02_003_bill_clinton.avi").save(tmp_path / "driver.npz")
     out = tmp_path / "front.mp4"

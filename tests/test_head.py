@@ -91,7 +91,7 @@ def test_colours_come_from_the_photo(candide, audrey):
 
 def test_bald_head_takes_the_skin(candide, landmarker_path):
     from conftest import shared_file
-    from facemime.retarget import Target
+    from facemime.retarget.target import Target
 
     target = Target.from_photo(shared_file("data", "images", "SeanConnery.jpg"), candide,
                                landmarker=landmarker_path)

@@ -22,13 +22,13 @@ from facemime.judge import (
     hit_rate,
     judge_animation,
 )
-from facemime.landmarks import Track
+from facemime.tracking.track import Track
 
 
 @pytest.fixture(scope="module")
 def face(landmarker_path) -> np.ndarray:
     """(478, 3) MediaPipe landmarks of a real neutral face, pixels (audrey.jpg)."""
-    from facemime.tracker import track
+    from facemime.tracking.tracker import track
 
     tracked = track(shared_file("data", "images", "audrey.jpg"), landmarker=landmarker_path)
     assert tracked.success[0]
@@ -291,7 +291,7 @@ def test_real_animation_tracked_again(tmp_path, candide_path, landmarker_path):
     the rendered front view, tracked again by MediaPipe, opens its mouth with the
     driver's: jawOpen and the inner-lip gap correlate with the driver's."""
     from facemime.cli import main
-    from facemime.tracker import track
+    from facemime.tracking.tracker import track
 
     clip = shared_file("data", "videos", "grid", "bbaf2n.mpg")
     full = track(clip, landmarker=landmarker_path)

@@ -14,9 +14,10 @@ from pathlib import Path
 
 import pytest
 
-from facemime import cli, models
+from facemime import cli
 from facemime.errors import InputError, ModelError, ModelNotFoundError, OutputError
 from facemime.io import atomic_output, check_writable
+from facemime.model import files as models
 
 ROOT = Path(__file__).resolve().parents[1]
 CANDIDE_SHA = "1c45d6cb16856058bacfb5a67474f2263ee906290b42ed306c8957576da13aba"
@@ -313,7 +314,7 @@ def test_load_candide_edited_file_warns(candide_bytes, tmp_path, caplog):
                      b"0.000000    1.062000    -0.371000")
     path = tmp_path / "edited.wfm"
     path.write_bytes(edited)
-    with caplog.at_level(logging.WARNING, logger="facemime.models"):
+    with caplog.at_level(logging.WARNING, logger="facemime.model.files"):
         model = models.load_candide(path)
     assert model.n_vertices == 113
     assert model.vertices[0, 1] == pytest.approx(1.062)
@@ -326,7 +327,7 @@ def test_load_candide_edited_file_warns(candide_bytes, tmp_path, caplog):
 
 def test_load_candide_official_no_warning(candide, caplog):
     """The official file loads with no warning."""
-    with caplog.at_level(logging.WARNING, logger="facemime.models"):
+    with caplog.at_level(logging.WARNING, logger="facemime.model.files"):
         model = models.load_candide(candide)
     assert model.summary() == "113 vertices, 184 triangles, 65 animation units, 14 shape units"
     assert [r for r in caplog.records if r.levelno >= logging.WARNING] == []

@@ -20,7 +20,7 @@ from facemime.render.mouth import (
     mouth_open,
     with_atlas,
 )
-from facemime.retarget import model_to_image
+from facemime.retarget.target import model_to_image
 
 _LUMA = np.array([0.299, 0.587, 0.114])
 
@@ -154,7 +154,7 @@ def _front_opening(target, g, size):
 
 
 def _profile_screen(g, rest, settings):
-    from facemime.candide import rotation_matrix
+    from facemime.model.candide import rotation_matrix
 
     scale, centre = profile_frame(rest, settings.yaw, settings.size)
     p = g @ rotation_matrix(np.radians(settings.yaw), 0.0, 0.0).T

@@ -18,11 +18,10 @@ import pytest
 from PIL import Image
 
 from conftest import one_error_line, shared_file
-from facemime.candide import rotation_matrix
 from facemime.cli import main
-from facemime.correspondence import load_correspondences
 from facemime.errors import InputError, UsageError
 from facemime.fitting import fit, neutral_recording
+from facemime.fitting.correspondence import load_correspondences
 from facemime.fitting.neutral import (
     LANDMARK_CUES,
     estimate_neutral,
@@ -38,9 +37,10 @@ from facemime.fitting.neutral import (
     spaced_best,
 )
 from facemime.fitting.pose import load_unit_set
-from facemime.landmarks import Track
+from facemime.model.candide import rotation_matrix
 from facemime.performance import Performance, RegionNeutrality
-from facemime.retarget import relative_actions
+from facemime.retarget.target import relative_actions
+from facemime.tracking.track import Track
 
 #: MediaPipe FaceLandmarker's 52 blendshapes, in its order.
 NAMES = (
@@ -544,7 +544,7 @@ def test_real_clip_neutral(name, real):
 @pytest.fixture(scope="module")
 def grid_files(real, tmp_path_factory):
     """GRID swwp2s as a track file, and its frame 62 (in the closing silence) as a photo."""
-    from facemime.frames import open_frames
+    from facemime.tracking.frames import open_frames
 
     tracked, _ = real("grid_swwp2s")
     folder = tmp_path_factory.mktemp("neutral_cli")
@@ -571,7 +571,7 @@ def test_cli_neutral_from_photo_and_perf(grid_files, models, tmp_path, capsys):
     assert f"(from:{photo})" in summary
     assert main(["fit", str(npz), "-o", str(chained), "--neutral-from", str(auto), *models]) == 0
     a, p, c = (Performance.load(x) for x in (auto, calibrated, chained))
-    from facemime.models import load_candide
+    from facemime.model.files import load_candide
 
     model = load_candide()
     rest = neutral_recording(photo, model, landmarker=models[3])
@@ -623,8 +623,8 @@ def test_cli_neutral_from_errors(case, expect, grid_files, models, tmp_path, cap
 
 
 if __name__ == "__main__":  # pragma: no cover - the figures of docs/performance.md
-    from facemime.models import load_candide
-    from facemime.tracker import track
+    from facemime.model.files import load_candide
+    from facemime.tracking.tracker import track
 
     model = load_candide()
     for name, path in CLIPS.items():

@@ -11,11 +11,9 @@ import numpy as np
 import pytest
 
 from conftest import shared_file
-from facemime.candide import rotation_matrix
-from facemime.canonical import N_CANONICAL, canonical_mesh, parse_geometry_metadata, wire_fields
-from facemime.correspondence import load_correspondences
 from facemime.errors import ModelError, UsageError
 from facemime.fitting import fit, fit_points, fit_pose_points, mediapipe_rotation
+from facemime.fitting.correspondence import load_correspondences
 from facemime.fitting.dense import derive_dense_table, format_table, vertex_regions
 from facemime.fitting.identity import fit_identity, visible_shape_units
 from facemime.fitting.neutral import estimate_neutral
@@ -27,8 +25,15 @@ from facemime.fitting.pose import (
     rotate_small,
     solve_pose,
 )
-from facemime.landmarks import Track
-from facemime.tracker import track as run_track
+from facemime.model.candide import rotation_matrix
+from facemime.tracking.canonical import (
+    N_CANONICAL,
+    canonical_mesh,
+    parse_geometry_metadata,
+    wire_fields,
+)
+from facemime.tracking.track import Track
+from facemime.tracking.tracker import track as run_track
 
 FLIP = np.array([1.0, -1.0, 1.0])
 
@@ -377,7 +382,7 @@ def test_fit_pose_real_video(candide):
 def test_animation_eases_over_low_confidence_frames(candide, dense):
     """A frame fitted badly (its points scrambled) is marked, and the driver's relative
     action units pass over it in a straight line instead of jumping."""
-    from facemime.retarget import ease_low_confidence, ease_over, relative_actions
+    from facemime.retarget.target import ease_low_confidence, ease_over, relative_actions
 
     track, _, units = synthetic_track(candide, dense, n=12, seed=21)
     landmarks = track.landmarks.copy()
@@ -471,7 +476,7 @@ def test_residual_is_that_of_the_stored_mask(candide, dense):
 def test_signs_follow_the_documented_convention(candide):
     """Positive yaw turns the face to the image's right, positive pitch down, positive
     roll counter-clockwise as seen (docs/performance.md), through model_to_image."""
-    from facemime.retarget import model_to_image
+    from facemime.retarget.target import model_to_image
 
     g = candide.vertices
     nose, left_eye, right_eye = 5, 20, 53
@@ -594,7 +599,7 @@ def test_unit_set_without_reasons():
 def test_low_confidence_eased_in_head_pose_and_export(candide, dense):
     """A marked frame's head pose and weights are eased over for animation and glTF."""
     from facemime.export.gltf import head_track, weight_track
-    from facemime.retarget import ease_low_confidence
+    from facemime.retarget.target import ease_low_confidence
 
     track, _, units = synthetic_track(candide, dense, n=12, seed=21)
     landmarks = track.landmarks.copy()
@@ -619,7 +624,7 @@ def test_low_confidence_eased_in_head_pose_and_export(candide, dense):
 def _main() -> None:  # pragma: no cover - python tests/test_pose.py
     import sys
 
-    from facemime.models import load_candide
+    from facemime.model.files import load_candide
 
     model, table = load_candide(), load_correspondences("mediapipe_candide_dense")
     out = sys.stdout

@@ -27,12 +27,12 @@ import numpy as np
 import pytest
 
 from conftest import IMAGES, SHARED, VIDEOS, shared_file
-from facemime.candide import CandideModel
-from facemime.correspondence import load_correspondences
 from facemime.fitting import fit
-from facemime.landmarks import Track
+from facemime.fitting.correspondence import load_correspondences
+from facemime.model.candide import CandideModel
 from facemime.performance import Performance
-from facemime.tracker import track
+from facemime.tracking.track import Track
+from facemime.tracking.tracker import track
 from test_fitting_real import (
     ANNOTATED,
     OUTER_EYE_MP,
@@ -251,8 +251,8 @@ def _main() -> None:  # pragma: no cover - python tests/test_pose_real.py
     import os
     import tempfile
 
-    from facemime.models import resolve_landmarker
-    from facemime.wfm import read_wfm
+    from facemime.model.files import resolve_landmarker
+    from facemime.model.wfm import read_wfm
 
     model = read_wfm(os.environ.get("FACEMIME_CANDIDE", SHARED / "models" / "candide3.wfm"))
     landmarker = resolve_landmarker(download=False).path

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from facemime.candide import vertex_normals
+from facemime.model.candide import vertex_normals
 from facemime.render.cpu import (
     coverage_fraction,
     coverage_mask,

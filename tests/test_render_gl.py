@@ -34,7 +34,7 @@ def test_gl_matches_cpu_on_a_textured_scene(gl, yaw):
 def test_gl_matches_cpu_on_the_views(gl, candide, landmarker_path):
     """Front and profile views of a real target: the two renderers agree closely."""
     from facemime.render.compose import ViewSettings, front_view, profile_frame, profile_view
-    from facemime.retarget import Target
+    from facemime.retarget.target import Target
 
     target = Target.from_photo(shared_file("data", "images", "audrey.jpg"), candide,
                                landmarker=landmarker_path)

@@ -12,7 +12,7 @@ import pytest
 
 from conftest import shared_file
 from facemime.fitting import fit
-from facemime.smoothing import (
+from facemime.fitting.smoothing import (
     SmoothingParameters,
     channel_parameters,
     jitter,
@@ -20,7 +20,7 @@ from facemime.smoothing import (
     smooth,
     zero_lag,
 )
-from facemime.tracker import track
+from facemime.tracking.tracker import track
 
 FPS = 25.0
 
@@ -160,8 +160,8 @@ def test_rotations_smooth_on_the_rotation_group():
     jumps from +179 to -179): smoothed as rotations, every frame stays within a degree of
     the true pose (measured 0.54; smoothed angle by angle, as before, 1.66 near the
     jump). A still, tilted head stays where it is."""
-    from facemime.candide import rotation_matrix_degrees
     from facemime.fitting import _smooth_pose
+    from facemime.model.candide import rotation_matrix_degrees
 
     n = 60
     t = np.arange(n) / 25.0

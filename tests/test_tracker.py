@@ -8,9 +8,9 @@ from PIL import Image
 
 from conftest import shared_file
 from facemime.errors import NoFaceError
-from facemime.landmarks import Track
-from facemime.subject import SubjectFollower, face_boxes
-from facemime.tracker import Landmarker, track
+from facemime.tracking.subject import SubjectFollower, face_boxes
+from facemime.tracking.track import Track
+from facemime.tracking.tracker import Landmarker, track
 from media import write_video
 
 

@@ -347,9 +347,9 @@ def test_real_driver_and_photo(browser, tmp_path, landmarker_path):
     photo = shared_file("data", "images", "audrey.jpg")
     perf = tmp_path / "grid.json"
     assert main(["fit", str(clip), "-o", str(perf), "-q"]) == 0
-    from facemime.models import load_candide
+    from facemime.model.files import load_candide
     from facemime.performance import Performance
-    from facemime.retarget import Target
+    from facemime.retarget.target import Target
 
     model = load_candide()
     performance = Performance.load(perf)

@@ -1,4 +1,4 @@
-"""Tests of :mod:`facemime.wfm`: reading, writing and rejecting CANDIDE ``.wfm`` files.
+"""Tests of :mod:`facemime.model.wfm`: reading, writing and rejecting CANDIDE ``.wfm`` files.
 
 Most tests use the official CANDIDE-3.1.6 file named by ``FACEMIME_CANDIDE`` (relative
 paths are taken from the project root) and skip when it is missing. Malformed variants
@@ -18,9 +18,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from facemime.candide import CandideModel
 from facemime.errors import InputError, ModelError, WfmFormatError
-from facemime.wfm import format_wfm, parse_wfm, read_wfm, write_wfm
+from facemime.model.candide import CandideModel
+from facemime.model.wfm import format_wfm, parse_wfm, read_wfm, write_wfm
 
 OFFICIAL_SHA256 = "1c45d6cb16856058bacfb5a67474f2263ee906290b42ed306c8957576da13aba"
 

@@ -10,9 +10,9 @@ The derivation is :func:`facemime.fitting.dense.derive_dense_table`; the test
 
 from pathlib import Path
 
-from facemime.canonical import canonical_mesh
 from facemime.fitting.dense import MAX_DISTANCE, derive_dense_table, format_table
-from facemime.models import load_candide, resolve_landmarker
+from facemime.model.files import load_candide, resolve_landmarker
+from facemime.tracking.canonical import canonical_mesh
 
 HEADER = f"""\
 MediaPipe FaceLandmarker landmark -> CANDIDE-3 vertex: every vertex with a reliable

@@ -22,9 +22,9 @@ import numpy as np
 from _sheets import stack
 from PIL import Image, ImageDraw
 
-from facemime.frames import open_frames
 from facemime.judge import track_measures
-from facemime.landmarks import Track
+from facemime.tracking.frames import open_frames
+from facemime.tracking.track import Track
 
 ROOT = Path(__file__).resolve().parents[1]
 VIDEOS = ROOT.parent / "shared" / "data" / "videos"

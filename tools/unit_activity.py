@@ -25,8 +25,8 @@ from facemime import load_candide
 from facemime.fitting import fit
 from facemime.fitting.activity import unit_activity, unit_sizes
 from facemime.fitting.pose import UnitSet, load_unit_set, parse_unit_set
-from facemime.landmarks import Track
-from facemime.tracker import track
+from facemime.tracking.track import Track
+from facemime.tracking.tracker import track
 
 ROOT = Path(__file__).resolve().parents[1]
 VIDEOS = ROOT.parent / "shared" / "data" / "videos"

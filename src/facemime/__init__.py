@@ -1,17 +1,22 @@
 """facemime: performance-driven face animation with the CANDIDE-3 face mask.
 
-The pipeline, one module a stage:
+The pipeline, one package a stage (the folders are the stages, in order):
 
-- :mod:`facemime.frames`: frames in, from videos, photos and image sequences;
-- :mod:`facemime.tracker`: MediaPipe FaceLandmarker over the frames, following one
-  subject, giving a :class:`~facemime.landmarks.Track`;
-- :mod:`facemime.candide` and :mod:`facemime.wfm`: the CANDIDE-3 model and its files;
-- :mod:`facemime.models`: finding and checking the model files;
-- :mod:`facemime.correspondence`: landmark-to-vertex tables (data files);
-- :mod:`facemime.fitting`: CANDIDE-3 fitted to a track, giving a
-  :class:`~facemime.performance.Performance`;
-- :mod:`facemime.draw`, :mod:`facemime.overlay`, :mod:`facemime.video_out`: pictures
-  and videos to check the work.
+- :mod:`facemime.model`: CANDIDE-3, its ``.wfm`` files, and finding the model files;
+- :mod:`facemime.tracking`: frames in (videos, photos, image sequences), MediaPipe's
+  FaceLandmarker over them following one subject, giving a
+  :class:`~facemime.tracking.track.Track`;
+- :mod:`facemime.fitting`: CANDIDE-3 fitted to a track (the report's method and the pose
+  method, neutral frames, confidence, smoothing), giving a
+  :class:`~facemime.performance.Performance` (:mod:`facemime.performance`: the record and
+  its time series);
+- :mod:`facemime.retarget`: another face driven by the performance, frame by frame;
+- :mod:`facemime.render`: the textured mask drawn (GL or CPU), composited into the photo,
+  and pictures to check the work (landmark overlays);
+- :mod:`facemime.export`: glTF and CSV for other tools; :mod:`facemime.viewer`: the web
+  viewer; :mod:`facemime.judge`: an independent observer of an animation;
+- :mod:`facemime.io`: writing outputs safely, and H.264 video out;
+  :mod:`facemime.cli`: the command line.
 
 Examples
 --------
@@ -30,8 +35,6 @@ __version__ = "0.1.0"
 
 import logging
 
-from .candide import CandideModel, deform, model_to_image, oriented_triangles, rotation_matrix
-from .correspondence import Correspondences, load_correspondences
 from .errors import (
     FacemimeError,
     InputError,
@@ -43,12 +46,14 @@ from .errors import (
     WfmFormatError,
 )
 from .fitting import fit, fit_points
-from .frames import Frame, FrameReader, SourceInfo, open_frames
-from .landmarks import Track
-from .models import load_candide, resolve_candide, resolve_landmarker
+from .fitting.correspondence import Correspondences, load_correspondences
+from .model.candide import CandideModel, deform, model_to_image, oriented_triangles, rotation_matrix
+from .model.files import load_candide, resolve_candide, resolve_landmarker
+from .model.wfm import read_wfm, write_wfm
 from .performance import Performance
-from .tracker import track
-from .wfm import read_wfm, write_wfm
+from .tracking.frames import Frame, FrameReader, SourceInfo, open_frames
+from .tracking.track import Track
+from .tracking.tracker import track
 
 logging.getLogger(__name__).addHandler(logging.NullHandler())
 

@@ -342,8 +342,8 @@ def _animation_options(p: argparse.ArgumentParser) -> None:
 
 
 def _animation_settings(args: argparse.Namespace):
-    from .animate import AnimationOptions
     from .render.compose import ViewSettings
+    from .retarget.animate import AnimationOptions
 
     size = args.size + args.size % 2
     return AnimationOptions(
@@ -363,11 +363,11 @@ def _write_animation(args: argparse.Namespace, performance, targets, model, driv
     """Render and write the animation as MP4 (and PNG frames), or one still."""
     from PIL import Image
 
-    from .animate import VIDEO_PRESET, animation_frames
-    from .frames import open_frames
     from .io import atomic_output
+    from .io.video import VideoWriter
     from .render import get_renderer
-    from .video_out import VideoWriter
+    from .retarget.animate import VIDEO_PRESET, animation_frames
+    from .tracking.frames import open_frames
 
     options = _animation_settings(args)
     get_renderer(options.settings.renderer)  # fail early if a named renderer is missing
@@ -405,9 +405,9 @@ def _write_animation(args: argparse.Namespace, performance, targets, model, driv
 def _cmd_animate(args: argparse.Namespace) -> int:
     from .fitting import fit
     from .io import check_writable
-    from .models import load_candide
+    from .model.files import load_candide
     from .performance import Performance, find_source
-    from .retarget import Target, self_frame
+    from .retarget.target import Target, self_frame
 
     out = check_writable(args.output)
     suffix = out.suffix.lower()
@@ -453,7 +453,7 @@ def _cmd_animate(args: argparse.Namespace) -> int:
             if performance.vertices_2d is None:
                 raise UsageError("--target self needs a driver fitted with --vertices")
             k = self_frame(performance)
-            from .frames import open_frames
+            from .tracking.frames import open_frames
 
             image = next(f.image for f in open_frames(driver_path) if f.index == k)
             targets.append(Target.from_performance(
@@ -473,11 +473,11 @@ def _cmd_animate(args: argparse.Namespace) -> int:
 
 
 def _cmd_demo(args: argparse.Namespace) -> int:
-    from .animate import demo_performance
     from .fitting import fit
     from .io import check_writable
-    from .models import load_candide
-    from .retarget import Target
+    from .model.files import load_candide
+    from .retarget.animate import demo_performance
+    from .retarget.target import Target
 
     out = check_writable(args.output)
     if out.suffix.lower() != ".mp4":
@@ -524,7 +524,7 @@ def _tracking_options(p: argparse.ArgumentParser) -> None:
 
 
 def _track(args: argparse.Namespace, source: str):
-    from .tracker import track
+    from .tracking.tracker import track
 
     progress = _Progress("tracking", enabled=not args.quiet)
     try:
@@ -568,7 +568,7 @@ def _neutral_frame(text: str) -> int | str:
 
 def _track_or_load(args: argparse.Namespace):
     """The track of INPUT: read from a .npz written by 'track', or tracked now."""
-    from .landmarks import Track
+    from .tracking.track import Track
 
     if args.input.lower().endswith(".npz"):
         return Track.load(args.input)
@@ -578,7 +578,7 @@ def _track_or_load(args: argparse.Namespace):
 def _cmd_fit(args: argparse.Namespace) -> int:
     from .fitting import fit
     from .io import check_writable
-    from .models import load_candide
+    from .model.files import load_candide
 
     out = check_writable(args.output)
     if out.suffix.lower() != ".json":
@@ -635,8 +635,8 @@ def _cmd_fit(args: argparse.Namespace) -> int:
 
 def _cmd_overlay(args: argparse.Namespace) -> int:
     from .io import check_writable
-    from .landmarks import Track
-    from .overlay import OVERLAY_SUFFIXES, reader_for, write_overlay
+    from .render.overlay import OVERLAY_SUFFIXES, reader_for, write_overlay
+    from .tracking.track import Track
 
     out = check_writable(args.output)
     if out.suffix.lower() not in OVERLAY_SUFFIXES:
@@ -664,7 +664,7 @@ def _fitted_mesh(args: argparse.Namespace, result):
     """The fitted CANDIDE-3 mesh of a track, or None (with a warning) without the model."""
     from .errors import ModelNotFoundError, NoFaceError
     from .fitting import fit
-    from .models import load_candide
+    from .model.files import load_candide
 
     try:
         model = load_candide(args.candide)
@@ -679,8 +679,8 @@ def _fitted_mesh(args: argparse.Namespace, result):
 
 
 def _cmd_models(args: argparse.Namespace) -> int:
-    from .models import describe_landmarker, resolve_candide, resolve_landmarker
-    from .wfm import read_wfm
+    from .model.files import describe_landmarker, resolve_candide, resolve_landmarker
+    from .model.wfm import read_wfm
 
     failures: list[FacemimeError] = []
     try:
@@ -753,7 +753,7 @@ def _export_options(p: argparse.ArgumentParser) -> None:
 def _export_target(args: argparse.Namespace, model):
     """The fitted target of ``--target``, or None; a missing photo is a one-line error."""
     from .errors import InputError
-    from .retarget import Target
+    from .retarget.target import Target
 
     if not args.target:
         return None
@@ -765,7 +765,7 @@ def _export_target(args: argparse.Namespace, model):
 def _cmd_export(args: argparse.Namespace) -> int:
     from .export import EXPORT_SUFFIXES, export
     from .io import check_writable
-    from .models import load_candide
+    from .model.files import load_candide
     from .performance import Performance
 
     out = check_writable(args.output)
@@ -808,7 +808,7 @@ def _cmd_view(args: argparse.Namespace) -> int:
     import webbrowser
 
     from .errors import InputError
-    from .models import load_candide
+    from .model.files import load_candide
     from .performance import Performance, find_source
     from .viewer import ViewServer, build_view, viewer_script
 

@@ -67,7 +67,7 @@ import numpy as np
 
 from ._arrays import readonly
 from .fitting.gaze import gaze_angles
-from .landmarks import LEFT_LIDS, N_LANDMARKS, RIGHT_LIDS, Track
+from .tracking.track import LEFT_LIDS, N_LANDMARKS, RIGHT_LIDS, Track
 
 __all__ = [
     "MEASURES",
@@ -496,7 +496,7 @@ def teeth_hit(driver: np.ndarray, target: np.ndarray, target_face: np.ndarray) -
 
 
 def track_measures(track: Track) -> FaceMeasures:
-    """:func:`face_measures` of a :class:`~facemime.landmarks.Track`, the gaze with
+    """:func:`face_measures` of a :class:`~facemime.tracking.track.Track`, the gaze with
     MediaPipe's own head rotation."""
     from .fitting import mediapipe_rotation
 

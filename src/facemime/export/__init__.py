@@ -11,10 +11,10 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from ..candide import CandideModel
 from ..errors import UsageError
+from ..model.candide import CandideModel
 from ..performance import Performance
-from ..retarget import Target
+from ..retarget.target import Target
 
 __all__ = ["export", "EXPORT_SUFFIXES"]
 

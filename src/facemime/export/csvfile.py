@@ -42,8 +42,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..candide import rotation_matrix
 from ..io import atomic_output
+from ..model.candide import rotation_matrix
 from ..performance import Performance
 
 __all__ = ["CSV_POSE_COLUMNS", "CSV_GAZE_COLUMNS", "csv_table", "write_csv", "openface_rotation",

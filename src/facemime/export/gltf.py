@@ -31,13 +31,13 @@ from pathlib import Path
 
 import numpy as np
 
-from ..candide import CandideModel, euler_degrees, relative_rotation, rotation_matrix_degrees
-from ..candide import vertex_normals as mask_normals
 from ..errors import InputError, UsageError
 from ..io import PendingFile
+from ..model.candide import CandideModel, euler_degrees, relative_rotation, rotation_matrix_degrees
+from ..model.candide import vertex_normals as mask_normals
 from ..performance import Performance, portable_source
 from ..render.mouth import lip_backs, mouth_atlas, mouth_interior, photo_tone
-from ..retarget import Target, ease_low_confidence, fill_missing, relative_actions
+from ..retarget.target import Target, ease_low_confidence, fill_missing, relative_actions
 
 __all__ = ["GltfScene", "build_gltf", "write_gltf", "vertex_normals", "normal_deltas",
            "quaternions", "weight_track", "head_track", "texture_image", "glb_bytes",
@@ -53,7 +53,7 @@ MASK_COLOUR = (0.80, 0.62, 0.52, 1.0)
 
 
 def vertex_normals(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
-    """Unit vertex normals for glTF (:func:`facemime.candide.vertex_normals`), float32.
+    """Unit vertex normals for glTF (:func:`facemime.model.candide.vertex_normals`), float32.
 
     Parameters
     ----------
@@ -150,11 +150,11 @@ def weight_track(performance: Performance, *, relative: bool = False) -> np.ndar
     """(n, K) morph weights: the performance's action units, frames without a face filled.
 
     A missing frame holds the last fitted values for a second, then eases to zero (the
-    neutral face), as :func:`facemime.retarget.fill_missing` does for the animation;
+    neutral face), as :func:`facemime.retarget.target.fill_missing` does for the animation;
     frames of low confidence are eased over
-    (:func:`facemime.retarget.ease_low_confidence`). With ``relative`` the driver's
+    (:func:`facemime.retarget.target.ease_low_confidence`). With ``relative`` the driver's
     neutral frame is subtracted first, as ``animate`` does
-    (:func:`facemime.retarget.relative_actions`).
+    (:func:`facemime.retarget.target.relative_actions`).
     """
     if isinstance(performance, Performance):
         performance = ease_low_confidence(performance)
@@ -173,7 +173,7 @@ def head_track(performance: Performance) -> tuple[np.ndarray, np.ndarray, np.nda
     the neutral frame's (the pose method's depth column is that same scale turned into
     millimetres, and is not applied twice). Frames without a face hold the last
     pose for a second, then ease back to the neutral pose; frames of low confidence are
-    eased over (:func:`facemime.retarget.ease_low_confidence`).
+    eased over (:func:`facemime.retarget.target.ease_low_confidence`).
 
     Returns
     -------
@@ -299,10 +299,10 @@ def gaze_targets(base: np.ndarray) -> np.ndarray:
 
 def gaze_weights(performance: Performance, base: np.ndarray) -> np.ndarray:
     """(n, 4) weights of :data:`GAZE_TARGETS`: the iris's shift at the driver's gaze
-    relative to its rest (:func:`facemime.retarget.relative_gaze`), over the largest."""
+    relative to its rest (:func:`facemime.retarget.target.relative_gaze`), over the largest."""
     from ..fitting.gaze import iris_offset
     from ..render.gaze import MAX_SHIFT
-    from ..retarget import relative_gaze
+    from ..retarget.target import relative_gaze
 
     moved = iris_offset(relative_gaze(performance), 1.0)  # (n, 2, 3), in eye widths
     shift = moved[..., :2] / MAX_SHIFT  # x across, y up, in the largest shifts

@@ -1,6 +1,6 @@
 """Fitting CANDIDE-3 to tracked landmarks: a :class:`~facemime.performance.Performance`.
 
-:func:`fit` takes a :class:`~facemime.landmarks.Track` and a method:
+:func:`fit` takes a :class:`~facemime.tracking.track.Track` and a method:
 
 ``pose`` (the default, :func:`fit_pose_points`)
     3D head pose, scale and translation with every action unit of
@@ -9,7 +9,7 @@
     jointly over several automatic neutral frames (:mod:`.identity`), and each action
     unit's neutral reference from the rest frames of its region of the face
     (:mod:`.neutral`), or both from a separate neutral recording; a per-frame
-    confidence (:mod:`.confidence`) and zero-lag smoothing (:mod:`facemime.smoothing`).
+    confidence (:mod:`.confidence`) and zero-lag smoothing (:mod:`facemime.fitting.smoothing`).
 ``paper`` (:func:`fit_points`)
     The report's method, exactly: on the neutral frame the observable shape units with
     ``alpha = 0``, then on every frame, with ``sigma`` fixed, scale, translation and the
@@ -29,7 +29,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..candide import (
+from ..errors import InputError, NoFaceError, UsageError
+from ..model.candide import (
     CandideModel,
     mean_rotation,
     model_to_image,
@@ -37,13 +38,10 @@ from ..candide import (
     rotation_matrix_degrees,
     rotation_vector,
 )
-from ..correspondence import Correspondences, load_correspondences
-from ..errors import InputError, NoFaceError, UsageError
-from ..landmarks import Track
 from ..performance import Performance, RegionNeutrality
-from ..smoothing import MODES as SMOOTHING_MODES
-from ..smoothing import channel_parameters, jitter, smooth
+from ..tracking.track import Track
 from .confidence import LOW_CONFIDENCE, frame_confidence, inside_fraction
+from .correspondence import Correspondences, load_correspondences
 from .dense import row_weights
 from .gaze import corner_axes, gaze_angles
 from .identity import fit_identity, visible_shape_units
@@ -74,6 +72,8 @@ from .pose import (
     reprojection_residual,
     solve_pose,
 )
+from .smoothing import MODES as SMOOTHING_MODES
+from .smoothing import channel_parameters, jitter, smooth
 
 __all__ = ["fit", "fit_points", "fit_pose_points", "METHODS", "PAPER_ACTION_UNITS",
            "paper_shape_units", "pose_observations", "mediapipe_rotation", "neutral_recording"]
@@ -302,7 +302,7 @@ def _finite_or_none(values: np.ndarray) -> list[float | None]:
 
 def _smooth_pose(rotation, translation, scale, actions, time, ok, unit_size, mode,
                  channels):
-    """Smooth the fitted channels in comparable units (see :mod:`facemime.smoothing`).
+    """Smooth the fitted channels in comparable units (see :mod:`facemime.fitting.smoothing`).
 
     Rotations are smoothed on the rotation group: as axis-angle vectors (degrees) about
     their mean rotation, so a roll through 180 degrees (where the angles jump by 360)
@@ -584,7 +584,7 @@ def neutral_recording(
         if path.suffix.lower() == ".npz":
             tracked = Track.load(path)
         else:
-            from ..tracker import track
+            from ..tracking.tracker import track
 
             try:
                 tracked = track(path, landmarker=landmarker)

@@ -18,7 +18,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..candide import CandideModel
+from ..model.candide import CandideModel
 from .pose import UnitSet
 
 __all__ = ["UnitActivity", "unit_activity", "unit_sizes", "DEAD_RANGE", "PINNED_SHARE",

@@ -5,7 +5,7 @@ not only the report's 24. The table ``mediapipe_candide_dense`` is derived here,
 and shipped as a data file (``tools/derive_dense_table.py`` writes it; a test checks that
 the shipped file is what :func:`derive_dense_table` gives):
 
-1. Align MediaPipe's canonical face mesh (:mod:`facemime.canonical`, centimetres) to
+1. Align MediaPipe's canonical face mesh (:mod:`facemime.tracking.canonical`, centimetres) to
    CANDIDE's mean shape by the similarity transform that best maps the report's 24
    points (``mediapipe_candide_paper``) onto their vertices (:func:`similarity_fit`).
 2. Keep the report's 24 pairs as they are (chosen and checked by hand).
@@ -31,9 +31,9 @@ from importlib import resources
 
 import numpy as np
 
-from ..candide import CandideModel
-from ..canonical import CanonicalMesh
-from ..correspondence import Correspondences, load_correspondences
+from ..model.candide import CandideModel
+from ..tracking.canonical import CanonicalMesh
+from .correspondence import Correspondences, load_correspondences
 
 __all__ = ["DERIVED_WEIGHT", "MAX_DISTANCE", "derive_dense_table", "format_table",
            "load_regions", "row_weights",

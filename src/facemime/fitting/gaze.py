@@ -39,7 +39,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..candide import rotation_matrix_degrees
+from ..model.candide import rotation_matrix_degrees
 
 __all__ = ["IRIS_ARM", "CENTRE_BEHIND", "IRIS_CENTRES", "IRIS_RIMS", "EYE_CORNERS",
            "MODEL_CORNERS", "MEAN_CORNER_AXES", "corner_axes", "eye_directions",

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..candide import CandideModel
+from ..model.candide import CandideModel
 from .pose import IMAGE_FLIP, PoseFit, PoseProblem, solve_pose, visibility_weights
 
 __all__ = ["SHAPE_PENALTY", "fit_identity", "shape_step", "visible_shape_units"]

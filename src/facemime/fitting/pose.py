@@ -40,7 +40,7 @@ from importlib import resources
 import numpy as np
 
 from .._arrays import readonly
-from ..candide import CandideModel, euler_degrees, rotation_from_vector, vertex_normals
+from ..model.candide import CandideModel, euler_degrees, rotation_from_vector, vertex_normals
 
 __all__ = [
     "IMAGE_FLIP",

@@ -28,8 +28,8 @@ from functools import lru_cache
 
 import numpy as np
 
-from ..candide import rotation_matrix, vertex_normals
-from ..retarget import Target, model_to_image
+from ..model.candide import rotation_matrix, vertex_normals
+from ..retarget.target import Target, model_to_image
 from . import get_renderer
 from .cpu import coverage_mask, mesh_window
 from .eyes import (
@@ -753,7 +753,7 @@ def grid(cells: list[np.ndarray], labels: list[str], *, columns: int | None = No
     -------
     (rows * S, columns * S, 3) ndarray of uint8 (even sizes, as H.264 wants).
     """
-    from ..draw import label_patch
+    from .draw import label_patch
 
     n = len(cells)
     columns = columns or n

@@ -26,8 +26,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from ..candide import rotation_matrix_degrees
 from ..fitting.gaze import IRIS_CENTRES, IRIS_RIMS, iris_offset
+from ..model.candide import rotation_matrix_degrees
 from .cpu import coverage_mask, sample_bilinear
 from .eyes import load_eyes
 

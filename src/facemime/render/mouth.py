@@ -115,7 +115,7 @@ class MouthMesh:
     vertices : (M, 3) ndarray
         Model coordinates.
     triangles : (T, 3) ndarray of int64
-        Into ``vertices``, wound as :func:`facemime.candide.oriented_triangles` winds the
+        Into ``vertices``, wound as :func:`facemime.model.candide.oriented_triangles` winds the
         mask: the normal ``(b - a) x (c - a)`` points at whoever may see the face (into
         the cavity; out of the teeth and the tongue).
     uv : (M, 2) ndarray

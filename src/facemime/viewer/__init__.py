@@ -24,11 +24,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..candide import CandideModel
 from ..errors import FacemimeError, InputError, OutputError, UsageError
-from ..io import _umask
+from ..io.files import _umask
+from ..model.candide import CandideModel
 from ..performance import Performance
-from ..retarget import Target
+from ..retarget.target import Target
 
 __all__ = ["VIEW_FORMAT", "build_view", "serve", "ViewServer", "viewer_script",
            "browser_playable", "ViewerNotBuiltError"]
@@ -80,8 +80,8 @@ def browser_playable(path: str | os.PathLike[str]) -> bool:
 
 def _transcode(source: Path, out: Path, fps: float) -> None:
     """Re-encode a video as H.264 / yuv420p / faststart MP4 (every frame, in order)."""
-    from ..frames import open_frames
-    from ..video_out import VideoWriter
+    from ..io.video import VideoWriter
+    from ..tracking.frames import open_frames
 
     with VideoWriter(out, fps=fps, crf=23) as video:
         for frame in open_frames(source):

@@ -18,8 +18,8 @@ from types import TracebackType
 
 import numpy as np
 
-from .errors import OutputError
-from .io import PendingFile
+from ..errors import OutputError
+from . import PendingFile
 
 __all__ = ["VideoWriter", "fps_fraction"]
 

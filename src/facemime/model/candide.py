@@ -9,7 +9,7 @@ triangles with linear shape units ``S`` (who the person is) and animation units 
 
 This module holds the model data (:class:`CandideModel`) and the pure, batched maths
 of Eq. 1 (:func:`deform`, and the pose :func:`model_to_image`). Reading and writing ``.wfm`` files
-lives in :mod:`facemime.wfm`; finding the file lives in :mod:`facemime.models`.
+lives in :mod:`facemime.model.wfm`; finding the file lives in :mod:`facemime.model.files`.
 
 Coordinates are the model's own: x to the subject's left (the viewer's right), y up,
 z towards the viewer; the head is about 2 units tall.
@@ -35,7 +35,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._arrays import readonly
+from .._arrays import readonly
 
 __all__ = ["CandideModel", "deform", "rotation_matrix", "oriented_triangles",
            "vertex_normals", "rotation_matrix_degrees", "euler_degrees", "relative_rotation",

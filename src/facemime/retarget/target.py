@@ -22,11 +22,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ._arrays import readonly
-from .candide import CandideModel, model_to_image
+from .._arrays import readonly
+from ..errors import InputError, NoFaceError
+from ..model.candide import CandideModel, model_to_image
+from ..performance import Performance
 from .contacts import lid_ratio
-from .errors import InputError, NoFaceError
-from .performance import Performance
 
 __all__ = ["Target", "self_frame", "relative_actions", "relative_gaze", "rest_gaze",
            "ease_over", "ease_low_confidence", "fill_missing", "model_to_image"]
@@ -69,7 +69,7 @@ class Target:
         mask lies exactly on the photo.
     lid_ratio : (2,) ndarray
         The photo's visible lid gap over its mask's, left and right eye
-        (:func:`facemime.contacts.lid_ratio`; 1 where the photo's landmarks are not
+        (:func:`facemime.retarget.contacts.lid_ratio`; 1 where the photo's landmarks are not
         known): eyes close by the driver's fraction of what is seen.
     driver_frame : int or None
         For the driver's own face (``--target self``), the driver's frame the photo is:
@@ -129,7 +129,7 @@ class Target:
         if landmarks is not None and np.isfinite(landmarks).all():
             ratio = lid_ratio(landmarks, performance.vertices_2d[frame])
             if len(landmarks) >= 478:
-                from .render.gaze import iris_circles
+                from ..render.gaze import iris_circles
 
                 iris = iris_circles(landmarks)
         return cls(
@@ -174,9 +174,9 @@ class Target:
         InputError
             If the photo cannot be read or holds no face (exit code 2, naming the file).
         """
-        from .fitting import fit
-        from .frames import open_frames
-        from .tracker import FaceCounter, track
+        from ..fitting import fit
+        from ..tracking.frames import open_frames
+        from ..tracking.tracker import FaceCounter, track
 
         path = Path(path)
         reader = open_frames(path)
@@ -188,7 +188,7 @@ class Target:
             tracked = track(reader, landmarker=landmarker)
         except NoFaceError:
             raise InputError(f"target photo {str(path)!r} shows no face") from None
-        from .models import resolve_landmarker
+        from ..model.files import resolve_landmarker
 
         counter = FaceCounter(resolve_landmarker(landmarker).path)
         try:

@@ -31,7 +31,7 @@ from importlib import resources
 
 import numpy as np
 
-from ._arrays import readonly
+from .._arrays import readonly
 
 __all__ = ["MODES", "SmoothingParameters", "channel_parameters", "jitter", "one_euro",
            "smooth", "zero_lag"]

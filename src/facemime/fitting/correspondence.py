@@ -22,7 +22,7 @@ from importlib import resources
 
 import numpy as np
 
-from ._arrays import readonly
+from .._arrays import readonly
 
 __all__ = ["Correspondences", "load_correspondences", "TABLES"]
 

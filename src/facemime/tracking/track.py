@@ -23,9 +23,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ._arrays import readonly
-from .errors import InputError
-from .io import atomic_output
+from .._arrays import readonly
+from ..errors import InputError
+from ..io import atomic_output
 
 __all__ = ["Track", "N_LANDMARKS", "N_BLENDSHAPES", "TRACK_FORMAT", "LEFT_LIDS", "RIGHT_LIDS"]
 

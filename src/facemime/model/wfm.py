@@ -35,8 +35,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import InputError, WfmFormatError
 from .candide import CandideModel
-from .errors import InputError, WfmFormatError
 
 __all__ = ["read_wfm", "parse_wfm", "write_wfm", "format_wfm"]
 
@@ -428,7 +428,7 @@ def write_wfm(model: CandideModel, path: str | os.PathLike[str]) -> None:
     model : CandideModel
     path : path-like
     """
-    from .io import atomic_output
+    from ..io import atomic_output
 
     with atomic_output(path) as tmp:
         Path(tmp).write_bytes(format_wfm(model).encode(ENCODING))

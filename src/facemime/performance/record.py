@@ -33,9 +33,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ._arrays import readonly
-from .errors import InputError
-from .io import atomic_output
+from .._arrays import readonly
+from ..errors import InputError
+from ..io import atomic_output
 
 __all__ = ["Performance", "PERFORMANCE_FORMAT", "RegionNeutrality", "portable_source",
            "find_source"]

@@ -8,13 +8,13 @@ from pathlib import Path
 
 import numpy as np
 
+from ..errors import InputError, UsageError
+from ..io import atomic_output, check_writable
+from ..io.video import VideoWriter
+from ..tracking.frames import FrameReader, open_frames
+from ..tracking.track import Track
+from ..tracking.tracker import ProgressCallback
 from .draw import draw_label, draw_landmarks, draw_mesh
-from .errors import InputError, UsageError
-from .frames import FrameReader, open_frames
-from .io import atomic_output, check_writable
-from .landmarks import Track
-from .tracker import ProgressCallback
-from .video_out import VideoWriter
 
 __all__ = ["overlay_images", "write_overlay", "OVERLAY_SUFFIXES"]
 

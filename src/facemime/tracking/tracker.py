@@ -1,7 +1,7 @@
 """Running MediaPipe's FaceLandmarker over frames, following one subject.
 
 :func:`track` is the library form of ``facemime track``: frames in (any source
-:func:`facemime.frames.open_frames` reads), one :class:`~facemime.landmarks.Track`
+:func:`facemime.tracking.frames.open_frames` reads), one :class:`~facemime.tracking.track.Track`
 out. Videos and image sequences run the landmarker in VIDEO mode (it tracks between
 frames and runs its face detector only when it must); a single still runs in IMAGE
 mode.
@@ -12,7 +12,7 @@ The landmarker starts looking for one face, which is fastest. Whenever a subject
 first acquired, the bundle's face detector counts the faces in the frame; if there are
 several, or if the one-face landmarker later returns a face that is not the subject
 (MediaPipe lost the subject and found someone else), tracking switches for the rest of
-the source to ``max_faces`` faces, and :class:`~facemime.subject.SubjectFollower` picks
+the source to ``max_faces`` faces, and :class:`~facemime.tracking.subject.SubjectFollower` picks
 the subject among them. The result follows one person and never jumps to another.
 """
 
@@ -30,11 +30,11 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError, ModelError, NoFaceError
+from ..errors import InputError, ModelError, NoFaceError
+from ..model.files import resolve_landmarker
 from .frames import Frame, FrameReader, open_frames
-from .landmarks import N_BLENDSHAPES, N_LANDMARKS, Track
-from .models import resolve_landmarker
 from .subject import SubjectFollower, face_boxes
+from .track import N_BLENDSHAPES, N_LANDMARKS, Track
 
 __all__ = ["Face", "FaceCounter", "Landmarker", "track", "ProgressCallback"]
 
@@ -324,10 +324,10 @@ def track(
     Parameters
     ----------
     source : path-like or FrameReader
-        Anything :func:`~facemime.frames.open_frames` reads.
+        Anything :func:`~facemime.tracking.frames.open_frames` reads.
     landmarker : path-like, optional
         The ``face_landmarker.task`` file; else see
-        :func:`~facemime.models.resolve_landmarker`.
+        :func:`~facemime.model.files.resolve_landmarker`.
     mode : {'auto', 'video', 'image'}
         ``auto``: IMAGE mode for a single still, VIDEO mode otherwise. ``image`` treats
         every frame on its own (a folder of unrelated photos) and keeps the largest face.

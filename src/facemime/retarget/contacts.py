@@ -41,8 +41,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .candide import CandideModel
-from .landmarks import LEFT_LIDS, RIGHT_LIDS
+from ..model.candide import CandideModel
+from ..tracking.track import LEFT_LIDS, RIGHT_LIDS
 
 __all__ = ["ContactGeometry", "EYES", "LIP_PAIRS", "CORNERS", "TOUCH", "TOUCH_MARGIN",
            "contact_geometry", "eye_apertures", "lip_gaps", "corner_lifts", "mouth_width",

@@ -38,9 +38,9 @@ from dataclasses import dataclass
 from functools import lru_cache
 from pathlib import Path
 
+from ..errors import InputError, ModelError, ModelNotFoundError, OutputError
+from ..io import atomic_output
 from .candide import CandideModel
-from .errors import InputError, ModelError, ModelNotFoundError, OutputError
-from .io import atomic_output
 
 __all__ = [
     "CANDIDE_SHA256",

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError
+from ..errors import InputError
 
 __all__ = ["Frame", "SourceInfo", "FrameReader", "open_frames", "natural_key", "IMAGE_SUFFIXES"]
 

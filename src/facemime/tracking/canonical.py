@@ -32,8 +32,8 @@ from functools import cache
 
 import numpy as np
 
-from ._arrays import readonly
-from .errors import ModelError
+from .._arrays import readonly
+from ..errors import ModelError
 
 __all__ = ["CanonicalMesh", "canonical_mesh", "parse_geometry_metadata", "wire_fields"]
 

@@ -1,7 +1,7 @@
 """``facemime animate``: other faces making the driver's expressions, frame by frame.
 
 :func:`animation_frames` turns a :class:`~facemime.performance.Performance` and one or
-more :class:`~facemime.retarget.Target` faces into video frames: a grid of the driver
+more :class:`~facemime.retarget.target.Target` faces into video frames: a grid of the driver
 frame (with its fitted mesh) and each target's views, labelled. :func:`demo_performance`
 is the scripted sequence of ``facemime demo``.
 """
@@ -16,12 +16,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .candide import CandideModel, euler_degrees, relative_rotation, rotation_matrix_degrees
-from .contacts import contact_alpha
-from .draw import draw_mesh
-from .performance import Performance
-from .render import get_renderer
-from .render.compose import (
+from ..model.candide import CandideModel, euler_degrees, relative_rotation, rotation_matrix_degrees
+from ..performance import Performance
+from ..render import get_renderer
+from ..render.compose import (
     BACKGROUND,
     ViewSettings,
     fit_into,
@@ -30,8 +28,10 @@ from .render.compose import (
     profile_frame,
     profile_view,
 )
-from .render.mouth import LOOP
-from .retarget import (
+from ..render.draw import draw_mesh
+from ..render.mouth import LOOP
+from .contacts import contact_alpha
+from .target import (
     Target,
     ease_low_confidence,
     fill_missing,
@@ -96,7 +96,7 @@ def target_meshes(performance: Performance, model: CandideModel, target: Target,
     target : Target
     contacts : bool, default True
         Transfer the eyes' closure fractions, the lips' touching and the corners' lift
-        in proportion to the mouth (:func:`facemime.contacts.contact_alpha`) instead of
+        in proportion to the mouth (:func:`facemime.retarget.contacts.contact_alpha`) instead of
         the bare displacements.
 
     Returns
@@ -181,7 +181,7 @@ def animation_frames(
     ----------
     performance : Performance
         The driver; its frames of low confidence are eased over
-        (:func:`~facemime.retarget.ease_low_confidence`).
+        (:func:`~facemime.retarget.target.ease_low_confidence`).
     targets : list of Target
     model : CandideModel
     options : AnimationOptions

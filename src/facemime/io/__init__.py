@@ -1,0 +1,8 @@
+"""Small input/output helpers: outputs written safely (:mod:`.files`) and H.264 video out
+(:mod:`.video`, imported on use: it needs PyAV)."""
+
+from __future__ import annotations
+
+from .files import PendingFile, atomic_output, check_writable
+
+__all__ = ["atomic_output", "check_writable", "PendingFile"]

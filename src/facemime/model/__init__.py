@@ -1,0 +1,10 @@
+"""The CANDIDE-3 face model: the linear model and its maths (:mod:`.candide`), its
+``.wfm`` file format (:mod:`.wfm`), and finding and checking the model files facemime
+needs at run time, CANDIDE-3 and MediaPipe's landmarker (:mod:`.files`)."""
+
+from __future__ import annotations
+
+from .candide import CandideModel
+from .files import load_candide, resolve_candide, resolve_landmarker
+
+__all__ = ["CandideModel", "load_candide", "resolve_candide", "resolve_landmarker"]

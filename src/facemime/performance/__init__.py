@@ -1,0 +1,19 @@
+"""The performance: the record that fitting makes and everything after it reads.
+
+- :mod:`.record`: :class:`Performance` (``PERF.json``) and :class:`RegionNeutrality`;
+- :mod:`.series`: its time series as animation reads them (relative to the neutral,
+  eased over doubtful frames, gaps filled).
+"""
+
+from __future__ import annotations
+
+from .record import (
+    PERFORMANCE_FORMAT,
+    Performance,
+    RegionNeutrality,
+    find_source,
+    portable_source,
+)
+
+__all__ = ["Performance", "PERFORMANCE_FORMAT", "RegionNeutrality", "portable_source",
+           "find_source"]

@@ -1,0 +1,12 @@
+"""Retargeting: another person's face, driven by a performance.
+
+- :mod:`.target`: the :class:`~.target.Target`, a photo of a face with its own fit;
+- :mod:`.contacts`: closures (lids, lips) that carry over as closures;
+- :mod:`.animate`: the target's meshes frame by frame, rendered (``facemime animate``).
+"""
+
+from __future__ import annotations
+
+from .target import Target
+
+__all__ = ["Target"]
