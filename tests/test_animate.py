@@ -10,10 +10,11 @@ from conftest import one_error_line, shared_file
 from facemime.cli import main
 from facemime.errors import InputError
 from facemime.fitting import fit
-from facemime.model.candide import rotation_matrix_degrees
+from facemime.model.candide import model_to_image, rotation_matrix_degrees
 from facemime.performance import Performance
+from facemime.performance.series import fill_missing, relative_actions
 from facemime.render.compose import ViewSettings, front_view, profile_frame, profile_view
-from facemime.retarget.target import Target, fill_missing, model_to_image, relative_actions
+from facemime.retarget.target import Target
 from facemime.tracking.tracker import track
 
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+import factories
 from conftest import shared_file
 from facemime.performance import Performance
 from facemime.retarget.animate import target_meshes
@@ -23,18 +24,10 @@ from facemime.retarget.target import Target
 def scripted(model, units: tuple[str, ...], actions: np.ndarray, sigma: np.ndarray
              ) -> Performance:
     """A driver performance with the given units (frame 0 is its neutral)."""
-    n = len(actions)
-    return Performance(
-        source={"path": "test", "frames": n, "fps": 25.0, "width": 0, "height": 0},
-        model={"name": "CANDIDE-3", "version": model.version, "sha256": model.sha256},
-        method="script", neutral_frame=0, neutral_frame_chosen="given",
-        shape_unit_ids=model.shape_unit_ids, shape_unit_names=model.shape_unit_names,
-        shape_units=sigma, shape_units_fitted=(), action_unit_ids=units,
-        action_unit_names=tuple(model.action_unit_names[model.action_unit_index(u)]
-                                for u in units),
-        time=np.arange(n) / 25.0, success=np.ones(n, bool), scale=np.ones(n),
-        rotation=np.zeros((n, 3)), translation=np.zeros((n, 2)), actions=actions,
-        residual=np.zeros(n), eye_distance=np.ones(n))
+    return factories.performance(
+        model, len(actions), units=units, actions=actions, shape_units=sigma, method="script",
+        source={"path": "test", "frames": len(actions), "fps": 25.0, "width": 0, "height": 0},
+        scale=np.ones(len(actions)))
 
 
 def synthetic_target(model, sigma: np.ndarray, rest: dict[str, float] | None = None

@@ -5,12 +5,12 @@ from __future__ import annotations
 import csv
 import dataclasses
 import json
-import types
 
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
+import factories
 from conftest import one_error_line, shared_file
 from facemime.cli import main
 from facemime.errors import InputError, UsageError
@@ -25,8 +25,9 @@ from facemime.export.gltf import (
 )
 from facemime.model.candide import rotation_matrix
 from facemime.performance import Performance
+from facemime.performance.series import fill_missing
 from facemime.render.mouth import lip_backs
-from facemime.retarget.target import Target, fill_missing
+from facemime.retarget.target import Target
 from jstools import describe, validate_gltf
 
 UNITS = ("AUV0", "AUV11", "AUV2", "AUV3", "AUV14", "AUV5")
@@ -50,16 +51,9 @@ def make_performance(model, n=40, *, units=UNITS, seed=1832148575, fps=25.0,
         values = np.array(values, dtype=float)
         values[~success] = np.nan
         per_frame[name] = values
-    return Performance(
-        source={"path": "synthetic.mp4", "frames": n, "fps": fps, "width": 640, "height": 480},
-        model={"name": "CANDIDE-3", "version": model.version, "sha256": "x"},
-        method="paper", neutral_frame=0, neutral_frame_chosen="given",
-        shape_unit_ids=model.shape_unit_ids, shape_unit_names=model.shape_unit_names,
-        shape_units=np.zeros(model.n_shape_units), shape_units_fitted=(),
-        action_unit_ids=units,
-        action_unit_names=tuple(model.action_unit_names[model.action_unit_index(u)]
-                                for u in units),
-        time=t / fps, success=success, **per_frame)
+    return factories.performance(model, n, units=units, fps=fps, success=success,
+                                 model={"name": "CANDIDE-3", "version": model.version,
+                                        "sha256": "x"}, **per_frame)
 
 
 def make_target(model, seed=7) -> Target:
@@ -277,14 +271,14 @@ def test_head_track_composes_rotations(performance):
     assert 2 * np.degrees(np.arccos(min(1.0, abs(float(subtracted @ q[i]))))) > 5.0
 
 
-def test_head_track_depth_shows_as_scale():
-    """The pose method's third translation column (depth in mm, from the scale) does not
-    move z: nearer shows once, as the node's scale."""
+def test_head_track_depth_shows_as_scale(candide):
+    """The pose method's depth (mm, from the scale) does not move z: nearer shows once, as
+    the node's scale."""
     n = 3
-    p = types.SimpleNamespace(
-        n_frames=n, neutral_frame=0, scale=np.array([100.0, 100.0, 125.0]),
-        translation=np.array([[0.0, 0.0, 500.0], [10.0, 20.0, 500.0], [0.0, 0.0, 400.0]]),
-        rotation=np.zeros((n, 3)), success=np.ones(n, bool), time=np.arange(n) / 25)
+    p = factories.performance(
+        candide, n, scale=np.array([100.0, 100.0, 125.0]),
+        translation=np.array([[0.0, 0.0], [10.0, 20.0], [0.0, 0.0]]),
+        depth_mm=np.array([500.0, 500.0, 400.0]))
     t, q, s = head_track(p)
     assert_allclose(t, [[0, 0, 0], [0.1, -0.2, 0], [0, 0, 0]])
     assert_allclose(q, [[0, 0, 0, 1]] * n)
@@ -293,9 +287,8 @@ def test_head_track_depth_shows_as_scale():
 
 def test_no_morph_targets_for_unknown_units(candide, performance):
     """A performance listing a unit the model lacks is refused, naming it."""
-    p = types.SimpleNamespace(**{f: getattr(performance, f) for f in (
-        "action_unit_names", "time", "success", "actions", "source")},
-        action_unit_ids=("AUV0", "AUV99", "AUV2", "AUV3", "AUV14", "AUV5"))
+    p = dataclasses.replace(performance,
+                            action_unit_ids=("AUV0", "AUV99", "AUV2", "AUV3", "AUV14", "AUV5"))
     with pytest.raises(UsageError, match="AUV99"):
         build_gltf(p, candide)
 
@@ -323,9 +316,7 @@ def test_gltf_with_separate_files(candide, performance, target, tmp_path):
 
 def test_unusable_times_leave_nothing(candide, performance, tmp_path):
     """Frame times that do not increase: an InputError, and no file at all."""
-    p = types.SimpleNamespace(**{f: getattr(performance, f) for f in (
-        "action_unit_ids", "action_unit_names", "success", "actions", "source")},
-        time=np.zeros(performance.n_frames))
+    p = dataclasses.replace(performance, time=np.zeros(performance.n_frames))
     with pytest.raises(InputError, match="increasing"):
         export(p, tmp_path / "x.gltf", model=candide)
     assert list(tmp_path.iterdir()) == []
@@ -420,16 +411,14 @@ def test_openface_rotation_convention():
 def test_csv_uses_confidence_and_depth_when_present(performance):
     """A performance with ``confidence`` and a depth column fills those columns."""
     n = performance.n_frames
-    fields = {f: getattr(performance, f) for f in (
-        "n_frames", "time", "success", "rotation", "actions", "action_unit_ids")}
-    translation = np.column_stack([performance.translation, np.linspace(500, 600, n)])
-    p = types.SimpleNamespace(**fields, translation=translation,
-                              confidence=np.linspace(0.2, 0.9, n))
+    depth = np.linspace(500, 600, n)
+    p = dataclasses.replace(performance, depth_mm=depth, confidence=np.linspace(0.2, 0.9, n))
     header, table = csv_table(p)
     ok = performance.success
     assert_allclose(table[ok, 2], p.confidence[ok])
     assert (table[~ok, 2] == 0).all()
-    assert_allclose(table[ok, 6], translation[ok, 2])
+    assert_allclose(table[ok, 6], depth[ok])
+    assert np.isnan(table[~ok, 6]).all()
 
 
 # -- the command line ---------------------------------------------------------------------

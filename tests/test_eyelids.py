@@ -10,6 +10,7 @@ import pytest
 from PIL import Image
 
 from conftest import shared_file
+from facemime.model.candide import model_to_image
 from facemime.render.compose import (
     ViewSettings,
     front_view,
@@ -40,7 +41,6 @@ from facemime.render.eyes import (
     push_behind,
     shut_lids,
 )
-from facemime.retarget.target import model_to_image
 
 
 def _mask(candide, **units: float) -> np.ndarray:

@@ -67,6 +67,7 @@ import numpy as np
 import pytest
 
 from facemime.errors import InputError, NoFaceError, UsageError
+from facemime.export.csvfile import write_csv
 from facemime.fitting import PAPER_ACTION_UNITS, fit, fit_points, paper_shape_units
 from facemime.fitting.correspondence import TABLES, load_correspondences, parse_correspondences
 from facemime.fitting.neutral import choose_neutral_frame, expression_scores, head_angles
@@ -553,7 +554,7 @@ def test_performance_json_schema(performance, candide, tmp_path):
 
 def test_performance_csv(performance, tmp_path):
     """The CSV has the documented header, one row a frame and empty cells on failed frames."""
-    path = performance.save_csv(tmp_path / "perf.csv")
+    path = write_csv(tmp_path / "perf.csv", performance, layout="facemime")
     with open(path, newline="", encoding="utf-8") as f:
         rows = list(csv.reader(f))
     assert rows[0] == CSV_HEADER + list(PAPER_ACTION_UNITS)
@@ -570,6 +571,7 @@ def test_performance_csv(performance, tmp_path):
         if p.success[i]:
             values = np.array([float(v) for v in row[3:]])
             np.testing.assert_allclose(values, expected[i], rtol=1e-5, atol=1e-12)
+            assert row[3:] == [f"{v + 0.0:.6g}" for v in expected[i]]  # six digits
         else:  # no fit: confidence 0, every fitted value empty
             assert row[3] == "0" and row[4:] == [""] * (len(row) - 4)
     assert [r[2] for r in body] == ["1", "1", "0", "1", "1", "0", "1"]

@@ -19,9 +19,9 @@ from facemime.fitting.gaze import (
     gaze_angles,
 )
 from facemime.model.candide import rotation_matrix_degrees
+from facemime.performance.series import relative_gaze, rest_gaze
 from facemime.render.compose import ViewSettings, front_view, profile_frame, profile_view
 from facemime.render.gaze import gaze_texture, iris_shift
-from facemime.retarget.target import relative_gaze, rest_gaze
 from test_export import make_performance
 
 _P = np.array([[1.0, 0.0, 0.0], [0.0, -1.0, 0.0]])

@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from conftest import available_renderers, shared_file
+from facemime.model.candide import model_to_image
 from facemime.render import compose
 from facemime.render.compose import ViewSettings, front_view, profile_frame, profile_view
 from facemime.render.cpu import coverage_mask
@@ -20,7 +21,6 @@ from facemime.render.mouth import (
     mouth_open,
     with_atlas,
 )
-from facemime.retarget.target import model_to_image
 
 _LUMA = np.array([0.299, 0.587, 0.114])
 

@@ -39,7 +39,7 @@ from facemime.fitting.neutral import (
 from facemime.fitting.pose import load_unit_set
 from facemime.model.candide import rotation_matrix
 from facemime.performance import Performance, RegionNeutrality
-from facemime.retarget.target import relative_actions
+from facemime.performance.series import relative_actions
 from facemime.tracking.track import Track
 
 #: MediaPipe FaceLandmarker's 52 blendshapes, in its order.
@@ -577,7 +577,7 @@ def test_cli_neutral_from_photo_and_perf(grid_files, models, tmp_path, capsys):
     rest = neutral_recording(photo, model, landmarker=models[3])
     np.testing.assert_allclose(p.shape_units, rest.shape_units, atol=1e-9)
     np.testing.assert_allclose(p.neutral_actions, rest.actions[0], atol=1e-9)
-    assert p.neutral_frame_chosen == f"from:{photo}" and p.extra["neutral_frames"] == []
+    assert p.neutral_frame_chosen == f"from:{photo}" and p.neutral_frames == ()
     assert np.abs(p.shape_units - a.shape_units).max() > 1e-3  # not the clip's identity
     np.testing.assert_allclose(c.shape_units, a.shape_units, atol=1e-12)
     np.testing.assert_allclose(c.neutral_actions, a.neutral_actions, atol=1e-12)

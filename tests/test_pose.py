@@ -7,6 +7,8 @@ method's own camera (scaled orthographic), with and without noise.
 
 from __future__ import annotations
 
+import json
+
 import numpy as np
 import pytest
 
@@ -26,6 +28,7 @@ from facemime.fitting.pose import (
     solve_pose,
 )
 from facemime.model.candide import rotation_matrix
+from facemime.performance import Performance
 from facemime.tracking.canonical import (
     N_CANONICAL,
     canonical_mesh,
@@ -332,19 +335,30 @@ def synthetic_track(model, dense, n=30, seed=13):
     return track, truth, units
 
 
-def test_fit_pose_method_on_a_track(candide, dense):
+def test_fit_pose_method_on_a_track(candide, dense, tmp_path):
     """fit(): the default method is pose; PERF fields, conventions and a save round trip."""
     track, truth, units = synthetic_track(candide, dense)
     perf = fit(track, candide, action_units=units.ids, smoothing="none", neutral_frame=0)
-    assert perf.method == "pose" and perf.translation.shape == (30, 3)
+    assert perf.method == "pose" and perf.translation.shape == (30, 2)
     np.testing.assert_allclose(perf.rotation, truth["angles"], atol=0.05)
     np.testing.assert_allclose(perf.actions, truth["alpha"], atol=0.01)
     np.testing.assert_allclose(perf.translation[:, :2], truth["t"][:, :2], atol=0.5)
     depth = 1000 * 500.0 / 640 * 90.0 / 0.94 / truth["scale"]  # focal 500 px at 640 px wide
-    np.testing.assert_allclose(perf.translation[:, 2], depth, rtol=0.01)
+    np.testing.assert_allclose(perf.depth_mm, depth, rtol=0.01)
     assert (perf.confidence > 0.95).all() and not perf.low_confidence.any()
+    # PERF.json keeps its schema: the depth is the third column of translation
+    doc = json.loads(perf.save(tmp_path / "p.json").read_text())
+    assert np.array(doc["frames"]["translation"]).shape == (30, 3)
+    assert doc["camera"]["focal_px"] == pytest.approx(500.0 / 640 * track.width)
+    assert doc["smoothing"] == {"mode": "none"}
+    assert doc["low_confidence_threshold"] == perf.low_confidence_threshold > 0
+    back = Performance.load(tmp_path / "p.json")
+    np.testing.assert_array_equal(back.depth_mm, perf.depth_mm)
+    np.testing.assert_array_equal(back.translation, perf.translation)
+    assert back.camera == perf.camera and back.neutral_frames == perf.neutral_frames == (0,)
+    assert back.extra == {}
     auto = fit(track, candide, action_units=units.ids)
-    assert auto.extra["smoothing"]["mode"] == "offline"
+    assert auto.smoothing.mode == "offline"
     # half a second apart at 25 fps: at most three fit in 30 frames; only frames at rest
     # in every region are taken (the synthetic jaw drop parts the lips of the others)
     assert 1 <= len(auto.neutral_frames) <= 3 and auto.neutrality["face"].ok
@@ -375,14 +389,14 @@ def test_fit_pose_real_video(candide):
     assert np.mean(q < 0.05) >= 0.95, np.mean(q < 0.05)
     yaw, pitch, roll = np.nanpercentile(np.abs(perf.rotation), 95, axis=0)
     assert yaw < 20 and pitch < 25 and roll < 15  # a frontal talking head
-    jitter = perf.extra["smoothing"]["jitter"]
-    assert np.nanmean(jitter["smoothed"][7:]) < np.nanmean(jitter["raw"][7:])
+    raw, smoothed = perf.smoothing.jitter_of(perf.action_unit_ids)
+    assert np.nanmean(smoothed) < np.nanmean(raw)
 
 
 def test_animation_eases_over_low_confidence_frames(candide, dense):
     """A frame fitted badly (its points scrambled) is marked, and the driver's relative
     action units pass over it in a straight line instead of jumping."""
-    from facemime.retarget.target import ease_low_confidence, ease_over, relative_actions
+    from facemime.performance.series import ease_low_confidence, ease_over, relative_actions
 
     track, _, units = synthetic_track(candide, dense, n=12, seed=21)
     landmarks = track.landmarks.copy()
@@ -431,14 +445,14 @@ def test_cli_fit_pose_default(grid_npz, candide_path, tmp_path, capsys):
     assert smoothed < raw
     # GRID's speaker rests in every region only in frames 59-70: one frame half a second
     # apart from the others (docs/performance.md, Identity)
-    assert perf.extra["smoothing"]["mode"] == "offline" and len(perf.neutral_frames) >= 1
+    assert perf.smoothing.mode == "offline" and len(perf.neutral_frames) >= 1
     header = table.read_text(encoding="utf-8").splitlines()[0].split(",")
     assert header[11] == "depth_mm" and header[12:] == list(perf.action_unit_ids)
     causal = tmp_path / "causal.json"
     assert main(["fit", str(grid_npz), "-o", str(causal), "--smooth", "causal",
                  "--neutral-count", "1", "--candide", str(candide_path), "-q"]) == 0
     again = Performance.load(causal)
-    assert again.extra["smoothing"]["mode"] == "causal" and len(again.neutral_frames) == 1
+    assert again.smoothing.mode == "causal" and len(again.neutral_frames) == 1
 
 
 @pytest.mark.parametrize("args, message", [
@@ -476,7 +490,7 @@ def test_residual_is_that_of_the_stored_mask(candide, dense):
 def test_signs_follow_the_documented_convention(candide):
     """Positive yaw turns the face to the image's right, positive pitch down, positive
     roll counter-clockwise as seen (docs/performance.md), through model_to_image."""
-    from facemime.retarget.target import model_to_image
+    from facemime.model.candide import model_to_image
 
     g = candide.vertices
     nose, left_eye, right_eye = 5, 20, 53
@@ -569,10 +583,12 @@ def test_sparse_success_saves_and_smoothing_needs_time(candide, dense, tmp_path)
                    source=track.source)
     perf = fit(sparse, candide, action_units=units.ids)
     assert perf.n_fitted == 2
-    assert all(x is None for x in perf.extra["smoothing"]["jitter"]["raw"])
-    assert Performance.load(perf.save(tmp_path / "sparse.json")).n_fitted == 2
+    assert np.isnan(perf.smoothing.raw).all() and len(perf.smoothing.raw) == 7 + len(units.ids)
+    again = Performance.load(perf.save(tmp_path / "sparse.json"))
+    assert again.n_fitted == 2 and np.isnan(again.smoothing.raw).all()
+    assert again.smoothing.channels == perf.smoothing.channels
     observed = pose_observations_of(track, dense)
-    assert fit_pose_points(observed, candide, units=units).extra["smoothing"]["mode"] == "none"
+    assert fit_pose_points(observed, candide, units=units).smoothing.mode == "none"
     with pytest.raises(UsageError, match="neutral_count"):
         fit(track, candide, neutral_count=0)
     with pytest.raises(ValueError, match="count"):
@@ -599,7 +615,7 @@ def test_unit_set_without_reasons():
 def test_low_confidence_eased_in_head_pose_and_export(candide, dense):
     """A marked frame's head pose and weights are eased over for animation and glTF."""
     from facemime.export.gltf import head_track, weight_track
-    from facemime.retarget.target import ease_low_confidence
+    from facemime.performance.series import ease_low_confidence
 
     track, _, units = synthetic_track(candide, dense, n=12, seed=21)
     landmarks = track.landmarks.copy()

@@ -160,7 +160,7 @@ def test_rotations_smooth_on_the_rotation_group():
     jumps from +179 to -179): smoothed as rotations, every frame stays within a degree of
     the true pose (measured 0.54; smoothed angle by angle, as before, 1.66 near the
     jump). A still, tilted head stays where it is."""
-    from facemime.fitting import _smooth_pose
+    from facemime.fitting.pose_method import _smooth_pose
     from facemime.model.candide import rotation_matrix_degrees
 
     n = 60

@@ -40,7 +40,7 @@ def run(src: Path, *args: str) -> None:
 
 def peaks(perf_path: Path, laugh: bool) -> dict[str, int]:
     from facemime.performance import Performance
-    from facemime.retarget.target import relative_actions, relative_gaze
+    from facemime.performance.series import relative_actions, relative_gaze
 
     p = Performance.load(perf_path)
     ok = p.success

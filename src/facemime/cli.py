@@ -607,7 +607,9 @@ def _cmd_fit(args: argparse.Namespace) -> int:
     elapsed = time.perf_counter() - start
     performance.save(out)
     if csv_out is not None:
-        performance.save_csv(csv_out)
+        from .export.csvfile import write_csv
+
+        write_csv(csv_out, performance, layout="facemime")
     residual = float(np.nanmedian(performance.residual))
     relative = float(np.nanmedian(performance.normalised_residual()))
     extra = f" and {csv_out}" if csv_out is not None else ""
@@ -618,10 +620,8 @@ def _cmd_fit(args: argparse.Namespace) -> int:
     if performance.method == "pose":
         low = int(performance.low_confidence.sum())
         quality = f", {low} frame{'' if low == 1 else 's'} of low confidence"
-        jitter = performance.extra.get("smoothing", {}).get("jitter")
-        if jitter:
-            raw, smoothed = (np.array(jitter[k][7:], dtype=float)  # the action units
-                             for k in ("raw", "smoothed"))
+        if performance.smoothing is not None:
+            raw, smoothed = performance.smoothing.jitter_of(performance.action_unit_ids)
             if np.isfinite(raw).any():
                 quality += (f", action-unit jitter {np.nanmean(raw):.4f} -> "
                             f"{np.nanmean(smoothed):.4f} per frame")

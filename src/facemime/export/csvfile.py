@@ -1,6 +1,7 @@
-"""An OpenFace-style CSV of a performance: one row a frame, for analysis tools.
+"""A performance as CSV, one row a frame, in one of two layouts (:data:`CSV_LAYOUTS`).
 
-Columns, in the order and with the names of OpenFace's ``FeatureExtraction`` output
+``openface`` (``facemime export``), for analysis tools that read OpenFace: columns, in
+the order and with the names of OpenFace's ``FeatureExtraction`` output
 where they apply::
 
     frame, timestamp, confidence, success,
@@ -33,21 +34,32 @@ Conventions (also in ``docs/export.md``):
 - Frames without a face: every fitted value is empty (NaN once loaded), confidence 0.
 
 The header has no spaces after the commas (OpenFace's has), so pandas needs no options.
+
+``facemime`` (``facemime fit --csv``): the performance's own channels as
+``docs/performance.md`` defines them::
+
+    frame, timestamp, success, confidence, residual, scale, yaw, pitch, roll, tx, ty,
+    [depth_mm,] <one column per action unit id>
+
+with ``frame`` 0-based, angles in degrees, ``tx, ty`` pixels, and the fitted values
+empty on frames without a face.
 """
 
 from __future__ import annotations
 
 import os
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
 
+from ..errors import UsageError
 from ..io import atomic_output
 from ..model.candide import rotation_matrix
 from ..performance import Performance
 
-__all__ = ["CSV_POSE_COLUMNS", "CSV_GAZE_COLUMNS", "csv_table", "write_csv", "openface_rotation",
-           "openface_gaze", "confidence_of"]
+__all__ = ["CSV_LAYOUTS", "CSV_POSE_COLUMNS", "CSV_GAZE_COLUMNS", "FACEMIME_COLUMNS",
+           "csv_table", "write_csv", "openface_rotation", "openface_gaze", "confidence_of"]
 
 #: The columns before the action units.
 CSV_POSE_COLUMNS = ("frame", "timestamp", "confidence", "success", "pose_Tx", "pose_Ty",
@@ -55,6 +67,10 @@ CSV_POSE_COLUMNS = ("frame", "timestamp", "confidence", "success", "pose_Tx", "p
 #: OpenFace's gaze columns, after ``success`` where the performance has a gaze.
 CSV_GAZE_COLUMNS = ("gaze_0_x", "gaze_0_y", "gaze_0_z", "gaze_1_x", "gaze_1_y", "gaze_1_z",
                     "gaze_angle_x", "gaze_angle_y")
+
+#: The columns of the ``facemime`` layout before the action units (and ``depth_mm``).
+FACEMIME_COLUMNS = ("frame", "timestamp", "success", "confidence", "residual", "scale", "yaw",
+                    "pitch", "roll", "tx", "ty")
 
 #: facemime's model axes to OpenFace's camera axes: y and z flip.
 _FLIP = np.diag([1.0, -1.0, -1.0])
@@ -87,12 +103,8 @@ def openface_rotation(rotation_deg: np.ndarray) -> np.ndarray:
 
 
 def confidence_of(performance: Performance) -> np.ndarray:
-    """(n,) the performance's ``confidence`` where it has one, else ``success`` as 1/0."""
-    ok = np.asarray(performance.success, dtype=bool)
-    value = getattr(performance, "confidence", None)
-    if value is None:
-        return ok.astype(np.float64)
-    return np.where(ok, np.nan_to_num(np.asarray(value, dtype=np.float64)), 0.0)
+    """(n,) the performance's ``confidence`` on fitted frames, 0 on the others."""
+    return np.where(performance.success, np.nan_to_num(performance.confidence), 0.0)
 
 
 def openface_gaze(gaze_deg: np.ndarray, rotation_deg: np.ndarray) -> np.ndarray:
@@ -123,43 +135,83 @@ def openface_gaze(gaze_deg: np.ndarray, rotation_deg: np.ndarray) -> np.ndarray:
     return np.column_stack([camera[:, 1], camera[:, 0], angles])
 
 
-def csv_table(performance: Performance) -> tuple[list[str], np.ndarray]:
-    """The header and the (n, 10 [+ 8] + K) values of the CSV, NaN where a cell is empty."""
-    p = performance
+def _openface_table(p: Performance) -> tuple[list[str], np.ndarray, list[str]]:
     n = p.n_frames
-    t = np.asarray(p.translation, dtype=np.float64)
-    tz = t[:, 2] if t.shape[1] >= 3 else np.full(n, np.nan)
-    ok = np.asarray(p.success, dtype=bool)
-    looks = getattr(p, "gaze", None)
-    gaze = [] if looks is None else [openface_gaze(looks, p.rotation)]
+    tz = p.depth_mm if p.depth_mm is not None else np.full(n, np.nan)
+    gaze = [] if p.gaze is None else [openface_gaze(p.gaze, p.rotation)]
     table = np.column_stack([
-        np.arange(1, n + 1), p.time, confidence_of(p), ok.astype(np.float64), *gaze,
-        t[:, 0], t[:, 1], tz, openface_rotation(p.rotation), p.actions,
+        np.arange(1, n + 1), p.time, confidence_of(p), p.success.astype(np.float64), *gaze,
+        p.translation, tz, openface_rotation(p.rotation), p.actions,
     ])
-    table[~ok, 4:] = np.nan
-    table += 0.0  # no '-0' in the file
+    table[~p.success, 4:] = np.nan
     names = CSV_POSE_COLUMNS[:4] + (CSV_GAZE_COLUMNS if gaze else ()) + CSV_POSE_COLUMNS[4:]
-    return [*names, *p.action_unit_ids], table
+    formats = ["%d", "%.6f", "%.4g", "%d"] + ["%.7g"] * (table.shape[1] - 4)
+    return [*names, *p.action_unit_ids], table, formats
 
 
-def write_csv(path: str | os.PathLike[str], performance: Performance) -> Path:
-    """Write the CSV (atomically); see the module's documentation for the columns."""
-    header, table = csv_table(performance)
-    lines = [",".join(header)]
+def _facemime_table(p: Performance) -> tuple[list[str], np.ndarray, list[str]]:
+    depth = [] if p.depth_mm is None else [p.depth_mm]
+    table = np.column_stack([
+        np.arange(p.n_frames), p.time, p.success.astype(np.float64), p.confidence, p.residual,
+        p.scale, p.rotation, p.translation, *depth, p.actions,
+    ])
+    names = [*FACEMIME_COLUMNS, *(["depth_mm"] if depth else []), *p.action_unit_ids]
+    return names, table, ["%d", "%.6f", "%d"] + ["%.6g"] * (table.shape[1] - 3)
+
+
+_LAYOUTS: dict[str, Callable[[Performance], tuple[list[str], np.ndarray, list[str]]]] = {
+    "openface": _openface_table, "facemime": _facemime_table}
+#: The CSV layouts, the default first.
+CSV_LAYOUTS = tuple(_LAYOUTS)
+
+
+def _layout(name: str) -> Callable[[Performance], tuple[list[str], np.ndarray, list[str]]]:
+    try:
+        return _LAYOUTS[name]
+    except KeyError:
+        raise UsageError(f"unknown CSV layout {name!r}; expected one of "
+                         f"{', '.join(CSV_LAYOUTS)}") from None
+
+
+def csv_table(performance: Performance, layout: str = "openface"
+              ) -> tuple[list[str], np.ndarray]:
+    """The header and the values of the CSV in ``layout``, NaN where a cell is empty.
+
+    Returns
+    -------
+    header : list of str
+    table : (n, C) ndarray
+        ``openface``: 10 (+ 8 with gaze) + K columns; ``facemime``: 11 (+ 1 with depth)
+        + K.
+    """
+    header, table, _ = _layout(layout)(performance)
+    return header, table + 0.0  # no '-0' in the file
+
+
+def write_csv(path: str | os.PathLike[str], performance: Performance, *,
+              layout: str = "openface") -> Path:
+    """Write the CSV in ``layout`` (atomically); see the module's documentation.
+
+    Raises
+    ------
+    UsageError
+        For an unknown layout.
+    """
+    header, table, formats = _layout(layout)(performance)
+    table = table + 0.0  # no '-0' in the file
     # Formatting a whole column at a time is many times faster than per cell.
-    columns = [np.char.mod("%d", table[:, 0].astype(np.int64)),
-               np.char.mod("%.6f", table[:, 1]),
-               np.char.mod("%.4g", table[:, 2]),
-               np.char.mod("%d", table[:, 3].astype(np.int64))]
-    for j in range(4, table.shape[1]):
-        cells = np.char.mod("%.7g", table[:, j])
+    columns = []
+    for j, fmt in enumerate(formats):
+        if fmt == "%d":
+            columns.append(np.char.mod(fmt, table[:, j].astype(np.int64)))
+            continue
+        cells = np.char.mod(fmt, table[:, j])
         cells[~np.isfinite(table[:, j])] = ""
         columns.append(cells)
     rows = columns[0]
     for column in columns[1:]:
         rows = np.char.add(np.char.add(rows, ","), column)
-    lines.extend(rows.tolist())
     path = Path(path)
     with atomic_output(path) as tmp, open(tmp, "w", newline="", encoding="utf-8") as f:
-        f.write("\n".join(lines) + "\n")
+        f.write("\n".join([",".join(header), *rows.tolist()]) + "\n")
     return path

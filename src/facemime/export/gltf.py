@@ -36,8 +36,9 @@ from ..io import PendingFile
 from ..model.candide import CandideModel, euler_degrees, relative_rotation, rotation_matrix_degrees
 from ..model.candide import vertex_normals as mask_normals
 from ..performance import Performance, portable_source
+from ..performance.series import ease_low_confidence, fill_missing, relative_actions
 from ..render.mouth import lip_backs, mouth_atlas, mouth_interior, photo_tone
-from ..retarget.target import Target, ease_low_confidence, fill_missing, relative_actions
+from ..retarget.target import Target
 
 __all__ = ["GltfScene", "build_gltf", "write_gltf", "vertex_normals", "normal_deltas",
            "quaternions", "weight_track", "head_track", "texture_image", "glb_bytes",
@@ -150,14 +151,13 @@ def weight_track(performance: Performance, *, relative: bool = False) -> np.ndar
     """(n, K) morph weights: the performance's action units, frames without a face filled.
 
     A missing frame holds the last fitted values for a second, then eases to zero (the
-    neutral face), as :func:`facemime.retarget.target.fill_missing` does for the animation;
+    neutral face), as :func:`facemime.performance.series.fill_missing` does for the animation;
     frames of low confidence are eased over
-    (:func:`facemime.retarget.target.ease_low_confidence`). With ``relative`` the driver's
+    (:func:`facemime.performance.series.ease_low_confidence`). With ``relative`` the driver's
     neutral frame is subtracted first, as ``animate`` does
-    (:func:`facemime.retarget.target.relative_actions`).
+    (:func:`facemime.performance.series.relative_actions`).
     """
-    if isinstance(performance, Performance):
-        performance = ease_low_confidence(performance)
+    performance = ease_low_confidence(performance)
     actions = relative_actions(performance) if relative else performance.actions
     return fill_missing(actions, performance.success, performance.time)
 
@@ -171,9 +171,9 @@ def head_track(performance: Performance) -> tuple[np.ndarray, np.ndarray, np.nda
     frame's scale, so in model units, with y up, and z = 0: the fits are weak
     perspective, so coming nearer shows as the scale, the ratio of the frame's scale to
     the neutral frame's (the pose method's depth column is that same scale turned into
-    millimetres, and is not applied twice). Frames without a face hold the last
+    millimetres, ``depth_mm``, and is not applied twice). Frames without a face hold the last
     pose for a second, then ease back to the neutral pose; frames of low confidence are
-    eased over (:func:`facemime.retarget.target.ease_low_confidence`).
+    eased over (:func:`facemime.performance.series.ease_low_confidence`).
 
     Returns
     -------
@@ -184,8 +184,7 @@ def head_track(performance: Performance) -> tuple[np.ndarray, np.ndarray, np.nda
     scale : (n, 3) ndarray
         Uniform.
     """
-    p = ease_low_confidence(performance) if isinstance(performance, Performance) \
-        else performance
+    p = ease_low_confidence(performance)
     k = p.neutral_frame
     s0 = p.scale[k]
     t = np.asarray(p.translation, dtype=np.float64)
@@ -299,10 +298,10 @@ def gaze_targets(base: np.ndarray) -> np.ndarray:
 
 def gaze_weights(performance: Performance, base: np.ndarray) -> np.ndarray:
     """(n, 4) weights of :data:`GAZE_TARGETS`: the iris's shift at the driver's gaze
-    relative to its rest (:func:`facemime.retarget.target.relative_gaze`), over the largest."""
+    relative to its rest (:func:`facemime.performance.series.relative_gaze`), over the largest."""
     from ..fitting.gaze import iris_offset
+    from ..performance.series import relative_gaze
     from ..render.gaze import MAX_SHIFT
-    from ..retarget.target import relative_gaze
 
     moved = iris_offset(relative_gaze(performance), 1.0)  # (n, 2, 3), in eye widths
     shift = moved[..., :2] / MAX_SHIFT  # x across, y up, in the largest shifts

@@ -11,7 +11,7 @@
 
 Frames with no face have confidence 0. Frames below :data:`LOW_CONFIDENCE` are marked
 (``Performance.low_confidence``) and animation eases over them
-(:func:`facemime.retarget.target.ease_over`).
+(:func:`facemime.performance.series.ease_over`).
 """
 
 from __future__ import annotations

@@ -19,17 +19,32 @@ report solves it twice: on a neutral frame with ``alpha = 0`` for the shape unit
 (step 1), then on every frame with ``sigma`` fixed for the action units (step 2). In
 step 2 ``M`` is the same for every frame, so all frames are solved in one call.
 
-All functions are pure and work on arrays; :func:`facemime.fitting.fit` composes them
-into a :class:`~facemime.performance.Performance`.
+All functions are pure and work on arrays; :func:`paper_fits` composes them into a
+:class:`~.result.FrameFits`, and :func:`fit_points` into a
+:class:`~facemime.performance.Performance`.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
 
 from .._arrays import readonly
+from ..errors import UsageError
+from ..model.candide import CandideModel
+from ..performance import Performance
+from .correspondence import Correspondences, load_correspondences
+from .result import (
+    FrameFits,
+    action_indices,
+    check_neutral_frames,
+    face_frames,
+    outer_eye_distance,
+    scatter,
+    to_performance,
+)
 
 __all__ = [
     "LEFT_EYE_CORNERS",
@@ -41,6 +56,9 @@ __all__ = [
     "observable_units",
     "LinearFit",
     "solve_linear",
+    "paper_shape_units",
+    "paper_fits",
+    "fit_points",
 ]
 
 #: CANDIDE-3 vertices of the outer and inner corners of the subject's left eye
@@ -221,3 +239,159 @@ def solve_linear(points: np.ndarray, base: np.ndarray, units: np.ndarray) -> Lin
     with np.errstate(divide="ignore", invalid="ignore"):
         coefficients = x[:, 1:-2] / scale[:, None]
     return LinearFit(scale, coefficients.reshape(n, -1), x[:, -2:], fitted, residual)
+
+
+def _check_observable(model: CandideModel, table: Correspondences, au: list[int]) -> None:
+    """Refuse action units that the table's points cannot show in 2D."""
+    units = model.action_units[au][:, table.vertices]
+    keep = observable_units(units, model.vertices[table.vertices])
+    if not keep.all():
+        bad = ", ".join(model.action_unit_ids[i] for i, k in zip(au, keep, strict=True) if not k)
+        raise UsageError(f"action units {bad} cannot be fitted from the {len(table)} points of "
+                         f"{table.name!r}: they move none of them in x or y, or only as "
+                         "other units listed do")
+
+
+def paper_shape_units(model: CandideModel, table: Correspondences) -> np.ndarray:
+    """(L,) bool: the shape units the paper method can fit from ``table``'s points.
+
+    Units that move none of the points in x or y cannot be seen in 2D; "Eyes vertical
+    difference" cannot be told from the roll taken from the eye line.
+    """
+    keep = observable_units(model.shape_units[:, table.vertices], model.vertices[table.vertices])
+    for unit in ROLL_CONFOUNDED_SHAPE_UNITS:
+        if unit in model.shape_unit_ids:
+            keep[model.shape_unit_index(unit)] = False
+    return keep
+
+
+def paper_fits(points: np.ndarray, model: CandideModel, table: Correspondences,
+               ok: np.ndarray, neutral_frame: int, units: Sequence[str],
+               time: np.ndarray) -> FrameFits:
+    """The report's two steps on checked input (:func:`fit_points` checks it).
+
+    Parameters
+    ----------
+    points : (n, P, 2) ndarray
+        Image points at ``table``'s rows, pixels.
+    model : CandideModel
+    table : Correspondences
+    ok : (n,) ndarray of bool
+        Frames with a face; the neutral frame among them.
+    neutral_frame : int
+    units : sequence of str
+        The action units, observable from the points.
+    time : (n,) ndarray
+        Seconds.
+
+    Returns
+    -------
+    FrameFits
+        Roll only (``[0, 0, roll]``); no confidence.
+    """
+    au = [model.action_unit_index(u) for u in units]
+    left, right = table.rows_of(LEFT_EYE_CORNERS), table.rows_of(RIGHT_EYE_CORNERS)
+    # Eq. 2: rotate every frame upright about the eyes.
+    angle, centre = eye_roll(np.where(ok[:, None, None], points, 0.0), left, right)
+    upright = rotate_points(points, -angle, centre)
+
+    # Step 1: shape units on the neutral frame, alpha = 0.
+    su_keep = paper_shape_units(model, table)
+    shape = solve_linear(upright[neutral_frame][None], model.vertices[table.vertices],
+                         model.shape_units[su_keep][:, table.vertices])
+    sigma = np.zeros(model.n_shape_units)
+    sigma[su_keep] = shape.coefficients[0]
+
+    # Step 2: every frame, sigma fixed.
+    shaped = model.deform(sigma=sigma)
+    frames = solve_linear(upright[ok], shaped[table.vertices],
+                          model.action_units[au][:, table.vertices])
+    # Back to the image: t = R(angle) (t_upright - c) + c.
+    position = rotate_points(frames.translation[:, None, :], angle[ok], centre[ok])[:, 0]
+    roll = np.column_stack([np.zeros((ok.sum(), 2)), -np.degrees(angle[ok])])
+    return FrameFits(
+        method="paper",
+        shape_units=sigma,
+        shape_units_fitted=tuple(u for u, k in zip(model.shape_unit_ids, su_keep, strict=True)
+                                 if k),
+        action_unit_ids=tuple(model.action_unit_ids[i] for i in au),
+        time=time,
+        success=ok,
+        scale=scatter(ok, frames.scale),
+        rotation=scatter(ok, roll),
+        translation=scatter(ok, position),
+        actions=scatter(ok, frames.coefficients),
+        residual=scatter(ok, frames.residual),
+        eye_distance=outer_eye_distance(points, table,
+                                        (LEFT_EYE_CORNERS[0], RIGHT_EYE_CORNERS[0]), ok),
+    )
+
+
+def fit_points(
+    points: np.ndarray,
+    model: CandideModel,
+    *,
+    correspondences: Correspondences | None = None,
+    success: np.ndarray | None = None,
+    neutral_frame: int = 0,
+    action_units: Sequence[str] = PAPER_ACTION_UNITS,
+    time: np.ndarray | None = None,
+    vertices: bool = False,
+    source: dict | None = None,
+    neutral_frame_chosen: str = "given",
+) -> Performance:
+    """Fit CANDIDE-3 to 2D points at the correspondences, by the report's method.
+
+    Parameters
+    ----------
+    points : (n, P, 2) array_like
+        Image points in pixels (y down), one row per correspondence; NaN in frames
+        without a face.
+    model : CandideModel
+    correspondences : Correspondences, optional
+        Which model vertex each row of ``points`` is (default: the report's 24 points
+        on MediaPipe, ``mediapipe_candide_paper``).
+    success : (n,) array_like of bool, optional
+        Frames with a face (default: frames without NaN).
+    neutral_frame : int, default 0
+        Frame for the shape units.
+    action_units : sequence of str
+        Ids of the action units to fit (default: the report's six).
+    time : (n,) array_like, optional
+        Frame times in seconds (default: the frame index).
+    vertices : bool, default False
+        Also return every vertex of the fitted mask in the image (``vertices_2d``).
+    source : dict, optional
+        Recorded as the performance's source.
+    neutral_frame_chosen : str
+        ``auto`` or ``given``, recorded.
+
+    Returns
+    -------
+    Performance
+
+    Raises
+    ------
+    UsageError
+        For a neutral frame out of range or without a face, action units the model
+        lacks or the points cannot show, or a table without the eye corners.
+    """
+    table = (correspondences if correspondences is not None
+             else load_correspondences("mediapipe_candide_paper"))
+    p = np.asarray(points, dtype=np.float64)
+    if p.ndim != 3 or p.shape[1:] != (len(table), 2):
+        raise ValueError(f"points must be (n, {len(table)}, 2), got {p.shape}")
+    ok = face_frames(p, success)
+    (neutral,) = check_neutral_frames([neutral_frame], ok)
+    au = action_indices(model, action_units)
+    try:
+        table.rows_of(LEFT_EYE_CORNERS + RIGHT_EYE_CORNERS)
+    except KeyError as exc:
+        raise UsageError(f"the paper method needs the eye corners: {exc.args[0]}") from None
+    _check_observable(model, table, au)
+    t = np.arange(len(p), dtype=float) if time is None else np.asarray(time, dtype=float)
+    fits = paper_fits(p, model, table, ok, neutral,
+                      [model.action_unit_ids[i] for i in au], t)
+    return to_performance(fits, model, neutral_frame=neutral,
+                          neutral_frame_chosen=neutral_frame_chosen, source=source,
+                          vertices=vertices)

@@ -9,11 +9,13 @@ from __future__ import annotations
 
 from .record import (
     PERFORMANCE_FORMAT,
+    Camera,
     Performance,
     RegionNeutrality,
+    SmoothingReport,
     find_source,
     portable_source,
 )
 
-__all__ = ["Performance", "PERFORMANCE_FORMAT", "RegionNeutrality", "portable_source",
-           "find_source"]
+__all__ = ["Performance", "PERFORMANCE_FORMAT", "RegionNeutrality", "SmoothingReport",
+           "Camera", "portable_source", "find_source"]

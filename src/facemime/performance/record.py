@@ -11,8 +11,9 @@ Conventions
   in model axes (x to the subject's left, y up, z towards the camera); roll is
   positive counter-clockwise as the camera sees it. The paper method fits roll only.
 - ``translation``: ``[x, y]``, the image position in pixels (from the top-left corner,
-  y down) of the model's origin; the pose method adds a third column, the head's
-  distance from the camera in millimetres (estimated: see ``docs/performance.md``).
+  y down) of the model's origin. ``depth_mm``: the pose method's estimate of the head's
+  distance from the camera in millimetres (see ``docs/performance.md``); in ``PERF.json``
+  it is the third column of ``translation``, as it has always been.
 - ``confidence``: in [0, 1] per frame (the pose method's, from its residual and the
   detector's view; 1 on every fitted frame of the paper method, which has none).
 - ``actions``: coefficients of the listed action units, in CANDIDE's units (1 is the
@@ -24,7 +25,6 @@ Conventions
 
 from __future__ import annotations
 
-import csv
 import json
 import math
 import os
@@ -37,8 +37,8 @@ from .._arrays import readonly
 from ..errors import InputError
 from ..io import atomic_output
 
-__all__ = ["Performance", "PERFORMANCE_FORMAT", "RegionNeutrality", "portable_source",
-           "find_source"]
+__all__ = ["Performance", "PERFORMANCE_FORMAT", "RegionNeutrality", "SmoothingReport",
+           "Camera", "portable_source", "find_source"]
 
 PERFORMANCE_FORMAT = "facemime.performance/1"
 
@@ -64,6 +64,8 @@ def find_source(source: dict, beside: str | os.PathLike[str] | None = None) -> P
     if beside is not None:
         candidates.append(Path(beside).parent / Path(str(path)).name)
     return next((c for c in candidates if c.is_file()), None)
+
+
 _FRAME_ARRAYS = ("time", "success", "scale", "rotation", "translation", "actions", "residual",
                  "eye_distance")
 
@@ -134,6 +136,98 @@ class RegionNeutrality:
 
 
 @dataclass(frozen=True, eq=False)
+class SmoothingReport:
+    """How a fit's channels were smoothed, and how much they jittered before and after.
+
+    Attributes
+    ----------
+    mode : str
+        ``offline``, ``causal`` or ``none`` (:mod:`facemime.fitting.smoothing`).
+    channels : tuple of str, length C
+        The smoothed channels (``yaw, pitch, roll, tx, ty, tz, scale``, then the action
+        unit ids); empty where nothing was smoothed.
+    raw, smoothed : (C,) ndarray
+        Each channel's jitter (:func:`~facemime.fitting.smoothing.jitter`) before and
+        after, in the smoother's comparable units; NaN where a clip has no two
+        consecutive fitted frames.
+    """
+
+    mode: str
+    channels: tuple[str, ...] = ()
+    raw: np.ndarray = field(default_factory=lambda: np.zeros(0))
+    smoothed: np.ndarray = field(default_factory=lambda: np.zeros(0))
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "channels", tuple(self.channels))
+        for name in ("raw", "smoothed"):
+            object.__setattr__(self, name, readonly(getattr(self, name), np.float64))
+            if getattr(self, name).shape != (len(self.channels),):
+                raise ValueError(f"smoothing {name} needs one value per channel")
+
+    def jitter_of(self, channels: tuple[str, ...]) -> tuple[np.ndarray, np.ndarray]:
+        """``(raw, smoothed)`` jitter of the named channels, NaN for channels not smoothed."""
+        index = {c: k for k, c in enumerate(self.channels)}
+        pick = [index.get(c, -1) for c in channels]
+
+        def take(values: np.ndarray) -> np.ndarray:
+            return np.array([values[k] if k >= 0 else np.nan for k in pick], dtype=np.float64)
+
+        return take(self.raw), take(self.smoothed)
+
+    def to_dict(self) -> dict:
+        """JSON-ready: ``{"mode": ..., "jitter": {"channels", "raw", "smoothed"}}``."""
+        if not self.channels:
+            return {"mode": self.mode}
+        return {"mode": self.mode, "jitter": {
+            "channels": list(self.channels), "raw": _json_values(self.raw),
+            "smoothed": _json_values(self.smoothed)}}
+
+    @classmethod
+    def from_dict(cls, doc: dict) -> SmoothingReport:
+        """Read what :meth:`to_dict` wrote."""
+        jitter = doc.get("jitter") or {}
+        channels = tuple(jitter.get("channels", ()))
+
+        def values(key: str) -> np.ndarray:
+            return np.array([np.nan if v is None else v for v in jitter.get(key, ())],
+                            dtype=np.float64)
+
+        return cls(mode=str(doc["mode"]), channels=channels, raw=values("raw"),
+                   smoothed=values("smoothed"))
+
+
+@dataclass(frozen=True)
+class Camera:
+    """The camera a fit assumed.
+
+    Attributes
+    ----------
+    model : str
+        ``weak perspective``: the fits scale the mask, so depth shows only as size.
+    focal_px : float
+        The assumed focal length in pixels (NaN where the frame size was unknown).
+    mm_per_model_unit : float
+        Millimetres per CANDIDE-3 model unit, for ``depth_mm``.
+    """
+
+    model: str
+    focal_px: float
+    mm_per_model_unit: float
+
+    def to_dict(self) -> dict:
+        """JSON-ready (an unknown focal length as None)."""
+        return {"model": self.model, "focal_px": _finite_or_none(self.focal_px),
+                "mm_per_model_unit": float(self.mm_per_model_unit)}
+
+    @classmethod
+    def from_dict(cls, doc: dict) -> Camera:
+        """Read what :meth:`to_dict` wrote."""
+        focal = doc.get("focal_px")
+        return cls(model=str(doc["model"]), focal_px=math.nan if focal is None else float(focal),
+                   mm_per_model_unit=float(doc["mm_per_model_unit"]))
+
+
+@dataclass(frozen=True, eq=False)
 class Performance:
     """Shape units once, pose and action units on every frame.
 
@@ -166,8 +260,8 @@ class Performance:
     scale : (n,) ndarray
     rotation : (n, 3) ndarray
         Degrees: yaw, pitch, roll.
-    translation : (n, 2) or (n, 3) ndarray
-        Pixels (x, y); the pose method adds the depth in mm.
+    translation : (n, 2) ndarray
+        Pixels (x, y): the image position of the model's origin.
     actions : (n, K) ndarray
     residual : (n,) ndarray
         Pixels.
@@ -190,8 +284,22 @@ class Performance:
         up (:mod:`facemime.fitting.gaze`). NaN on frames without a face; None where the
         track had no iris points (or files written before it).
     extra : dict
-        Other top-level keys of the document (the pose method's ``neutral_frames``,
-        ``camera``, ``smoothing``, ...), kept as they are.
+        Other top-level keys of the document, unknown to this version, kept as they are.
+    depth_mm : (n,) ndarray or None
+        The pose method's estimate of the head's distance from the camera, mm (from
+        the scale and :attr:`camera`); None for the paper method.
+    neutral_frames : tuple of int
+        The frames the shape units were fitted on, most neutral first (the pose method
+        uses several); empty where they came from another recording. Default: the
+        neutral frame alone.
+    low_confidence_threshold : float
+        Fitted frames with a confidence below it are doubtful (:attr:`low_confidence`);
+        0 where the method has no confidence.
+    smoothing : SmoothingReport or None
+        How the channels were smoothed (the pose method); None where the method does not
+        smooth.
+    camera : Camera or None
+        The camera the fit assumed (the pose method).
     """
 
     source: dict
@@ -219,6 +327,11 @@ class Performance:
     neutral_actions: np.ndarray | None = None
     neutrality: dict = field(default_factory=dict)
     gaze: np.ndarray | None = None
+    depth_mm: np.ndarray | None = None
+    neutral_frames: tuple[int, ...] | None = None
+    low_confidence_threshold: float = 0.0
+    smoothing: SmoothingReport | None = None
+    camera: Camera | None = None
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -240,15 +353,20 @@ class Performance:
                                           if self.confidence is None else self.confidence,
                                           np.float64))
         set_(self, "extra", dict(self.extra))
+        set_(self, "neutral_frames", (self.neutral_frame,) if self.neutral_frames is None
+             else tuple(int(f) for f in self.neutral_frames))
+        set_(self, "low_confidence_threshold", float(self.low_confidence_threshold))
+        if self.depth_mm is not None:
+            set_(self, "depth_mm", readonly(self.depth_mm, np.float64))
+            if self.depth_mm.shape != (n,):
+                raise ValueError(f"depth_mm must have shape {(n,)}, got {self.depth_mm.shape}")
         set_(self, "neutrality", dict(self.neutrality))
         if self.neutral_actions is not None:
             set_(self, "neutral_actions", readonly(self.neutral_actions, np.float64))
             if self.neutral_actions.shape != (k,):
                 raise ValueError(f"neutral_actions must have shape {(k,)}, "
                                  f"got {self.neutral_actions.shape}")
-        columns = self.translation.shape[1] if self.translation.ndim == 2 else 0
-        expected = {"time": (n,), "scale": (n,), "rotation": (n, 3),
-                    "translation": (n, 3 if columns == 3 else 2),
+        expected = {"time": (n,), "scale": (n,), "rotation": (n, 3), "translation": (n, 2),
                     "actions": (n, k), "residual": (n,), "eye_distance": (n,),
                     "confidence": (n,)}
         for name, shape in expected.items():
@@ -268,11 +386,6 @@ class Performance:
         return int(self.success.sum())
 
     @property
-    def neutral_frames(self) -> tuple[int, ...]:
-        """The frames the shape units were fitted on (the pose method uses several)."""
-        return tuple(int(f) for f in self.extra.get("neutral_frames", (self.neutral_frame,)))
-
-    @property
     def reference_actions(self) -> np.ndarray:
         """(K,) the neutral reference of the action units, which animation subtracts.
 
@@ -289,8 +402,7 @@ class Performance:
     @property
     def low_confidence(self) -> np.ndarray:
         """(n,) bool: fitted frames whose confidence is below the method's threshold."""
-        threshold = float(self.extra.get("low_confidence_threshold", 0.0))
-        return self.success & (self.confidence < threshold)
+        return self.success & (self.confidence < self.low_confidence_threshold)
 
     def normalised_residual(self) -> np.ndarray:
         """(n,) residual as a fraction of the outer-eye-corner distance."""
@@ -309,6 +421,9 @@ class Performance:
     def to_dict(self, *, vertices: bool = True) -> dict:
         """The JSON document as Python objects (NaN as None)."""
         frames = {name: _json_values(getattr(self, name)) for name in _FRAME_ARRAYS}
+        if self.depth_mm is not None:  # the file's third column of translation
+            frames["translation"] = _json_values(np.column_stack([self.translation,
+                                                                  self.depth_mm]))
         frames["confidence"] = _json_values(self.confidence)
         if vertices and self.vertices_2d is not None:
             frames["vertices_2d"] = _json_values(self.vertices_2d)
@@ -335,7 +450,13 @@ class Performance:
                                               _json_values(self.neutral_actions), strict=True))
         if self.neutrality:
             doc["neutrality"] = {r: n.to_dict() for r, n in self.neutrality.items()}
-        doc.update(self.extra)
+        doc["neutral_frames"] = list(self.neutral_frames)
+        doc["low_confidence_threshold"] = self.low_confidence_threshold
+        if self.camera is not None:
+            doc["camera"] = self.camera.to_dict()
+        if self.smoothing is not None:
+            doc["smoothing"] = self.smoothing.to_dict()
+        doc.update({k: v for k, v in self.extra.items() if k not in doc})
         return doc
 
     def save(self, path: str | os.PathLike[str]) -> Path:
@@ -361,15 +482,17 @@ class Performance:
             arrays = {name: np.array(frames[name], dtype=float if name != "success" else bool)
                       for name in _FRAME_ARRAYS}
             arrays["actions"] = arrays["actions"].reshape(n, len(action_ids))
-            if arrays["translation"].size == 0:
-                arrays["translation"] = arrays["translation"].reshape(0, 2)
+            position = arrays["translation"].reshape(n, -1) if n else np.zeros((0, 2))
+            depth = position[:, 2] if position.shape[1] >= 3 else None
+            arrays["translation"] = position[:, :2]
             confidence = frames.get("confidence")
             vertices = frames.get("vertices_2d")
             gaze = frames.get("gaze_deg")
             known = {"format", "source", "model", "method", "neutral_frame",
                      "neutral_frame_chosen", "shape_units", "shape_unit_names",
                      "shape_units_fitted", "action_units", "action_unit_names", "frames",
-                     "neutral_actions", "neutrality"}
+                     "neutral_actions", "neutrality", "neutral_frames",
+                     "low_confidence_threshold", "camera", "smoothing"}
             reference = doc.get("neutral_actions")  # absent before: the neutral frame's
             if reference is not None:
                 reference = np.array([np.nan if reference[u] is None else reference[u]
@@ -396,6 +519,12 @@ class Performance:
                 gaze=None if gaze is None else np.array(
                     [[[np.nan if a is None else a for a in eye] for eye in row]
                      for row in gaze], dtype=float).reshape(n, 2, 2),
+                depth_mm=depth,
+                neutral_frames=doc.get("neutral_frames"),
+                low_confidence_threshold=float(doc.get("low_confidence_threshold", 0.0)),
+                smoothing=None if doc.get("smoothing") is None
+                else SmoothingReport.from_dict(doc["smoothing"]),
+                camera=None if doc.get("camera") is None else Camera.from_dict(doc["camera"]),
                 **arrays,
             )
         except (KeyError, TypeError, ValueError) as exc:
@@ -417,24 +546,3 @@ class Performance:
         except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
             raise InputError(f"cannot read performance {str(path)!r}: {exc}") from exc
         return cls.from_dict(doc, where=repr(str(path)))
-
-    def save_csv(self, path: str | os.PathLike[str]) -> Path:
-        """Write one row a frame: frame, time, success, pose, residual, then one column a unit.
-
-        Columns: ``frame, timestamp, success, confidence, residual, scale, yaw, pitch,
-        roll, tx, ty`` (and ``depth_mm`` for the pose method), then the action unit ids.
-        Failed frames leave the fitted values empty.
-        """
-        path = Path(path)
-        depth = ["depth_mm"] if self.translation.shape[1] == 3 else []
-        header = ["frame", "timestamp", "success", "confidence", "residual", "scale", "yaw",
-                  "pitch", "roll", "tx", "ty", *depth, *self.action_unit_ids]
-        table = np.column_stack([self.confidence, self.residual, self.scale, self.rotation,
-                                 self.translation, self.actions])
-        with atomic_output(path) as tmp, open(tmp, "w", newline="", encoding="utf-8") as f:
-            writer = csv.writer(f)
-            writer.writerow(header)
-            for i in range(self.n_frames):
-                values = ["" if not math.isfinite(v) else f"{v:.6g}" for v in table[i]]
-                writer.writerow([i, f"{self.time[i]:.6f}", int(self.success[i]), *values])
-        return path

@@ -28,8 +28,8 @@ from functools import lru_cache
 
 import numpy as np
 
-from ..model.candide import rotation_matrix, vertex_normals
-from ..retarget.target import Target, model_to_image
+from ..model.candide import model_to_image, rotation_matrix, vertex_normals
+from ..retarget.target import Target
 from . import get_renderer
 from .cpu import coverage_mask, mesh_window
 from .eyes import (

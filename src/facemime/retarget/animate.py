@@ -16,8 +16,15 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ..model.candide import CandideModel, euler_degrees, relative_rotation, rotation_matrix_degrees
+from ..fitting.result import image_vertices
+from ..model.candide import (
+    CandideModel,
+    euler_degrees,
+    relative_rotation,
+    rotation_matrix_degrees,
+)
 from ..performance import Performance
+from ..performance.series import ease_low_confidence, fill_missing, relative_actions, relative_gaze
 from ..render import get_renderer
 from ..render.compose import (
     BACKGROUND,
@@ -31,14 +38,7 @@ from ..render.compose import (
 from ..render.draw import draw_mesh
 from ..render.mouth import LOOP
 from .contacts import contact_alpha
-from .target import (
-    Target,
-    ease_low_confidence,
-    fill_missing,
-    model_to_image,
-    relative_actions,
-    relative_gaze,
-)
+from .target import Target
 
 __all__ = ["AnimationOptions", "animation_frames", "target_meshes", "demo_performance",
            "VIEWS", "VIDEO_PRESET"]
@@ -126,13 +126,10 @@ def target_meshes(performance: Performance, model: CandideModel, target: Target,
 
 
 def _driver_vertices(performance: Performance, model: CandideModel) -> np.ndarray:
-    """(n, V, 2) the driver's fitted mesh in its frames."""
+    """(n, V, 2) the driver's fitted mesh in its frames (NaN without a face)."""
     if performance.vertices_2d is not None:
         return performance.vertices_2d
-    alpha = model.full_alpha(performance.action_unit_ids, np.nan_to_num(performance.actions))
-    g = model.deform(sigma=performance.shape_units, alpha=alpha)
-    return model_to_image(g, performance.scale, performance.rotation,
-                          performance.translation)[..., :2]
+    return image_vertices(performance, model)
 
 
 def _driver_cell(image: np.ndarray, mesh: np.ndarray | None, triangles: np.ndarray,
@@ -181,7 +178,7 @@ def animation_frames(
     ----------
     performance : Performance
         The driver; its frames of low confidence are eased over
-        (:func:`~facemime.retarget.target.ease_low_confidence`).
+        (:func:`~facemime.performance.series.ease_low_confidence`).
     targets : list of Target
     model : CandideModel
     options : AnimationOptions

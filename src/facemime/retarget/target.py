@@ -24,12 +24,11 @@ import numpy as np
 
 from .._arrays import readonly
 from ..errors import InputError, NoFaceError
-from ..model.candide import CandideModel, model_to_image
+from ..model.candide import CandideModel
 from ..performance import Performance
 from .contacts import lid_ratio
 
-__all__ = ["Target", "self_frame", "relative_actions", "relative_gaze", "rest_gaze",
-           "ease_over", "ease_low_confidence", "fill_missing", "model_to_image"]
+__all__ = ["Target", "self_frame", "SELF_MAX_TURN"]
 
 log = logging.getLogger(__name__)
 
@@ -239,125 +238,3 @@ def self_frame(performance: Performance) -> int:
         return performance.neutral_frame
     both = [f for f in usable if f in rested]
     return both[0] if both else usable[0]
-
-
-def relative_actions(performance: Performance) -> np.ndarray:
-    """(n, K) action units minus the driver's neutral reference.
-
-    The reference is :attr:`Performance.reference_actions`: each unit's value at rest,
-    taken by the pose method from its region's rest frames (the mouth units from frames
-    where the mouth rests, the lids' from frames where the eyes do); for files written
-    before it, and the paper method, the neutral frame's action units.
-    """
-    return performance.actions - performance.reference_actions
-
-
-def rest_gaze(performance: Performance) -> np.ndarray:
-    """(2, 2) the driver's gaze at rest, degrees: the median over its eyes' neutral frames
-    (all fitted frames where the fit named none); NaN without gaze."""
-    if performance.gaze is None:
-        return np.full((2, 2), np.nan)
-    region = performance.neutrality.get("eyes")
-    frames = [f for f in (region.frames if region is not None else ())
-              if 0 <= f < performance.n_frames and performance.success[f]]
-    rows = performance.gaze[frames] if frames else performance.gaze[performance.success]
-    if not np.isfinite(rows).any():
-        return np.full((2, 2), np.nan)
-    with np.errstate(all="ignore"):
-        return np.nanmedian(rows, axis=0)
-
-
-def relative_gaze(performance: Performance) -> np.ndarray | None:
-    """(n, 2, 2) the driver's gaze relative to its rest (:func:`rest_gaze`), degrees, frames
-    without a face held a second and eased back (:func:`fill_missing`); None without
-    gaze."""
-    if performance.gaze is None:
-        return None
-    n = performance.n_frames
-    relative = (performance.gaze - rest_gaze(performance)).reshape(n, 4)
-    ok = performance.success & np.isfinite(relative).all(axis=1)
-    return fill_missing(relative, ok, performance.time).reshape(n, 2, 2)
-
-
-def ease_low_confidence(performance: Performance) -> Performance:
-    """The performance with its frames of low confidence eased over.
-
-    Action units, rotation, scale and translation of the frames the fit marks
-    (``Performance.low_confidence``) are replaced by straight lines between the good
-    frames around them (:func:`ease_over`), so that a bad frame does not jerk a target
-    or an exported head; they stay marked. Animation and glTF export use this; the CSV
-    export keeps the fitted values, with their confidence, for analysis.
-    """
-    bad = performance.low_confidence
-    if not bad.any():
-        return performance
-    from dataclasses import replace
-
-    p = performance
-    return replace(p, actions=ease_over(p.actions, bad), rotation=ease_over(p.rotation, bad),
-                   translation=ease_over(p.translation, bad),
-                   scale=ease_over(p.scale[:, None], bad)[:, 0])
-
-
-def ease_over(values: np.ndarray, bad: np.ndarray) -> np.ndarray:
-    """Replace the ``bad`` frames by a straight line between the good frames around them.
-
-    Parameters
-    ----------
-    values : (n, K) array_like
-    bad : (n,) array_like of bool
-        Frames to ease over. A run of them at the start or the end takes the nearest
-        good frame's values; NaN frames (no face) are neither good nor replaced.
-
-    Returns
-    -------
-    (n, K) ndarray
-    """
-    v = np.array(values, dtype=np.float64)
-    bad = np.asarray(bad, dtype=bool)
-    good = ~bad & np.isfinite(v).all(axis=1)
-    if not bad.any() or not good.any():
-        return v
-    frames = np.arange(len(v))
-    for k in range(v.shape[1]):
-        v[bad, k] = np.interp(frames[bad], frames[good], v[good, k])
-    return v
-
-
-def fill_missing(values: np.ndarray, success: np.ndarray, time: np.ndarray, *,
-                 hold_s: float = 1.0, ease_s: float = 0.5) -> np.ndarray:
-    """Fill frames without a face: hold the last values, then ease back to zero.
-
-    Parameters
-    ----------
-    values : (n, K) array_like
-        Per-frame values (e.g. relative action units), NaN where missing.
-    success : (n,) array_like of bool
-    time : (n,) array_like
-        Seconds.
-    hold_s : float, default 1.0
-        How long the last values are held.
-    ease_s : float, default 0.5
-        How long they then take to ease (smoothly) to zero, the neutral face.
-
-    Returns
-    -------
-    (n, K) ndarray
-        No NaN; frames before the first face are zero.
-    """
-    v = np.array(values, dtype=np.float64)
-    ok = np.asarray(success, dtype=bool) & np.isfinite(v).all(axis=1)
-    t = np.asarray(time, dtype=np.float64)
-    last = np.zeros(v.shape[1])
-    last_time = -np.inf
-    for i in range(len(v)):
-        if ok[i]:
-            last, last_time = v[i], t[i]
-            continue
-        gap = t[i] - last_time
-        if not np.isfinite(gap):
-            v[i] = 0.0
-            continue
-        x = np.clip((gap - hold_s) / max(ease_s, 1e-9), 0.0, 1.0)
-        v[i] = last * (1.0 - (3 * x * x - 2 * x ** 3))  # smoothstep down to neutral
-    return v

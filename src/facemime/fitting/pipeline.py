@@ -1,0 +1,338 @@
+"""Fitting a track: the neutral frames, the identity, one of the two methods, the gaze.
+
+:func:`fit` is the library form of ``facemime fit``. For the pose method it chooses the
+rest frames of each region of the face from the blendshapes and landmarks
+(:func:`~.neutral.estimate_neutral`), or takes them from a separate neutral recording
+(:func:`neutral_recording`), runs :func:`~.pose_method.fit_pose_points`, and chooses
+again without the frames the fit finds occluded; for the paper method it takes the
+frame with the least expression and runs :func:`~.paper.fit_points`. Both then get each
+eye's gaze from the iris points (:mod:`.gaze`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError, NoFaceError, UsageError
+from ..model.candide import CandideModel
+from ..performance import Performance
+from ..tracking.track import Track
+from .correspondence import Correspondences, load_correspondences
+from .gaze import corner_axes, gaze_angles
+from .neutral import (
+    NeutralEstimate,
+    choose_neutral_frame,
+    estimate_neutral,
+    given_neutral,
+    neutrality_problems,
+    occluded_frames,
+)
+from .paper import PAPER_ACTION_UNITS, fit_points
+from .pose import UnitSet, load_unit_set
+from .pose_method import fit_pose_points, mediapipe_rotation, pose_observations
+from .result import action_indices
+from .smoothing import channel_parameters, smooth
+
+__all__ = ["fit", "neutral_recording", "NeutralSource", "METHODS", "GAZE_CHANNELS"]
+
+#: The fitting methods, the default first.
+METHODS = ("pose", "paper")
+
+log = logging.getLogger(__name__)
+
+
+NeutralSource = Performance | Track | str | os.PathLike
+"""What ``fit(neutral=...)`` takes: a performance, a track, or a file (photo, video, .npz,
+PERF.json)."""
+
+
+def neutral_recording(
+    source: NeutralSource,
+    model: CandideModel,
+    *,
+    action_units: Sequence[str] | None = None,
+    landmarker: str | os.PathLike[str] | None = None,
+) -> Performance:
+    """The fit of a separate neutral recording, to calibrate a clip with.
+
+    As live trackers calibrate on a neutral face: its shape units become the clip's
+    identity and its neutral reference the clip's (``fit(..., neutral=...)``).
+
+    Parameters
+    ----------
+    source : Performance, Track, or path-like
+        A performance (returned as it is), a ``PERF.json`` (read), a track or a track
+        ``.npz``, or a photo or video (tracked: a single photo in IMAGE mode), fitted
+        by the pose method with its own neutral frames.
+    model : CandideModel
+    action_units : sequence of str, optional
+        Units to fit a recording with (the clip's).
+    landmarker : path-like, optional
+        The face landmarker, for a photo or video.
+
+    Returns
+    -------
+    Performance
+
+    Raises
+    ------
+    InputError
+        If the file is missing or unreadable, or shows no face.
+    """
+    if isinstance(source, Performance):
+        return source
+    if isinstance(source, Track):
+        tracked = source
+    else:
+        path = Path(source)
+        if not path.is_file():
+            raise InputError(f"neutral recording {str(path)!r} does not exist")
+        if path.suffix.lower() == ".json":
+            return Performance.load(path)
+        if path.suffix.lower() == ".npz":
+            tracked = Track.load(path)
+        else:
+            from ..tracking.tracker import track
+
+            try:
+                tracked = track(path, landmarker=landmarker)
+            except NoFaceError:
+                raise InputError(f"neutral recording {str(path)!r} shows no face") from None
+    if not tracked.success.any():
+        raise InputError(f"neutral recording {tracked.source!r} shows no face")
+    return fit(tracked, model, action_units=action_units)
+
+
+def _calibration(neutral: NeutralSource, model: CandideModel, unit_ids: tuple[str, ...]
+                 ) -> tuple[np.ndarray, np.ndarray, str]:
+    """Shape units, the neutral reference on ``unit_ids`` (NaN: not there) and a label."""
+    if isinstance(neutral, Performance):
+        label = str(neutral.source.get("path") or "a performance")
+    elif isinstance(neutral, Track):
+        label = str(neutral.source)
+    else:
+        label = str(neutral)
+    perf = neutral_recording(neutral, model, action_units=unit_ids)
+    if perf.method != "pose":
+        raise InputError(f"the neutral recording {label!r} was fitted by the {perf.method} "
+                         "method; calibrate from a pose-method PERF.json or a photo")
+    if tuple(perf.shape_unit_ids) != tuple(model.shape_unit_ids):
+        raise InputError(f"the neutral recording {label!r} has shape units "
+                         f"{', '.join(perf.shape_unit_ids)}; the model has "
+                         f"{', '.join(model.shape_unit_ids)}")
+    if perf.model.get("sha256") and perf.model.get("sha256") != model.sha256:
+        log.warning("the neutral recording %s was fitted with another CANDIDE-3 file "
+                    "(sha256 %.12s, this one %.12s)", label, perf.model["sha256"], model.sha256)
+    ref = perf.reference_actions
+    index = {u: k for k, u in enumerate(perf.action_unit_ids)}
+    reference = np.array([ref[index[u]] if u in index else np.nan for u in unit_ids])
+    missing = [u for u in unit_ids if u not in index]
+    if missing:
+        log.warning("the neutral recording %s has no %s: their neutral reference comes "
+                    "from this clip's rest frames", label, ", ".join(missing))
+    return perf.shape_units, reference, label
+
+
+def _fit_pose_track(track: Track, model: CandideModel, table: Correspondences,
+                    units: UnitSet | None, given: list[int], neutral: NeutralSource | None,
+                    neutral_count: int, **options) -> Performance:
+    """The pose method on a track: neutral frames, identity, reference, then the fit.
+
+    The rest frames come from the blendshapes and landmarks first
+    (:func:`~.neutral.estimate_neutral`); frames the fit then finds occluded
+    (:func:`~.neutral.occluded_frames`) are left out and, if any was chosen, the
+    choice and the fit are made again.
+    """
+    names, n = track.blendshape_names, track.n_frames
+    for f in given:
+        if not 0 <= f < n:
+            raise UsageError(f"neutral frame {f} is out of range: there are {n} frames")
+    gap = max(1, int(round(0.5 * track.fps))) if track.fps > 0 else 1
+    unit_ids = (units or load_unit_set()).ids
+    sigma = reference = None
+    how = "given" if given else "auto"
+    if neutral is not None:
+        sigma, reference, label = _calibration(neutral, model, unit_ids)
+        how = f"from:{label}"
+    observed = pose_observations(track.landmarks, table)
+
+    def choose(exclude: np.ndarray | None = None) -> NeutralEstimate:
+        if given:
+            return given_neutral(given, n, track.blendshapes, names, track.landmarks)
+        return estimate_neutral(track.success, track.blendshapes, names, track.landmarks,
+                                track.transform, count=neutral_count, min_gap=gap,
+                                exclude=exclude)
+
+    def run(estimate: NeutralEstimate) -> Performance:
+        return fit_pose_points(observed, model, correspondences=table, units=units,
+                               neutral_frames=estimate.identity.tolist(),
+                               rest_frames=estimate.rest, shape_units=sigma,
+                               neutral_actions=reference, neutrality=estimate.report,
+                               neutral_frame_chosen=how, **options)
+
+    estimate = choose()
+    performance = run(estimate)
+    if not given:
+        occluded = occluded_frames(performance.normalised_residual(), performance.confidence)
+        used = np.concatenate([estimate.identity, *estimate.rest.values()])
+        if occluded[used].any():
+            estimate = choose(exclude=occluded)
+            performance = run(estimate)
+        if neutral is None:
+            for line in neutrality_problems(estimate.report):
+                log.warning("%s: %s", Path(track.source).name or "track", line)
+    return performance
+
+
+def fit(
+    track: Track,
+    model: CandideModel,
+    *,
+    method: str = "pose",
+    neutral_frame: int | str = "auto",
+    action_units: Sequence[str] | UnitSet | None = None,
+    vertices: bool = False,
+    smoothing: str | None = None,
+    neutral_count: int = 5,
+    neutral: NeutralSource | None = None,
+) -> Performance:
+    """Fit CANDIDE-3 to a track: shape units once, pose and action units every frame.
+
+    Parameters
+    ----------
+    track : Track
+    model : CandideModel
+    method : {'pose', 'paper'}
+        ``pose``: full 3D head pose and every unit of ``data/pose_units.txt`` (default);
+        ``paper``: the report's frontal 2D linear method, unchanged.
+    neutral_frame : int or 'auto', default 'auto'
+        ``auto``: the pose method judges each region of the face on its own
+        (:func:`~.neutral.estimate_neutral`): the shape units are fitted on up to
+        ``neutral_count`` frontal frames at rest in every region (or, where none is, the
+        most neutral, with a warning), at least half a second apart, and each action
+        unit's neutral reference is its median over its region's rest frames; a region
+        without a rest frame is named in a warning. The paper method takes the frame with
+        the least expression (:func:`~.neutral.choose_neutral_frame`). A number: that
+        frame alone, for everything.
+    action_units : sequence of str or UnitSet, optional
+        Action unit ids (default: the method's set; for ``pose`` the listed units keep
+        their bounds from the default set, others get loose ones), or for ``pose`` a
+        :class:`~.pose.UnitSet` with bounds and penalties of its own.
+    vertices : bool, default False
+        Keep every fitted vertex in the image (``Performance.vertices_2d``).
+    smoothing : {'offline', 'causal', 'none'}, optional
+        Pose method only. Default ``offline`` for videos, ``none`` for a still.
+    neutral_count : int, default 5
+        Most neutral frames for the pose method's shape units (and per region).
+    neutral : Performance, Track or path-like, optional
+        Pose method only: a separate neutral recording to calibrate from
+        (:func:`neutral_recording`: a photo, video, track or ``PERF.json``). Its shape
+        units are the identity (no identity fit on the clip) and its neutral reference
+        the clip's; ``neutral_frame_chosen`` records ``from:<file>``, and
+        ``neutral_frame`` is the clip's most neutral frame.
+
+    Returns
+    -------
+    Performance
+
+    Raises
+    ------
+    NoFaceError
+        If no frame of the track has a face.
+    UsageError
+        For an unknown method or action unit, a neutral frame out of range or without a
+        face, or ``neutral`` with the paper method or a given ``neutral_frame``.
+    InputError
+        If the neutral recording is missing, unreadable or shows no face.
+    """
+    if method not in METHODS:
+        raise UsageError(f"unknown fitting method {method!r}; expected one of {', '.join(METHODS)}")
+    if not track.success.any():
+        raise NoFaceError(f"no face in any of the {track.n_frames} frames of {track.source!r}")
+    if smoothing is not None and method != "pose":
+        raise UsageError("smoothing is part of the pose method; the paper method has none")
+    if neutral_count < 1:
+        raise UsageError(f"neutral_count must be >= 1, got {neutral_count}")
+    if neutral is not None and method != "pose":
+        raise UsageError("a neutral recording calibrates the pose method; the paper method "
+                         "fits its own neutral frame")
+    if neutral is not None and neutral_frame != "auto":
+        raise UsageError("give either a neutral frame or a neutral recording, not both")
+    if neutral_frame == "auto":
+        how = "auto"
+        chosen = [] if method == "pose" else [
+            choose_neutral_frame(track.success, track.blendshapes, track.blendshape_names,
+                                 track.transform)]
+    else:
+        try:
+            chosen = [int(neutral_frame)]
+        except (TypeError, ValueError):
+            raise UsageError(f"neutral frame must be a frame number or 'auto', "
+                             f"got {neutral_frame!r}") from None
+        how = "given"
+    source = {"path": track.source, "frames": track.n_frames, "fps": track.fps,
+              "width": track.width, "height": track.height}
+    if method == "pose":
+        table = load_correspondences("mediapipe_candide_dense")
+        units = action_units if isinstance(action_units, UnitSet) else None
+        if action_units is not None and units is None:
+            for unit in action_units:
+                action_indices(model, [unit])
+            units = load_unit_set().subset(
+                tuple(model.action_unit_ids[model.action_unit_index(u)] for u in action_units))
+        still = track.n_frames == 1 or track.fps <= 0
+        mode = smoothing or ("none" if still else "offline")
+        return _with_gaze(track, model, mode, _fit_pose_track(
+            track, model, table, units, chosen, neutral, neutral_count,
+            success=track.success,
+            rotation=mediapipe_rotation(track.transform),
+            smoothing=mode,
+            time=track.time,
+            frame_size=(track.width, track.height),
+            vertices=vertices,
+            source=source,
+        ))
+    if isinstance(action_units, UnitSet):
+        raise UsageError("bounds and penalties of action units are the pose method's; the "
+                         "paper method takes unit ids")
+    table = load_correspondences("mediapipe_candide_paper")
+    return _with_gaze(track, model, "none", fit_points(
+        track.landmarks[:, table.landmarks, :2],
+        model,
+        correspondences=table,
+        success=track.success,
+        neutral_frame=chosen[0],
+        action_units=PAPER_ACTION_UNITS if action_units is None else tuple(action_units),
+        time=track.time,
+        vertices=vertices,
+        source=source,
+        neutral_frame_chosen=how,
+    ))
+
+
+#: The gaze's channels, as data/smoothing.txt names them.
+GAZE_CHANNELS = ("gaze_yaw_left", "gaze_pitch_left", "gaze_yaw_right", "gaze_pitch_right")
+
+
+def _with_gaze(track: Track, model: CandideModel, smoothing: str,
+               performance: Performance) -> Performance:
+    """The performance with each eye's gaze (:mod:`.gaze`), smoothed as its other channels.
+
+    Tracks without MediaPipe's iris points (fewer than 478 landmarks) get none.
+    """
+    if track.landmarks.shape[1] < 478:
+        return performance
+    axes = corner_axes(model.deform(sigma=performance.shape_units))
+    angles = gaze_angles(track.landmarks, performance.rotation, axes)
+    angles[~performance.success] = np.nan
+    if smoothing != "none" and performance.success.sum() > 1:
+        flat = angles.reshape(len(angles), 4)
+        done = smooth(flat, performance.time, channel_parameters(GAZE_CHANNELS), smoothing)
+        angles = done.reshape(angles.shape)
+    return dataclasses.replace(performance, gaze=angles)
