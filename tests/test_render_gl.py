@@ -113,8 +113,6 @@ def _open_mouth(candide, target, jaw=0.7):
 def test_shader_composite_matches_the_numpy_one(gl, candide, audrey, pose, monkeypatch):
     """The front view composited in shaders (seam, mouth) equals numpy's composite of
     the same GL render, but for a few pixels one grey level off (float rounding)."""
-    from types import SimpleNamespace
-
     import facemime.render.compose as compose
 
     g = _open_mouth(candide, audrey)
@@ -124,8 +122,7 @@ def test_shader_composite_matches_the_numpy_one(gl, candide, audrey, pose, monke
                                       audrey.translation + [9.0, -6.0])
     monkeypatch.setattr(gl, "composite_in_shaders", True)  # on llvmpipe too
     shader = compose.front_view(audrey, g, tri, settings, pose=head).astype(int)
-    window_only = SimpleNamespace(name="gl", render_window=gl.render_window)
-    monkeypatch.setattr(compose, "get_renderer", lambda name: window_only)
+    monkeypatch.setattr(gl, "composite_in_shaders", False)  # numpy's composite
     by_numpy = compose.front_view(audrey, g, tri, settings, pose=head).astype(int)
     d = np.abs(shader - by_numpy)
     assert d.max() <= 1 and (d > 0).mean() < 1e-3
@@ -210,8 +207,6 @@ def test_shader_composite_matches_the_numpy_one_with_closing_eyes(gl, candide, a
                                                                   monkeypatch):
     """The layered eyes and lash lines come out the same through the shader composite as
     through numpy's (the lash lines are blended after either)."""
-    from types import SimpleNamespace
-
     import facemime.render.compose as compose
 
     rest = candide.deform(sigma=audrey.shape_units, alpha=audrey.rest_alpha)
@@ -220,8 +215,7 @@ def test_shader_composite_matches_the_numpy_one_with_closing_eyes(gl, candide, a
     settings = compose.ViewSettings(size=320, renderer="gl")
     monkeypatch.setattr(gl, "composite_in_shaders", True)
     shader = compose.front_view(audrey, g, tri, settings, rest=rest).astype(int)
-    window_only = SimpleNamespace(name="gl", render_window=gl.render_window)
-    monkeypatch.setattr(compose, "get_renderer", lambda name: window_only)
+    monkeypatch.setattr(gl, "composite_in_shaders", False)  # numpy's composite
     by_numpy = compose.front_view(audrey, g, tri, settings, rest=rest).astype(int)
     d = np.abs(shader - by_numpy)
     assert d.max() <= 1 and (d > 0).mean() < 1e-3

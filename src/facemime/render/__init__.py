@@ -2,33 +2,72 @@
 
 :func:`get_renderer` gives the renderer by name: ``gl`` (moderngl, headless EGL on
 Linux), ``cpu`` (the numpy rasterizer, bit-for-bit repeatable) or ``auto`` (GL where a
-context can be created, else CPU). Both have ``name``, ``render_textured(screen,
-triangles, uv, texture, width, height, *, shading=None, supersample=2) -> (colour,
-coverage)`` and ``render_window`` (the same arguments), which returns only the window
-the mesh can touch and its origin: ``(colour, coverage, (x0, y0))``.
+context can be created, else CPU). Both are a :class:`Renderer`.
+
+The modules, in the order a frame is made: :mod:`.cpu` and :mod:`.gl` rasterise;
+:mod:`.eyes`, :mod:`.gaze`, :mod:`.mouth` and :mod:`.head` add the layers a face needs
+(lids, irises, the mouth's inside, the head behind the mask); :mod:`.compose` composites
+the views; :mod:`.draw` and :mod:`.overlay` draw landmarks and meshes over frames.
 """
 
 from __future__ import annotations
 
 import logging
 from functools import lru_cache
-from types import SimpleNamespace
+from typing import Protocol
+
+import numpy as np
 
 from ..errors import UsageError
 
-__all__ = ["get_renderer", "RENDERERS"]
+__all__ = ["get_renderer", "Renderer", "RENDERERS"]
 
 log = logging.getLogger(__name__)
 
 RENDERERS = ("auto", "gl", "cpu")
 
 
-@lru_cache(maxsize=1)
-def _cpu():
-    from .cpu import render_textured, render_window
+class Renderer(Protocol):
+    """What the views need of a renderer (:class:`~.cpu.CPURenderer`,
+    :class:`~.gl.GLRenderer`).
 
-    return SimpleNamespace(name="cpu", render_textured=render_textured,
-                           render_window=render_window)
+    ``screen`` is (V, 3) pixel positions and depth, ``triangles`` (T, 3), ``uv`` (V, 2)
+    texture pixels into ``texture`` (H, W, 3); ``shading`` an optional (V,) factor.
+    """
+
+    #: ``cpu`` or ``gl``.
+    name: str
+    #: Whether the front view's compositing runs in the renderer's shaders
+    #: (``render_front``, the GL renderer on a hardware GPU) rather than in numpy.
+    composite_in_shaders: bool
+
+    def render_textured(self, screen: np.ndarray, triangles: np.ndarray, uv: np.ndarray,
+                        texture: np.ndarray, width: int, height: int, *,
+                        shading: np.ndarray | None = None, supersample: int = 2
+                        ) -> tuple[np.ndarray, np.ndarray]:
+        """(H, W, 3) premultiplied colour and (H, W) coverage of the whole frame."""
+        ...
+
+    def render_window(self, screen: np.ndarray, triangles: np.ndarray, uv: np.ndarray,
+                      texture: np.ndarray, width: int, height: int, *,
+                      shading: np.ndarray | None = None, supersample: int = 2
+                      ) -> tuple[np.ndarray, np.ndarray, tuple[int, int]]:
+        """Colour and coverage of only the window the mesh can touch, and its origin."""
+        ...
+
+    def render_over(self, screen: np.ndarray, triangles: np.ndarray, uv: np.ndarray,
+                    texture: np.ndarray, width: int, height: int, *,
+                    background: tuple[int, int, int], shading: np.ndarray | None = None,
+                    supersample: int = 2) -> tuple[np.ndarray, tuple[int, int]]:
+        """The mesh's window over a plain background, uint8, and its origin."""
+        ...
+
+
+@lru_cache(maxsize=1)
+def _cpu() -> Renderer:
+    from .cpu import CPURenderer
+
+    return CPURenderer()
 
 
 @lru_cache(maxsize=1)
@@ -43,7 +82,7 @@ def _gl():
         return exc
 
 
-def get_renderer(name: str = "auto"):
+def get_renderer(name: str = "auto") -> Renderer:
     """The renderer called ``name`` (``auto``, ``gl`` or ``cpu``), created once.
 
     Raises

@@ -25,12 +25,13 @@ from __future__ import annotations
 import threading
 from dataclasses import dataclass
 from functools import lru_cache
+from typing import TYPE_CHECKING, cast
 
 import numpy as np
 
 from ..model.candide import model_to_image, rotation_matrix, vertex_normals
 from ..retarget.target import Target
-from . import get_renderer
+from . import Renderer, get_renderer
 from .cpu import coverage_mask, mesh_window
 from .eyes import (
     EyeLayers,
@@ -57,6 +58,9 @@ from .mouth import (
     photo_tone,
     with_atlas,
 )
+
+if TYPE_CHECKING:
+    from .gl import GLRenderer
 
 __all__ = ["ViewSettings", "front_view", "profile_view", "profile_frame", "grid", "fit_into",
            "plain", "MOUTH_LOOP"]
@@ -539,8 +543,8 @@ def front_view(target: Target, g: np.ndarray, triangles: np.ndarray,
             mouth, box = np.zeros((0, 0)), (slice(0, 0), slice(0, 0))
         else:
             mouth, box = _mouth_fill(local, wx1 - wx0, wy1 - wy0, k)
-        if getattr(renderer, "composite_in_shaders", False):  # the same, in shaders
-            out[win] = renderer.render_front(screen, triangles, uv, texture,
+        if renderer.composite_in_shaders:  # the same, in shaders
+            out[win] = cast("GLRenderer", renderer).render_front(screen, triangles, uv, texture,
                                              (wx0, wy0, wx1, wy1), radius=radius,
                                              shading=shading,
                                              mouth=mouth, mouth_box=box,
@@ -666,23 +670,16 @@ def profile_view(target: Target, g: np.ndarray, triangles: np.ndarray,
         _draw_behind(out, renderer, screen, drawn, head_drawn, uv, texture, shading,
                      settings.supersample)
     else:
-        if hasattr(renderer, "render_over"):  # the background kept by the resolve itself
-            window, (x0, y0) = renderer.render_over(
-                screen, drawn, uv, texture, size, size,
-                background=BACKGROUND, shading=shading, supersample=settings.supersample)
-        else:
-            colour, coverage, (x0, y0) = renderer.render_window(
-                screen, drawn, uv, texture, size, size, shading=shading,
-                supersample=settings.supersample)
-            part = colour + np.array(BACKGROUND, dtype=np.float32) * (1 - coverage[..., None])
-            window = np.clip(np.rint(part), 0, 255).astype(np.uint8)
+        window, (x0, y0) = renderer.render_over(
+            screen, drawn, uv, texture, size, size,
+            background=BACKGROUND, shading=shading, supersample=settings.supersample)
         h, w = window.shape[:2]
         out[y0:y0 + h, x0:x0 + w] = window
     _blend_lashes(out, screen, target, layers)
     return out
 
 
-def _draw_behind(out: np.ndarray, renderer, screen: np.ndarray, face: np.ndarray,
+def _draw_behind(out: np.ndarray, renderer: Renderer, screen: np.ndarray, face: np.ndarray,
                  head: np.ndarray, uv: np.ndarray, texture: np.ndarray,
                  shading: np.ndarray | None, supersample: int) -> None:
     """Draw the head, then the face over it, into ``out`` (a view's uint8 canvas).

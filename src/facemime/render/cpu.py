@@ -442,3 +442,26 @@ def render_window(
     window = _fill_edges(window.reshape(wh, ww, 3), has.reshape(wh, ww), cov > 0)
     window *= cov[..., None]
     return window, cov, (x0, y0)
+
+
+class CPURenderer:
+    """The numpy rasterizer as a :class:`~facemime.render.Renderer` (bit-for-bit
+    repeatable; compositing in numpy)."""
+
+    name = "cpu"
+    composite_in_shaders = False
+
+    render_textured = staticmethod(render_textured)
+    render_window = staticmethod(render_window)
+
+    def render_over(self, screen: np.ndarray, triangles: np.ndarray, uv: np.ndarray,
+                    texture: np.ndarray, width: int, height: int, *,
+                    background: tuple[int, int, int], shading: np.ndarray | None = None,
+                    supersample: int = 2) -> tuple[np.ndarray, tuple[int, int]]:
+        """The mesh's window over a plain background: ``colour + background (1 -
+        coverage)`` of :func:`render_window`, as uint8, and the window's origin."""
+        colour, coverage, origin = render_window(screen, triangles, uv, texture, width,
+                                                 height, shading=shading,
+                                                 supersample=supersample)
+        part = colour + np.array(background, dtype=np.float32) * (1 - coverage[..., None])
+        return np.clip(np.rint(part), 0, 255).astype(np.uint8), origin

@@ -1,0 +1,195 @@
+"""Building the web viewer's folder: the page, the face, the curves and the driver video.
+
+:func:`build_view` writes ``index.html`` and ``viewer.js`` (three.js and the page's code,
+bundled by ``make viewer`` from ``js/viewer.js`` and the project's ``package.json`` into
+this package's ``static/``), ``face.glb`` (the glTF export), ``data.json`` (times and
+action-unit curves for the plot) and ``driver.mp4`` (the driver video, transcoded to
+H.264 where a browser could not play it). Nothing is fetched from elsewhere: the page
+works offline.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+import shutil
+import tempfile
+from importlib import resources
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import FacemimeError, InputError, OutputError
+from ..io.files import _umask
+from ..model.candide import CandideModel
+from ..performance import Performance
+from ..retarget.target import Target
+
+__all__ = ["VIEW_FORMAT", "MARKER", "build_view", "view_data", "viewer_script",
+           "browser_playable", "ViewerNotBuiltError"]
+
+log = logging.getLogger(__name__)
+
+VIEW_FORMAT = "facemime.view/1"
+#: A file in the folder that says it was made by :func:`build_view` (and may be replaced).
+MARKER = ".facemime-view"
+
+
+class ViewerNotBuiltError(FacemimeError):
+    """The viewer's JavaScript bundle is not in the package (``make viewer`` builds it)."""
+
+
+def viewer_script() -> Path:
+    """The bundled ``viewer.js`` in the package's static files.
+
+    Raises
+    ------
+    ViewerNotBuiltError
+        If it has not been built (it needs npm: ``make viewer``).
+    """
+    path = Path(str(resources.files("facemime.viewer") / "static" / "viewer.js"))
+    if not path.is_file():
+        raise ViewerNotBuiltError(
+            f"this facemime has no viewer JavaScript ({path} is missing): it was built "
+            "without npm; install a wheel made by 'make dist', or run 'make viewer' in a "
+            "source folder")
+    return path
+
+
+def browser_playable(path: str | os.PathLike[str]) -> bool:
+    """Whether a browser plays ``path`` as it is: an MP4 of H.264 in yuv420p (or none)."""
+    import av
+
+    if Path(path).suffix.lower() not in (".mp4", ".m4v"):
+        return False
+    try:
+        with av.open(str(path)) as container:
+            streams = container.streams.video
+            if not streams:
+                return False
+            context = streams[0].codec_context
+            return context.name == "h264" and str(context.pix_fmt) == "yuv420p"
+    except (av.error.FFmpegError, OSError):
+        return False
+
+
+def _transcode(source: Path, out: Path, fps: float) -> None:
+    """Re-encode a video as H.264 / yuv420p / faststart MP4 (every frame, in order)."""
+    from ..io.video import VideoWriter
+    from ..tracking.frames import open_frames
+
+    with VideoWriter(out, fps=fps, crf=23) as video:
+        for frame in open_frames(source):
+            video.write(frame.image)
+
+
+def view_data(performance: Performance, *, video: str | None, title: str,
+              relative: bool = False) -> dict:
+    """The ``data.json`` of the page: times, the morph weights and the unit names."""
+    from ..export.gltf import weight_track
+
+    weights = np.round(weight_track(performance, relative=relative), 5) + 0.0
+    return {
+        "format": VIEW_FORMAT,
+        "title": title,
+        "fps": float(performance.source.get("fps") or 25.0),
+        "time": np.round(performance.time, 6).tolist(),
+        "offset": float(performance.time[0]),
+        "success": np.asarray(performance.success, bool).tolist(),
+        "units": [{"id": u, "name": n} for u, n in
+                  zip(performance.action_unit_ids, performance.action_unit_names, strict=True)],
+        "weights": weights.tolist(),
+        "glb": "face.glb",
+        "video": video,
+    }
+
+
+def build_view(folder: str | os.PathLike[str] | None, performance: Performance,
+               model: CandideModel, *, target: Target | None = None,
+               driver: str | os.PathLike[str] | None = None, head_motion: bool = False,
+               relative: bool = False) -> Path:
+    """Write the viewer's folder for a performance.
+
+    Parameters
+    ----------
+    folder : path-like or None
+        Where to put it: a new folder, or one a previous call made (it is replaced).
+        None: a new temporary folder (the caller removes it).
+    performance : Performance
+    model : CandideModel
+    target : Target, optional
+        The face to animate (default: the bare mask).
+    driver : path-like, optional
+        The driver video, shown beside the face; copied if a browser plays it,
+        transcoded to H.264 MP4 otherwise.
+    head_motion : bool, default False
+        Move the face's head as the driver's moves.
+    relative : bool, default False
+        Action units relative to the driver's neutral frame, as ``animate`` uses them.
+
+    Returns
+    -------
+    Path
+        The folder, complete: it is built beside under a temporary name and renamed.
+
+    Raises
+    ------
+    ViewerNotBuiltError
+        If the viewer's JavaScript has not been built.
+    InputError
+        If the driver video is missing.
+    OutputError
+        If ``folder`` exists and was not made by this function.
+    """
+    from ..export.gltf import write_gltf
+
+    script = viewer_script()
+    if driver is not None and not Path(driver).is_file():
+        raise InputError(f"driver video {str(driver)!r} does not exist")
+    final = None if folder is None else Path(folder)
+    if final is not None:
+        if final.exists() and not (final / MARKER).is_file():
+            if not final.is_dir() or any(final.iterdir()):
+                raise OutputError(f"{str(final)!r} exists and is not a facemime view folder: "
+                                  "choose a new folder")
+        parent = final.parent if str(final.parent) else Path(".")
+        if not parent.is_dir():
+            raise OutputError(f"output folder {str(parent)!r} does not exist")
+        work = Path(tempfile.mkdtemp(prefix=f".{final.name}.", suffix=".part", dir=parent))
+    else:
+        work = Path(tempfile.mkdtemp(prefix="facemime-view-"))
+    try:
+        shutil.copyfile(Path(str(resources.files("facemime.viewer") / "index.html")),
+                        work / "index.html")
+        shutil.copyfile(script, work / "viewer.js")
+        legal = script.with_name("viewer.js.LEGAL.txt")
+        if legal.is_file():  # the licences of what the bundle holds (three.js)
+            shutil.copyfile(legal, work / "viewer.js.LEGAL.txt")
+        write_gltf(work / "face.glb", performance, model, target=target,
+                   head_motion=head_motion, relative=relative)
+        video = None
+        if driver is not None:
+            video = "driver.mp4"
+            if browser_playable(driver):
+                shutil.copyfile(driver, work / video)
+            else:
+                log.info("transcoding %s to H.264 for the browser", driver)
+                _transcode(Path(driver), work / video,
+                           float(performance.source.get("fps") or 25.0))
+        name = Path(str(performance.source.get("path") or "performance")).name
+        title = name + (f" \u2192 {target.name}" if target is not None else "")
+        with open(work / "data.json", "w", encoding="utf-8") as f:
+            json.dump(view_data(performance, video=video, title=title, relative=relative), f,
+                      separators=(",", ":"), allow_nan=False)
+        (work / MARKER).write_text("made by facemime view; may be replaced by it\n")
+        os.chmod(work, 0o777 & ~_umask())  # mkdtemp made it private
+        if final is None:
+            return work
+        if final.exists():
+            shutil.rmtree(final)
+        os.replace(work, final)
+        return final
+    except BaseException:
+        shutil.rmtree(work, ignore_errors=True)
+        raise
