@@ -25,6 +25,7 @@ __all__ = [
     "InputError",
     "ModelError",
     "WfmFormatError",
+    "DataError",
     "ModelNotFoundError",
     "NoFaceError",
     "OutputError",
@@ -73,6 +74,35 @@ class WfmFormatError(ModelError, ValueError):
         where = path or "<wfm>"
         if line is not None:
             where = f"{where}:{line}"
+        super().__init__(f"{where}: {message}")
+
+
+class DataError(FacemimeError, ValueError):
+    """A data file shipped in ``facemime/data`` is not valid TOML or breaks its schema.
+
+    The files are part of the package, so this means a damaged install or an edited
+    file; the message names the file, and the line and column or the key at fault.
+
+    Parameters
+    ----------
+    message : str
+        What was expected and what was found.
+    file : str
+        The file's name (``pose_units.toml``) or path.
+    line, column : int, optional
+        1-based position of a TOML syntax error, where known.
+    key : str, optional
+        Dotted path of the offending key (``units.AUV0.lower``), where known.
+    """
+
+    def __init__(self, message: str, *, file: str, line: int | None = None,
+                 column: int | None = None, key: str | None = None):
+        self.file = file
+        self.line = line
+        self.column = column
+        self.key = key
+        self.reason = message
+        where = file if key is None else f"{file}: {key}"
         super().__init__(f"{where}: {message}")
 
 
