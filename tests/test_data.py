@@ -35,6 +35,12 @@ def test_unknown_data_file_is_a_data_error():
         load_data("../pyproject")
 
 
+def test_load_data_gives_a_fresh_copy():
+    first = load_data("mediapipe_candide_paper")
+    first["points"].clear()
+    assert len(load_data("mediapipe_candide_paper")["points"]) == 24
+
+
 def test_schema_checks_name_the_key():
     check_keys({"a": 1, "b": 2}, "f.toml", "t", required=("a",), optional=("b",))
     with pytest.raises(DataError, match=r"^f\.toml: t: lacks a$") as err:

@@ -62,13 +62,19 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 
 import numpy as np
 import pytest
 
-from facemime.errors import InputError, NoFaceError, UsageError
+from facemime.data import parse_data
+from facemime.errors import DataError, InputError, NoFaceError, UsageError
 from facemime.fitting import PAPER_ACTION_UNITS, fit, fit_points, paper_shape_units
-from facemime.fitting.correspondence import TABLES, load_correspondences, parse_correspondences
+from facemime.fitting.correspondence import (
+    TABLES,
+    correspondences_from_data,
+    load_correspondences,
+)
 from facemime.fitting.neutral import choose_neutral_frame, expression_scores, head_angles
 from facemime.fitting.paper import (
     LEFT_EYE_CORNERS,
@@ -675,19 +681,27 @@ def test_shipped_tables(candide):
         load_correspondences("nope")
 
 
-def test_parse_correspondences_rejects_bad_rows():
-    """Missing comments and repeated vertices or landmarks are ValueErrors naming the line."""
-    good = "# header\n\n20 = 263   # left eye, outer corner\n53 = 33  # right eye, outer corner\n"
-    tab = parse_correspondences(good, "t")
+def test_correspondences_from_data_rejects_bad_points():
+    """Missing labels, bad types and repeated vertices or landmarks are DataErrors naming
+    the file and the point."""
+    good = parse_data('# header\npoints = [\n'
+                      '  { vertex = 20, landmark = 263, label = "left eye, outer corner" },\n'
+                      '  { vertex = 53, landmark = 33, label = "right eye, outer corner" },\n]\n',
+                      "t.toml")
+    tab = correspondences_from_data(good, "t")
     assert tab.vertices.tolist() == [20, 53] and tab.landmarks.tolist() == [263, 33]
     assert tab.labels == ("left eye, outer corner", "right eye, outer corner")
+    row = {"vertex": 7, "landmark": 0, "label": "lip"}
     bad = {
-        "20 = 263\n": r"t:1: expected",
-        "20 = 263  #   \n": r"t:1: expected",
-        good + "20 = 5  # again\n": r"t:5: vertex 20 is listed twice",
-        good + "7 = 33  # lip\n": r"t:5: landmark 33 is listed twice",
-        "20 263  # no equals\n": r"t:1: expected",
+        "points[2]: lacks label": {"vertex": 7, "landmark": 0},
+        "points[2].label: must be a non-empty string": {**row, "label": "  "},
+        "points[2]: vertex 20 is listed twice": {**row, "vertex": 20},
+        "points[2]: landmark 33 is listed twice": {**row, "landmark": 33},
+        "points[2].vertex: must be an integer >= 0": {**row, "vertex": "7"},
+        "points[2]: has unknown where": {**row, "where": "x"},
     }
-    for text, message in bad.items():
-        with pytest.raises(ValueError, match=message):
-            parse_correspondences(text, "t")
+    for message, point in bad.items():
+        with pytest.raises(DataError, match="^" + re.escape(f"t.toml: {message}")):
+            correspondences_from_data({"points": [*good["points"], point]}, "t")
+    with pytest.raises(DataError, match=r"^t\.toml: lacks points"):
+        correspondences_from_data({}, "t")

@@ -11,10 +11,15 @@ import numpy as np
 import pytest
 
 from conftest import shared_file
+from facemime.data import parse_data
 from facemime.errors import ModelError, UsageError
 from facemime.fitting import fit, fit_points, fit_pose_points, mediapipe_rotation
-from facemime.fitting.correspondence import load_correspondences
-from facemime.fitting.dense import derive_dense_table, format_table, vertex_regions
+from facemime.fitting.correspondence import (
+    correspondences_from_data,
+    format_correspondences,
+    load_correspondences,
+)
+from facemime.fitting.dense import derive_dense_table, vertex_regions
 from facemime.fitting.identity import fit_identity, visible_shape_units
 from facemime.fitting.neutral import estimate_neutral
 from facemime.fitting.pose import (
@@ -118,8 +123,12 @@ def test_dense_table_is_its_derivation(candide, mesh, dense):
     pairs = set(zip(dense.vertices.tolist(), dense.landmarks.tolist(), strict=True))
     assert set(zip(paper.vertices.tolist(), paper.landmarks.tolist(), strict=True)) <= pairs
     assert 70 <= len(dense) <= 113
-    text = format_table(derived, "header")
-    assert text.count("\n") == len(derived) + 2
+    text = format_correspondences(derived, "header")
+    assert text.count("\n") == len(derived) + 4  # header, blank, "points = [", rows, "]"
+    again = correspondences_from_data(parse_data(text, "t.toml"), "mediapipe_candide_dense")
+    assert again.vertices.tolist() == derived.vertices.tolist()
+    assert again.landmarks.tolist() == derived.landmarks.tolist()
+    assert again.labels == derived.labels
 
 
 def test_dense_table_is_mirror_symmetric(candide, mesh, dense):

@@ -1,4 +1,4 @@
-"""Write src/facemime/data/mediapipe_candide_dense.txt from the canonical face mesh.
+"""Write src/facemime/data/mediapipe_candide_dense.toml from the canonical face mesh.
 
 Run from the project root with CANDIDE-3 and the landmarker bundle resolvable::
 
@@ -10,7 +10,8 @@ The derivation is :func:`facemime.fitting.dense.derive_dense_table`; the test
 
 from pathlib import Path
 
-from facemime.fitting.dense import MAX_DISTANCE, derive_dense_table, format_table
+from facemime.fitting.correspondence import format_correspondences
+from facemime.fitting.dense import MAX_DISTANCE, derive_dense_table
 from facemime.model.files import load_candide, resolve_landmarker
 from facemime.tracking.canonical import canonical_mesh
 
@@ -21,7 +22,8 @@ tools/derive_dense_table.py writes it): the report's 24 points as they are, then
 other vertex's nearest landmark of MediaPipe's canonical face mesh, aligned to CANDIDE's
 mean shape, within its region (lids, lips) and within {MAX_DISTANCE} eye-corner distances.
 
-One row a point: "candide_vertex = mediapipe_landmark  # what the point is".
+One row a point: {{ vertex = CANDIDE-3 vertex, landmark = MediaPipe landmark,
+label = what the point is }}.
 "Left" and "right" are the subject's own."""
 
 
@@ -29,8 +31,8 @@ def main() -> None:
     model = load_candide()
     mesh = canonical_mesh(resolve_landmarker(download=False).path)
     table = derive_dense_table(model, mesh)
-    out = Path(__file__).resolve().parents[1] / "src/facemime/data/mediapipe_candide_dense.txt"
-    out.write_text(format_table(table, HEADER), encoding="utf-8")
+    out = Path(__file__).resolve().parents[1] / "src/facemime/data/mediapipe_candide_dense.toml"
+    out.write_text(format_correspondences(table, HEADER), encoding="utf-8")
     print(f"{out}: {len(table)} rows")
 
 

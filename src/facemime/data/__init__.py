@@ -12,7 +12,7 @@ the file and the dotted key at fault:
 
 :func:`check_keys`
     A table has the keys it must and no others.
-:func:`as_number`, :func:`as_text`, :func:`as_table`, :func:`as_indices`
+:func:`as_number`, :func:`as_text`, :func:`as_table`, :func:`as_index`, :func:`as_indices`
     A value of the right type (a TOML integer is a number too; a boolean is never one).
 
 :func:`toml_string` writes a string as TOML for the tools that write a data file.
@@ -36,7 +36,7 @@ else:  # pragma: no cover - Python 3.10
     import tomli as tomllib
 
 __all__ = ["DataError", "load_data", "parse_data", "data_names", "check_keys", "as_number",
-           "as_text", "as_table", "as_indices", "toml_string"]
+           "as_text", "as_table", "as_index", "as_indices", "toml_string"]
 
 _NAME = re.compile(r"^[a-z0-9_]+$")
 _POSITION = re.compile(r"\(at line (\d+), column (\d+)\)")
@@ -151,12 +151,18 @@ def as_table(value: Any, file: str, key: str) -> dict[str, Any]:
     return value
 
 
+def as_index(value: Any, file: str, key: str) -> int:
+    """``value``, an index: an integer >= 0."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < 0:
+        raise DataError(f"must be an integer >= 0, got {_got(value)}", file=file, key=key)
+    return value
+
+
 def as_indices(value: Any, file: str, key: str, *, length: int | None = None
                 ) -> tuple[int, ...]:
     """``value``, an array of indices (integers >= 0), as a tuple; of ``length`` if given."""
-    if (not isinstance(value, list)
-            or not all(isinstance(v, int) and not isinstance(v, bool) and v >= 0
-                       for v in value)):
+    if not isinstance(value, list) or not all(
+            isinstance(v, int) and not isinstance(v, bool) and v >= 0 for v in value):
         raise DataError(f"must be an array of integers >= 0, got {_got(value)}",
                         file=file, key=key)
     if length is not None and len(value) != length:

@@ -1,33 +1,42 @@
 """Correspondences between detector landmarks and CANDIDE-3 vertices, from data files.
 
-A table is a text file in ``facemime/data`` with one row a point::
+A table is a TOML file in ``facemime/data`` (read by :func:`facemime.data.load_data`)
+whose array ``points`` has one inline table a point::
 
-    20 = 263   # left eye, outer corner
+    points = [
+        { vertex = 20, landmark = 263, label = "left eye, outer corner" },
+    ]
 
-that is, ``candide_vertex = landmark_index  # what the point is``. Comments and blank
-lines are free; every row must carry a comment naming the point. Tables shipped:
+``vertex`` is the CANDIDE-3 vertex, ``landmark`` the detector's landmark index and
+``label`` says what the point is (required). Comments and blank lines are free; no
+vertex or landmark may be listed twice. Tables shipped:
 
 ``mediapipe_candide_paper``
     The report's 24 points (eyes, brows, nose, mouth) on MediaPipe's 478 landmarks.
+``mediapipe_candide_dense``
+    Every vertex with a reliable MediaPipe counterpart (:mod:`facemime.fitting.dense`
+    derives it; :func:`format_correspondences` writes it).
 ``dlib68_candide``
     The same points on the 68-point iBUG/dlib annotation (0-based indices).
 """
 
 from __future__ import annotations
 
-import re
+from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import cache
-from importlib import resources
+from typing import Any
 
 import numpy as np
 
 from .._arrays import readonly
+from ..data import DataError, as_index, as_text, check_keys, load_data, toml_string
 
-__all__ = ["Correspondences", "load_correspondences", "TABLES"]
+__all__ = ["Correspondences", "load_correspondences", "correspondences_from_data",
+           "format_correspondences", "TABLES"]
 
 TABLES = ("mediapipe_candide_paper", "mediapipe_candide_dense", "dlib68_candide")
-_ROW_RE = re.compile(r"^\s*(\d+)\s*=\s*(\d+)\s*#\s*(\S.*?)\s*$")
+_POINT_KEYS = ("vertex", "landmark", "label")
 
 
 @dataclass(frozen=True, eq=False)
@@ -70,32 +79,46 @@ class Correspondences:
         return np.array([where[v] for v in vertices], dtype=np.int64)
 
 
-def parse_correspondences(text: str, name: str = "<table>") -> Correspondences:
-    """Parse the text of a correspondence table.
+def correspondences_from_data(data: Mapping[str, Any], name: str = "<table>"
+                              ) -> Correspondences:
+    """A correspondence table from the tables of its TOML file (see the module's format).
+
+    Parameters
+    ----------
+    data : mapping
+        As :func:`facemime.data.load_data` gives it.
+    name : str
+        The table's name; the file is ``<name>.toml``.
 
     Raises
     ------
-    ValueError
-        On a row that is not ``vertex = landmark  # comment``, or a vertex or landmark
-        listed twice; the message names the line.
+    DataError
+        On a missing or unknown key, a value of the wrong type, or a vertex or landmark
+        listed twice; the message names the file and the point (``points[3]``).
     """
-    vertices, landmarks, labels = [], [], []
-    for number, line in enumerate(text.splitlines(), start=1):
-        stripped = line.strip()
-        if not stripped or stripped.startswith("#"):
-            continue
-        m = _ROW_RE.match(stripped)
-        if not m:
-            raise ValueError(f"{name}:{number}: expected 'vertex = landmark  # what it is', "
-                             f"got {stripped!r}")
-        v, lm = int(m.group(1)), int(m.group(2))
+    file = f"{name}.toml"
+    check_keys(data, file, "", required=("points",))
+    points = data["points"]
+    if not isinstance(points, list) or not points:
+        raise DataError("must be a non-empty array of points", file=file, key="points")
+    vertices: list[int] = []
+    landmarks: list[int] = []
+    labels: list[str] = []
+    for i, point in enumerate(points):
+        key = f"points[{i}]"
+        if not isinstance(point, dict):
+            raise DataError("must be { vertex = .., landmark = .., label = .. }", file=file,
+                            key=key)
+        check_keys(point, file, key, required=_POINT_KEYS)
+        v = as_index(point["vertex"], file, f"{key}.vertex")
+        lm = as_index(point["landmark"], file, f"{key}.landmark")
         if v in vertices:
-            raise ValueError(f"{name}:{number}: vertex {v} is listed twice")
+            raise DataError(f"vertex {v} is listed twice", file=file, key=key)
         if lm in landmarks:
-            raise ValueError(f"{name}:{number}: landmark {lm} is listed twice")
+            raise DataError(f"landmark {lm} is listed twice", file=file, key=key)
         vertices.append(v)
         landmarks.append(lm)
-        labels.append(m.group(3))
+        labels.append(as_text(point["label"], file, f"{key}.label"))
     return Correspondences(name, np.array(vertices), np.array(landmarks), tuple(labels))
 
 
@@ -104,5 +127,16 @@ def load_correspondences(name: str) -> Correspondences:
     """Load a table shipped in ``facemime/data`` by name (see :data:`TABLES`)."""
     if name not in TABLES:
         raise KeyError(f"no correspondence table {name!r}; expected one of {', '.join(TABLES)}")
-    text = resources.files("facemime.data").joinpath(f"{name}.txt").read_text("utf-8")
-    return parse_correspondences(text, name)
+    return correspondences_from_data(load_data(name), name)
+
+
+def format_correspondences(table: Correspondences, header: str) -> str:
+    """The TOML text of a correspondence data file: ``header`` as comment lines, then the
+    ``points`` array, one row a point (what :func:`correspondences_from_data` reads)."""
+    lines = [f"# {line}".rstrip() for line in header.splitlines()]
+    lines += ["", "points = ["]
+    lines += [f"    {{ vertex = {f'{v},':<4} landmark = {f'{lm},':<4} label = "
+              f"{toml_string(label)} }}," for v, lm, label in
+              zip(table.vertices, table.landmarks, table.labels, strict=True)]
+    lines.append("]")
+    return "\n".join(lines) + "\n"

@@ -2,7 +2,8 @@
 
 The pose method fits every CANDIDE-3 vertex that has a reliable MediaPipe counterpart,
 not only the report's 24. The table ``mediapipe_candide_dense`` is derived here, once,
-and shipped as a data file (``tools/derive_dense_table.py`` writes it; a test checks that
+and shipped as a data file (``tools/derive_dense_table.py`` writes it with
+:func:`~facemime.fitting.correspondence.format_correspondences`; a test checks that
 the shipped file is what :func:`derive_dense_table` gives):
 
 1. Align MediaPipe's canonical face mesh (:mod:`facemime.tracking.canonical`, centimetres) to
@@ -35,9 +36,8 @@ from ..model.candide import CandideModel
 from ..tracking.canonical import CanonicalMesh
 from .correspondence import Correspondences, load_correspondences
 
-__all__ = ["DERIVED_WEIGHT", "MAX_DISTANCE", "derive_dense_table", "format_table",
-           "load_regions", "row_weights",
-           "similarity_fit", "vertex_regions"]
+__all__ = ["DERIVED_WEIGHT", "MAX_DISTANCE", "derive_dense_table", "load_regions",
+           "row_weights", "similarity_fit", "vertex_regions"]
 
 #: Weight of a derived pair in the pose fit, against 1 for the report's 24 pairs, which
 #: were chosen by hand: a nearest canonical vertex is only near the point it stands for.
@@ -245,12 +245,3 @@ def row_weights(table: Correspondences) -> np.ndarray:
     hand = set(zip(paper.vertices.tolist(), paper.landmarks.tolist(), strict=True))
     return np.array([1.0 if (int(v), int(lm)) in hand else DERIVED_WEIGHT
                      for v, lm in zip(table.vertices, table.landmarks, strict=True)])
-
-
-def format_table(table: Correspondences, header: str) -> str:
-    """The text of a correspondence data file: ``header`` comment lines, then the rows."""
-    lines = [f"# {line}".rstrip() for line in header.splitlines()]
-    lines.append("")
-    lines += [f"{v} = {lm:<4d}  # {label}" for v, lm, label in
-              zip(table.vertices, table.landmarks, table.labels, strict=True)]
-    return "\n".join(lines) + "\n"
