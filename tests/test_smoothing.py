@@ -7,14 +7,18 @@ at the word onsets of the GRID clip ``id2_vcd_swwp2s`` (goal: at most one frame)
 
 from __future__ import annotations
 
+import re
+
 import numpy as np
 import pytest
 
 from conftest import shared_file
+from facemime.errors import DataError
 from facemime.fitting import fit
 from facemime.fitting.smoothing import (
     SmoothingParameters,
     channel_parameters,
+    groups_from_data,
     jitter,
     one_euro,
     smooth,
@@ -85,6 +89,23 @@ def test_modes_and_parameters():
     assert channel_parameters(("AUV11",), beta=0.0).beta[0] == 0.0
     with pytest.raises(ValueError, match="cutoffs"):
         SmoothingParameters(np.zeros(1), np.zeros(1), np.ones(1))
+
+
+def test_smoothing_groups_read_and_errors_name_the_key():
+    one = {"min_cutoff": 0.5, "beta": 1, "d_cutoff": 3.0}
+    groups = groups_from_data({"groups": {"a": {**one, "channels": ["yaw"]}, "default": one}})
+    assert groups == {"a": (0.5, 1.0, 3.0, ("yaw",)), "default": (0.5, 1.0, 3.0, ())}
+    bad = {
+        "groups.a: lacks beta": {"a": {"min_cutoff": 1.0, "d_cutoff": 1.0}, "default": one},
+        "groups.a.beta: must be a number": {"a": {**one, "beta": "fast"}, "default": one},
+        "groups.b.channels: yaw is in group a too": {"a": {**one, "channels": ["yaw"]},
+                                                     "b": {**one, "channels": ["yaw"]},
+                                                     "default": one},
+        "groups: lacks the default group": {"a": one},
+    }
+    for message, table in bad.items():
+        with pytest.raises(DataError, match="^" + re.escape(f"smoothing.toml: {message}")):
+            groups_from_data({"groups": table})
 
 
 # -- real data ------------------------------------------------------------------------------

@@ -5,6 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from facemime.data import parse_data
+from facemime.errors import DataError
 from facemime.fitting import fit
 from facemime.fitting.activity import (
     DEAD_RANGE,
@@ -13,7 +15,7 @@ from facemime.fitting.activity import (
     unit_activity,
     unit_sizes,
 )
-from facemime.fitting.pose import UnitSet, load_unit_set, parse_unit_set
+from facemime.fitting.pose import UnitSet, load_unit_set, unit_set_from_data
 
 #: Clips with smiles (default, single_face), blinks (bbaf2n, al_pacino), speech and head
 #: motion (bill_clinton), and a long interview (2015-10-15-15-14).
@@ -40,11 +42,25 @@ def test_activity_measures_range_and_bounds(candide):
         unit_activity(actions, np.zeros(1000, bool), units, sizes)
 
 
-def test_unit_file_rows_parse_and_errors_name_the_line():
-    units = parse_unit_set("# a comment\nAUV11  -0.5  1.3  0.02   # jaw drop\n")
-    assert units.ids == ("AUV11",) and units.reasons == ("jaw drop",)
-    with pytest.raises(ValueError, match="x.txt:2"):
-        parse_unit_set("AUV11 -0.5 1.3 0.02 # ok\nAUV6 -1 # short\n", "x.txt")
+def test_unit_file_rows_read_and_errors_name_the_key():
+    data = parse_data('# a comment\n[units]\n'
+                      'AUV11 = { lower = -0.5, upper = 1.3, penalty = 0.02, why = "jaw drop" }\n'
+                      'FAP5 = { lower = -1, upper = 1, penalty = 0, why = "integers too" }\n',
+                      "x.toml")
+    units = unit_set_from_data(data, "x.toml")
+    assert units.ids == ("AUV11", "FAP5") and units.reasons == ("jaw drop", "integers too")
+    assert units.lower.tolist() == [-0.5, -1.0] and units.upper.tolist() == [1.3, 1.0]
+    assert units.penalty.tolist() == [0.02, 0.0]
+    with pytest.raises(DataError, match=r"^x\.toml: units\.AUV6: lacks upper, penalty"):
+        unit_set_from_data({"units": {"AUV6": {"lower": -1.0, "why": "short"}}}, "x.toml")
+    with pytest.raises(DataError, match=r"^x\.toml: units\.AUV6\.lower: must be a number"):
+        unit_set_from_data({"units": {"AUV6": {"lower": "-1", "upper": 1, "penalty": 0,
+                                               "why": "a string"}}}, "x.toml")
+    with pytest.raises(DataError, match=r"^x\.toml: units\.AUV6\.why: must be a non-empty"):
+        unit_set_from_data({"units": {"AUV6": {"lower": -1, "upper": 1, "penalty": 0,
+                                               "why": ""}}}, "x.toml")
+    with pytest.raises(DataError, match=r"^x\.toml: lacks units"):
+        unit_set_from_data({}, "x.toml")
 
 
 @pytest.mark.slow

@@ -6,12 +6,12 @@ Run from the project root with CANDIDE-3 and the landmarker resolvable::
     .venv/bin/python tools/unit_activity.py --tracks /tmp/tracks --loose  # bounds from data
 
 Tracks are read from (or written to) ``--tracks DIR`` as ``NAME.npz``. The default run
-prints, for every clip, each unit of ``data/pose_units.txt``'s range (the motion of its
+prints, for every clip, each unit of ``data/pose_units.toml``'s range (the motion of its
 largest vertex between the 1st and 99th percentile, in % of the eye-corner distance) and
 the share of frames at a bound, marking dead (``-``) and pinned (``!``) units: the table
 of docs/performance.md. ``--loose`` fits with every bound opened to +-2 (AUV) or +-0.3
 (FAP) and prints the 0.5th and 99.5th percentiles over all the clips' frames, and bounds
-half of that range beyond them: how the bounds in the file were set.
+half of that range beyond them, as rows of the file's ``[units]``: how its bounds were set.
 """
 
 from __future__ import annotations
@@ -22,9 +22,10 @@ from pathlib import Path
 import numpy as np
 
 from facemime import load_candide
+from facemime.data import parse_data
 from facemime.fitting import fit
 from facemime.fitting.activity import unit_activity, unit_sizes
-from facemime.fitting.pose import UnitSet, load_unit_set, parse_unit_set
+from facemime.fitting.pose import UnitSet, load_unit_set, unit_set_from_data
 from facemime.tracking.track import Track
 from facemime.tracking.tracker import track
 
@@ -67,8 +68,8 @@ def main() -> int:
     args = parser.parse_args()
     args.tracks.mkdir(parents=True, exist_ok=True)
     model = load_candide()
-    units = (parse_unit_set(args.units.read_text("utf-8"), str(args.units)) if args.units
-             else load_unit_set())
+    units = (unit_set_from_data(parse_data(args.units.read_text("utf-8"), str(args.units)),
+                                str(args.units)) if args.units else load_unit_set())
     fitted = loose(units) if args.loose else units
     sizes = unit_sizes(model, units.ids)
     rows, every = [], []
@@ -87,8 +88,8 @@ def main() -> int:
             print(f"| {u} | {lo:+.3f} | {hi:+.3f} | {lo - p:+.3f} | {hi + p:+.3f} |")
         print()
         for u, lo, hi, p, pen in zip(units.ids, low, high, pad, units.penalty, strict=True):
-            print(f"{u:7s} {lo - p:+.3f}  {hi + p:+.3f}  {pen:<5g}  # p0.5 {lo:+.3f}, "
-                  f"p99.5 {hi:+.3f}")
+            print(f'{u:<5} = {{ lower = {lo - p:.3f}, upper = {hi + p:.3f}, penalty = {pen:g}, '
+                  f'why = "p0.5 {lo:+.3f}, p99.5 {hi:+.3f}" }}')
         return 0
     print("| clip | " + " | ".join(units.ids) + " |")
     print("|---|" + "---:|" * len(units.ids))

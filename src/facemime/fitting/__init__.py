@@ -4,7 +4,7 @@
 
 ``pose`` (the default, :func:`fit_pose_points`)
     3D head pose, scale and translation with every action unit of
-    ``data/pose_units.txt`` (bounded, lightly penalised), by Gauss-Newton on the
+    ``data/pose_units.toml`` (bounded, lightly penalised), by Gauss-Newton on the
     reprojection error of the dense correspondence table (:mod:`.pose`); the shape units
     jointly over several automatic neutral frames (:mod:`.identity`), and each action
     unit's neutral reference from the rest frames of its region of the face
@@ -365,7 +365,7 @@ def fit_pose_points(
     rotation : (n, 3, 3) array_like, optional
         Starting head rotation of each frame (default: frontal).
     units : UnitSet, optional
-        Action units with bounds and penalties (default: ``data/pose_units.txt``).
+        Action units with bounds and penalties (default: ``data/pose_units.toml``).
     smoothing : {'offline', 'causal', 'none'}, optional
         Temporal smoothing of the fitted channels (default: ``offline`` when ``time`` is
         given, else ``none``: the filters' cutoffs are in Hz).
@@ -381,7 +381,7 @@ def fit_pose_points(
     neutral_frame_chosen : str
         ``auto``, ``given`` or ``from:<file>``, recorded.
     rest_frames : mapping, optional
-        Region name (``mouth``, ``eyes``, ``brows``: ``data/neutral_regions.txt``) to its
+        Region name (``mouth``, ``eyes``, ``brows``: ``data/neutral_regions.toml``) to its
         rest frames, whose median action units are the neutral reference of the region's
         units (:func:`~.neutral.reference_actions`). Default: ``neutral_frames`` for
         every region.
@@ -695,7 +695,7 @@ def fit(
     track : Track
     model : CandideModel
     method : {'pose', 'paper'}
-        ``pose``: full 3D head pose and every unit of ``data/pose_units.txt`` (default);
+        ``pose``: full 3D head pose and every unit of ``data/pose_units.toml`` (default);
         ``paper``: the report's frontal 2D linear method, unchanged.
     neutral_frame : int or 'auto', default 'auto'
         ``auto``: the pose method judges each region of the face on its own
@@ -802,7 +802,7 @@ def fit(
     ))
 
 
-#: The gaze's channels, as data/smoothing.txt names them.
+#: The gaze's channels, as data/smoothing.toml names them.
 GAZE_CHANNELS = ("gaze_yaw_left", "gaze_pitch_left", "gaze_yaw_right", "gaze_pitch_right")
 
 

@@ -5,7 +5,7 @@ dead weight, and its penalty only pulls the fit), and it must not sit at one of 
 bounds (else the bound, not the face, decides the fit, and the motion it cannot make
 leaks into the units beside it). :func:`unit_activity` measures both on a fitted
 clip; ``tools/unit_activity.py`` runs it over the shared clips, for
-``docs/performance.md`` and the bounds of ``data/pose_units.txt``.
+``docs/performance.md`` and the bounds of ``data/pose_units.toml``.
 
 The range of a unit is measured where a viewer sees it: the motion of the vertex it
 moves most, between the 1st and the 99th percentile of its coefficient over the

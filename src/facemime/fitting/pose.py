@@ -32,14 +32,15 @@ All frames are solved at once, in chunks of arrays.
 
 from __future__ import annotations
 
-import re
+from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import cache
-from importlib import resources
+from typing import Any
 
 import numpy as np
 
 from .._arrays import readonly
+from ..data import as_number, as_table, as_text, check_keys, load_data
 from ..model.candide import CandideModel, euler_degrees, rotation_from_vector, vertex_normals
 
 __all__ = [
@@ -50,7 +51,7 @@ __all__ = [
     "UnitSet",
     "euler_degrees",
     "load_unit_set",
-    "parse_unit_set",
+    "unit_set_from_data",
     "reprojection_residual",
     "rotate_small",
     "solve_pose",
@@ -66,12 +67,12 @@ MIN_VISIBILITY = 0.05
 _CHUNK = 64
 #: ``F`` of the camera: model axes (y up) to image axes (y down), depth kept.
 IMAGE_FLIP = np.array([1.0, -1.0, 1.0])
-_UNIT_ROW = re.compile(r"^\s*(\S+)\s+(-?[\d.]+)\s+(-?[\d.]+)\s+([\d.]+)\s*#\s*(\S.*?)\s*$")
+_UNIT_KEYS = ("lower", "upper", "penalty", "why")
 
 
 @dataclass(frozen=True, eq=False)
 class UnitSet:
-    """Action units to fit, with bounds and penalties (``data/pose_units.txt``).
+    """Action units to fit, with bounds and penalties (``data/pose_units.toml``).
 
     Attributes
     ----------
@@ -118,32 +119,36 @@ class UnitSet:
 @cache
 def load_unit_set(name: str = "pose_units") -> UnitSet:
     """Read a unit set shipped in ``facemime/data`` (default: the pose method's)."""
-    text = resources.files("facemime.data").joinpath(f"{name}.txt").read_text("utf-8")
-    return parse_unit_set(text, f"{name}.txt")
+    return unit_set_from_data(load_data(name), f"{name}.toml")
 
 
-def parse_unit_set(text: str, where: str = "<units>") -> UnitSet:
-    """A unit set from the text of a file like ``data/pose_units.txt``.
+def unit_set_from_data(data: Mapping[str, Any], file: str = "<units>") -> UnitSet:
+    """A unit set from the tables of a file like ``data/pose_units.toml``.
+
+    Parameters
+    ----------
+    data : mapping
+        With a table ``units``: ``ID = { lower, upper, penalty, why }`` a unit, in order.
+    file : str
+        The file's name, for the error message.
 
     Raises
     ------
+    DataError
+        Naming the key that is missing, unknown or of the wrong type.
     ValueError
-        Naming the line that is not ``id lower upper penalty  # why``.
+        If a unit's bounds are reversed or its penalty negative (:class:`UnitSet`).
     """
-    ids, lower, upper, penalty, reasons = [], [], [], [], []
-    for number, line in enumerate(text.splitlines(), start=1):
-        if not line.strip() or line.lstrip().startswith("#"):
-            continue
-        m = _UNIT_ROW.match(line)
-        if not m:
-            raise ValueError(f"{where}:{number}: expected 'id lower upper penalty  # why'")
-        ids.append(m.group(1))
-        lower.append(float(m.group(2)))
-        upper.append(float(m.group(3)))
-        penalty.append(float(m.group(4)))
-        reasons.append(m.group(5))
-    return UnitSet(tuple(ids), np.array(lower), np.array(upper), np.array(penalty),
-                   tuple(reasons))
+    check_keys(data, file, "", required=("units",))
+    units = as_table(data["units"], file, "units")
+    bounds = np.zeros((len(units), 3))  # lower, upper, penalty
+    reasons = []
+    for row, (uid, unit) in enumerate(units.items()):
+        key = f"units.{uid}"
+        check_keys(as_table(unit, file, key), file, key, required=_UNIT_KEYS)
+        bounds[row] = [as_number(unit[k], file, f"{key}.{k}") for k in _UNIT_KEYS[:3]]
+        reasons.append(as_text(unit["why"], file, f"{key}.why"))
+    return UnitSet(tuple(units), bounds[:, 0], bounds[:, 1], bounds[:, 2], tuple(reasons))
 
 
 def visibility_weights(rotation: np.ndarray, normals: np.ndarray) -> np.ndarray:

@@ -18,26 +18,27 @@ with the speed-adaptive cutoff kept in each pass.
 
 Every channel is filtered independently; a NaN (a frame with no face) ends a stretch
 and the filter starts afresh after it. Parameters may differ per channel
-(:func:`channel_parameters`, from ``data/smoothing.txt``): the values a channel is
+(:func:`channel_parameters`, from ``data/smoothing.toml``): the values a channel is
 filtered in are made comparable first (see :mod:`facemime.fitting` for the scaling).
 """
 
 from __future__ import annotations
 
-import re
+from collections.abc import Mapping
 from dataclasses import dataclass
 from functools import cache
-from importlib import resources
+from typing import Any
 
 import numpy as np
 
 from .._arrays import readonly
+from ..data import DataError, as_number, as_table, as_text, check_keys, load_data
 
-__all__ = ["MODES", "SmoothingParameters", "channel_parameters", "jitter", "one_euro",
-           "smooth", "zero_lag"]
+__all__ = ["MODES", "SmoothingParameters", "channel_parameters", "groups_from_data", "jitter",
+           "one_euro", "smooth", "zero_lag"]
 
 MODES = ("offline", "causal", "none")
-_ROW = re.compile(r"^\s*(\S+)\s+([\d.]+)\s+([\d.]+)\s+([\d.]+)\s+(.*?)\s*#\s*(\S.*?)\s*$")
+_PARAMETERS = ("min_cutoff", "beta", "d_cutoff")
 
 
 @dataclass(frozen=True, eq=False)
@@ -66,20 +67,48 @@ class SmoothingParameters:
             raise ValueError("cutoffs must be > 0 and beta >= 0")
 
 
+def groups_from_data(data: Mapping[str, Any], file: str = "smoothing.toml"
+                     ) -> dict[str, tuple[float, float, float, tuple[str, ...]]]:
+    """The smoothing groups of a file like ``data/smoothing.toml``.
+
+    Returns
+    -------
+    dict
+        Group name to ``(min_cutoff, beta, d_cutoff, channels)``, in the file's order.
+
+    Raises
+    ------
+    DataError
+        On a missing or unknown key, a value of the wrong type, no ``default`` group, or
+        a channel in two groups.
+    """
+    check_keys(data, file, "", required=("groups",))
+    groups: dict[str, tuple[float, float, float, tuple[str, ...]]] = {}
+    seen: dict[str, str] = {}
+    for name, group in as_table(data["groups"], file, "groups").items():
+        key = f"groups.{name}"
+        check_keys(as_table(group, file, key), file, key, required=_PARAMETERS,
+                   optional=("channels",))
+        channels = group.get("channels", [])
+        if not isinstance(channels, list):
+            raise DataError("must be an array of channel names", file=file,
+                            key=f"{key}.channels")
+        for i, channel in enumerate(channels):
+            as_text(channel, file, f"{key}.channels[{i}]")
+            if channel in seen:
+                raise DataError(f"{channel} is in group {seen[channel]} too", file=file,
+                                key=f"{key}.channels")
+            seen[channel] = name
+        fc, beta, dc = (as_number(group[k], file, f"{key}.{k}") for k in _PARAMETERS)
+        groups[name] = (fc, beta, dc, tuple(channels))
+    if "default" not in groups:
+        raise DataError("lacks the default group", file=file, key="groups")
+    return groups
+
+
 @cache
 def _groups() -> dict[str, tuple[float, float, float, tuple[str, ...]]]:
-    text = resources.files("facemime.data").joinpath("smoothing.txt").read_text("utf-8")
-    groups = {}
-    for number, line in enumerate(text.splitlines(), start=1):
-        if not line.strip() or line.lstrip().startswith("#"):
-            continue
-        m = _ROW.match(line)
-        if not m:
-            raise ValueError(f"smoothing.txt:{number}: expected "
-                             "'group min_cutoff beta d_cutoff channels  # why'")
-        groups[m.group(1)] = (float(m.group(2)), float(m.group(3)), float(m.group(4)),
-                              tuple(m.group(5).split()))
-    return groups
+    return groups_from_data(load_data("smoothing"))
 
 
 def channel_parameters(channels: tuple[str, ...] | list[str], *,
