@@ -64,3 +64,16 @@ def test_schema_checks_name_the_key():
                                    "ünïcode"])
 def test_toml_string_reads_back(value):
     assert parse_data(f"s = {toml_string(value)}\n", "s.toml") == {"s": value}
+
+
+def test_mediapipe_regions_are_known_and_apart():
+    from facemime.fitting.dense import REGIONS, regions_from_data
+
+    regions = {name: [i] for i, name in enumerate(REGIONS)}
+    assert regions_from_data({"regions": regions}) == {n: (i,) for i, n in enumerate(REGIONS)}
+    with pytest.raises(DataError, match=r"^mediapipe_regions\.toml: regions: has unknown nose"):
+        regions_from_data({"regions": {**regions, "nose": [1]}})
+    with pytest.raises(DataError, match=r"^mediapipe_regions\.toml: regions: lacks lip_corners"):
+        regions_from_data({"regions": {k: v for k, v in regions.items() if k != "lip_corners"}})
+    with pytest.raises(DataError, match=r"regions\.lower_lid: landmark 0 is in upper_lid too"):
+        regions_from_data({"regions": {**regions, "lower_lid": [0]}})

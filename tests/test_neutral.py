@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import json
 import logging
-from importlib import resources
+import re
 
 import numpy as np
 import pytest
@@ -19,9 +19,10 @@ from PIL import Image
 
 from conftest import one_error_line, shared_file
 from facemime.cli import main
-from facemime.errors import InputError, UsageError
+from facemime.errors import DataError, InputError, UsageError
 from facemime.fitting import fit, neutral_recording
 from facemime.fitting.correspondence import load_correspondences
+from facemime.fitting.dense import load_regions
 from facemime.fitting.neutral import (
     LANDMARK_CUES,
     estimate_neutral,
@@ -31,9 +32,9 @@ from facemime.fitting.neutral import (
     neutral_cues,
     neutrality_problems,
     occluded_frames,
-    parse_region_table,
     reference_actions,
     region_scores,
+    region_table_from_data,
     spaced_best,
 )
 from facemime.fitting.pose import load_unit_set
@@ -145,8 +146,19 @@ def test_region_table():
     assert table.rule("eyeSquintLeft")[3] == np.inf
     assert table.rule("eyeLookInLeft") is None and table.rule("_neutral") is None
     assert {table.rule(c)[0] for c in LANDMARK_CUES} == {"mouth", "eyes", "brows"}
-    with pytest.raises(ValueError, match=r"<t>:2: expected"):
-        parse_region_table("mouth jawOpen 1 0.2  # ok\nmouth jawOpen\n", "<t>")
+    row = {"region": "mouth", "cue": "jawOpen", "weight": 1, "limit": 0.2}
+    bad = {
+        "cues[1]: lacks weight, limit": ([row, {"region": "mouth", "cue": "jawOpen"}], {}),
+        "cues[0].limit: must be a number": ([{**row, "limit": "-"}], {}),
+        "units.eyes: AUV6 is in region mouth too": ([row], {"mouth": ["AUV6"],
+                                                           "eyes": ["AUV6"]}),
+        "units.eyes: must be an array": ([row], {"eyes": "AUV6"}),
+    }
+    for message, (cues, units) in bad.items():
+        with pytest.raises(DataError, match="^" + re.escape(f"t.toml: {message}")):
+            region_table_from_data({"cues": cues, "units": units}, "t.toml")
+    small = region_table_from_data({"cues": [row], "units": {"eyes": ["AUV6"]}}, "t.toml")
+    assert small.regions == ("mouth", "eyes") and small.cues == (("mouth", "jawOpen", 1.0, 0.2),)
 
 
 def test_landmark_cues_measure_the_face():
@@ -331,9 +343,8 @@ def posed_track(model, dense, alpha, unit_ids, blend, *, seed=0, noise=0.3, scra
     landmarks = np.zeros((n, 478, 3))
     landmarks[:, dense.landmarks] = image[:, dense.vertices] * np.array([1, 1, -1])
     landmarks[:, 152] = image[:, 10] * np.array([1, 1, -1])
-    lips = resources.files("facemime.data").joinpath("mediapipe_regions.txt").read_text()
-    mouth = {int(k) for line in lips.splitlines() if line.startswith(("upper_lip", "lower_lip"))
-             for k in line.split(":")[1].split("#")[0].split()} - {13, 14}
+    regions = load_regions()
+    mouth = set(regions["upper_lip"] + regions["lower_lip"]) - {13, 14}
     rows = [i for i, k in enumerate(dense.landmarks) if k in mouth]
     for f in scramble:
         landmarks[f, dense.landmarks[rows], :2] += rng.normal(0.0, 12.0, (len(rows), 2))

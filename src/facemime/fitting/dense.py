@@ -15,7 +15,7 @@ the shipped file is what :func:`derive_dense_table` gives):
    other, so a vertex takes a landmark on its own side of the midline (or on it), and
    a vertex that CANDIDE's "eyes closed" unit moves down takes an upper-lid
    landmark, one that "jaw drop" moves down a lower-lip landmark, and so on
-   (:func:`vertex_regions`, regions in ``data/mediapipe_regions.txt``).
+   (:func:`vertex_regions`, regions in ``data/mediapipe_regions.toml``).
 4. Leave out the repeated copies of midline vertices (:func:`_duplicate`), and keep a
    pair only if the two points lie within :data:`MAX_DISTANCE` eye-corner
    distances of each other, each landmark used once (closest pair first).
@@ -26,18 +26,19 @@ counterpart and stay out.
 
 from __future__ import annotations
 
-import re
+from collections.abc import Mapping
 from functools import cache
-from importlib import resources
+from typing import Any
 
 import numpy as np
 
+from ..data import DataError, as_indices, as_table, check_keys, load_data
 from ..model.candide import CandideModel
 from ..tracking.canonical import CanonicalMesh
 from .correspondence import Correspondences, load_correspondences
 
-__all__ = ["DERIVED_WEIGHT", "MAX_DISTANCE", "derive_dense_table", "load_regions",
-           "row_weights", "similarity_fit", "vertex_regions"]
+__all__ = ["DERIVED_WEIGHT", "MAX_DISTANCE", "REGIONS", "derive_dense_table", "load_regions",
+           "regions_from_data", "row_weights", "similarity_fit", "vertex_regions"]
 
 #: Weight of a derived pair in the pose fit, against 1 for the report's 24 pairs, which
 #: were chosen by hand: a nearest canonical vertex is only near the point it stands for.
@@ -47,26 +48,43 @@ DERIVED_WEIGHT = 0.25
 #: shape (about 9 mm on an adult face).
 MAX_DISTANCE = 0.06
 
-_REGION_RE = re.compile(r"^\s*([a-z_]+)\s*:\s*([\d\s]+?)\s*#\s*(\S.*?)\s*$")
+#: The landmark regions of ``data/mediapipe_regions.toml`` (:func:`vertex_regions` gives
+#: each vertex one of them, or ``face``).
+REGIONS = ("upper_lid", "lower_lid", "eye_corners", "upper_lip", "lower_lip", "lip_corners")
 _LEFT_OUTER, _RIGHT_OUTER = 20, 53  # CANDIDE's outer eye corners
 _LEFT_INNER = 23
 _LID_REACH = 0.06  # model units from the corners' line: the lids, not the brow or cheek
 _CORNER_UNITS = ("FAP6", "FAP7", "FAP53", "FAP54")
 
 
+def regions_from_data(data: Mapping[str, Any], file: str = "mediapipe_regions.toml"
+                      ) -> dict[str, tuple[int, ...]]:
+    """The landmark regions of a file like ``data/mediapipe_regions.toml``, by name.
+
+    Raises
+    ------
+    DataError
+        If a region of :data:`REGIONS` is missing or another is named, a region is not an
+        array of landmark indices, or a landmark is in two regions.
+    """
+    check_keys(data, file, "", required=("regions",))
+    table = as_table(data["regions"], file, "regions")
+    check_keys(table, file, "regions", required=REGIONS)
+    regions = {name: as_indices(ids, file, f"regions.{name}") for name, ids in table.items()}
+    owner: dict[int, str] = {}
+    for name, ids in regions.items():
+        for landmark in ids:
+            if landmark in owner:
+                raise DataError(f"landmark {landmark} is in {owner[landmark]} too", file=file,
+                                key=f"regions.{name}")
+            owner[landmark] = name
+    return regions
+
+
 @cache
 def load_regions() -> dict[str, tuple[int, ...]]:
-    """The landmark regions of ``data/mediapipe_regions.txt``, by name."""
-    text = resources.files("facemime.data").joinpath("mediapipe_regions.txt").read_text("utf-8")
-    regions = {}
-    for number, line in enumerate(text.splitlines(), start=1):
-        if not line.strip() or line.lstrip().startswith("#"):
-            continue
-        m = _REGION_RE.match(line)
-        if not m:
-            raise ValueError(f"mediapipe_regions.txt:{number}: expected 'name: ids  # what'")
-        regions[m.group(1)] = tuple(int(x) for x in m.group(2).split())
-    return regions
+    """The landmark regions of ``data/mediapipe_regions.toml``, by name."""
+    return regions_from_data(load_data("mediapipe_regions"))
 
 
 def similarity_fit(source: np.ndarray, target: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:

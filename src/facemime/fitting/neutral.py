@@ -13,7 +13,7 @@ the one with the least expression, the sum of the blendshape scores
 The pose method judges each region of the face on its own (:func:`estimate_neutral`),
 because many clips have no frame where the whole face rests: the mouth rests while the
 eyes blink, the eyes rest while the speaker smiles. The regions and their cues are the
-rows of ``data/neutral_regions.txt``:
+rows of ``data/neutral_regions.toml``:
 
 - ``mouth``: the ``jaw*`` and ``mouth*`` blendshapes, the inner-lip gap (landmarks
   13-14 over the outer-eye-corner distance 33-263) and the chin's drop (1-152);
@@ -46,18 +46,19 @@ its fitted values over its region's rest frames (:func:`reference_actions`).
 from __future__ import annotations
 
 import fnmatch
-import re
 import warnings
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from functools import cache
-from importlib import resources
+from typing import Any
 
 import numpy as np
 
+from ..data import DataError, as_number, as_table, as_text, check_keys, load_data
 from ..performance import RegionNeutrality
 
 __all__ = ["head_angles", "expression_scores", "choose_neutral_frame", "frontal_frames",
-           "RegionTable", "load_region_table", "parse_region_table", "LANDMARK_CUES",
+           "RegionTable", "load_region_table", "region_table_from_data", "LANDMARK_CUES",
            "landmark_cues", "NeutralCues", "neutral_cues", "region_scores",
            "occluded_frames", "spaced_best", "rest_frames", "NeutralEstimate",
            "estimate_neutral", "given_neutral", "identity_frames", "reference_actions",
@@ -182,13 +183,12 @@ def choose_neutral_frame(
 
 
 # -- the regions --------------------------------------------------------------------
-_CUE_ROW = re.compile(r"^\s*(\w+)\s+(\S+)\s+([\d.]+)\s+([\d.]+|-)\s*#\s*\S")
-_UNITS_ROW = re.compile(r"^\s*(\w+)\s+units:\s+([^#]+?)\s*#\s*\S")
+_CUE_KEYS = ("region", "cue", "weight", "limit")
 
 
 @dataclass(frozen=True)
 class RegionTable:
-    """The face's regions, their cues and their action units (``data/neutral_regions.txt``).
+    """The face's regions, their cues and their action units (``data/neutral_regions.toml``).
 
     Attributes
     ----------
@@ -218,40 +218,56 @@ class RegionTable:
         return self.units.get(unit)
 
 
-def parse_region_table(text: str, where: str = "<regions>") -> RegionTable:
-    """A region table from the text of a file like ``data/neutral_regions.txt``.
+def region_table_from_data(data: Mapping[str, Any], file: str = "<regions>"
+                           ) -> RegionTable:
+    """A region table from the tables of a file like ``data/neutral_regions.toml``.
+
+    Parameters
+    ----------
+    data : mapping
+        ``cues``: an array of ``{ region, cue, weight, limit }`` (``limit = inf``: none);
+        ``units``: a table of region name to the array of its action unit ids.
+    file : str
+        The file's name, for the error message.
 
     Raises
     ------
-    ValueError
-        Naming the line that is neither ``region cue weight limit  # why`` nor
-        ``region units: ID ...  # why``.
+    DataError
+        Naming the key that is missing, unknown or of the wrong type, or a unit listed
+        in two regions.
     """
+    check_keys(data, file, "", required=("cues", "units"))
+    if not isinstance(data["cues"], list):
+        raise DataError("must be an array of cues", file=file, key="cues")
     regions: list[str] = []
     cues = []
+    for i, row in enumerate(data["cues"]):
+        key = f"cues[{i}]"
+        check_keys(as_table(row, file, key), file, key, required=_CUE_KEYS)
+        region, cue = (as_text(row[k], file, f"{key}.{k}") for k in _CUE_KEYS[:2])
+        weight, limit = (as_number(row[k], file, f"{key}.{k}") for k in _CUE_KEYS[2:])
+        cues.append((region, cue, weight, limit))
+        if region not in regions:
+            regions.append(region)
     units: dict[str, str] = {}
-    for number, line in enumerate(text.splitlines(), start=1):
-        if not line.strip() or line.lstrip().startswith("#"):
-            continue
-        m = _UNITS_ROW.match(line)
-        if m:
-            units.update(dict.fromkeys(m.group(2).split(), m.group(1)))
-        elif (m := _CUE_ROW.match(line)):
-            limit = np.inf if m.group(4) == "-" else float(m.group(4))
-            cues.append((m.group(1), m.group(2), float(m.group(3)), limit))
-        else:
-            raise ValueError(f"{where}:{number}: expected 'region cue weight limit  # why' "
-                             "or 'region units: ID ...  # why'")
-        if m.group(1) not in regions:
-            regions.append(m.group(1))
+    for region, ids in as_table(data["units"], file, "units").items():
+        key = f"units.{region}"
+        if not isinstance(ids, list):
+            raise DataError("must be an array of action unit ids", file=file, key=key)
+        for j, unit in enumerate(ids):
+            as_text(unit, file, f"{key}[{j}]")
+            if unit in units:
+                raise DataError(f"{unit} is in region {units[unit]} too", file=file, key=key)
+            units[unit] = region
+        if region not in regions:
+            regions.append(region)
     return RegionTable(tuple(regions), tuple(cues), units)
 
 
 @cache
 def load_region_table() -> RegionTable:
-    """The regions shipped in ``facemime/data/neutral_regions.txt``."""
-    text = resources.files("facemime.data").joinpath("neutral_regions.txt").read_text("utf-8")
-    return parse_region_table(text, "neutral_regions.txt")
+    """The regions shipped in ``facemime/data/neutral_regions.toml``."""
+    return region_table_from_data(load_data("neutral_regions"), "neutral_regions.toml")
 
 
 # -- the cues of every frame --------------------------------------------------------
