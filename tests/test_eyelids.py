@@ -56,9 +56,10 @@ def _front_screen(vertices: np.ndarray, size: int = 400) -> np.ndarray:
 
 
 def test_eye_table_matches_the_model(candide):
-    """data/eyes.txt: the eyeball quads sit at z = -0.03 behind the margins; each column's
-    lower margin, upper margin and crease lie one over the other, in that order, as do the
-    lower margin and the row below it; the right eye mirrors the left."""
+    """The eyes of data/candide_vertices.toml: the eyeball quads sit at z = -0.03 behind
+    the margins; each column's lower margin, upper margin and crease lie one over the
+    other, in that order, as do the lower margin and the row below it; the right eye
+    mirrors the left."""
     v = candide.vertices
     left, right = load_eyes()
     for eye in (left, right):

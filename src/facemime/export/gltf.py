@@ -281,7 +281,7 @@ GAZE_TARGETS = ("gaze yaw left", "gaze pitch left", "gaze yaw right", "gaze pitc
 
 
 def gaze_targets(base: np.ndarray) -> np.ndarray:
-    """(4, V, 3) the gaze's morph targets: each eyeball quad (``data/eyes.txt``) moved
+    """(4, V, 3) the gaze's morph targets: each eyeball quad (``data/candide_vertices.toml``) moved
     across (to the subject's left) and up by the largest iris shift
     (:data:`facemime.render.gaze.MAX_SHIFT` of the eye's width), as CANDIDE-3's own
     FAP23-26 move it: at weight 1 the iris is at its furthest."""

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..model.candide import CandideModel
+from ..model.vertices import OUTER_EYE_CORNERS
 from .pose import UnitSet
 
 __all__ = ["UnitActivity", "unit_activity", "unit_sizes", "DEAD_RANGE", "PINNED_SHARE",
@@ -30,7 +31,7 @@ DEAD_RANGE = 0.01
 #: A unit at one of its bounds in more than this share of a clip's frames is pinned.
 PINNED_SHARE = 0.05
 #: CANDIDE-3's outer eye corners (the subject's left, right).
-EYE_CORNERS = (20, 53)
+EYE_CORNERS = OUTER_EYE_CORNERS
 
 
 @dataclass(frozen=True)

@@ -34,6 +34,7 @@ import numpy as np
 
 from ..data import DataError, as_indices, as_table, check_keys, load_data
 from ..model.candide import CandideModel
+from ..model.vertices import LEFT_EYE_CORNERS, OUTER_EYE_CORNERS
 from ..tracking.canonical import CanonicalMesh
 from .correspondence import Correspondences, load_correspondences
 
@@ -51,8 +52,8 @@ MAX_DISTANCE = 0.06
 #: The landmark regions of ``data/mediapipe_regions.toml`` (:func:`vertex_regions` gives
 #: each vertex one of them, or ``face``).
 REGIONS = ("upper_lid", "lower_lid", "eye_corners", "upper_lip", "lower_lip", "lip_corners")
-_LEFT_OUTER, _RIGHT_OUTER = 20, 53  # CANDIDE's outer eye corners
-_LEFT_INNER = 23
+_LEFT_OUTER, _RIGHT_OUTER = OUTER_EYE_CORNERS
+_LEFT_INNER = LEFT_EYE_CORNERS[1]
 _LID_REACH = 0.06  # model units from the corners' line: the lids, not the brow or cheek
 _CORNER_UNITS = ("FAP6", "FAP7", "FAP53", "FAP54")
 

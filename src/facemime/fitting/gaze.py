@@ -40,6 +40,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..model.candide import rotation_matrix_degrees
+from ..model.vertices import LEFT_EYE_CORNERS, RIGHT_EYE_CORNERS
 
 __all__ = ["IRIS_ARM", "CENTRE_BEHIND", "IRIS_CENTRES", "IRIS_RIMS", "EYE_CORNERS",
            "MODEL_CORNERS", "MEAN_CORNER_AXES", "corner_axes", "eye_directions",
@@ -56,8 +57,9 @@ IRIS_CENTRES = (473, 468)
 IRIS_RIMS = ((474, 475, 476, 477), (469, 470, 471, 472))
 #: MediaPipe's (outer, inner) eye corners, subject's left eye then right.
 EYE_CORNERS = ((263, 362), (33, 133))
-#: CANDIDE-3's (outer, inner) eye corner vertices, left eye then right (``data/eyes.txt``).
-MODEL_CORNERS = ((20, 23), (53, 56))
+#: CANDIDE-3's (outer, inner) eye corner vertices, left eye then right
+#: (:mod:`facemime.model.vertices`).
+MODEL_CORNERS = (LEFT_EYE_CORNERS, RIGHT_EYE_CORNERS)
 
 #: The unit corner-to-corner directions (outer minus inner) of CANDIDE-3's mean shape,
 #: left eye then right: the eyes' outer corners lie 0.11 model units behind the inner

@@ -30,6 +30,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .._arrays import readonly
+from ..model.vertices import LEFT_EYE_CORNERS, RIGHT_EYE_CORNERS
 
 __all__ = [
     "LEFT_EYE_CORNERS",
@@ -42,11 +43,6 @@ __all__ = [
     "LinearFit",
     "solve_linear",
 ]
-
-#: CANDIDE-3 vertices of the outer and inner corners of the subject's left eye
-#: (the viewer's right) and right eye; their midpoints define the eye line.
-LEFT_EYE_CORNERS = (20, 23)
-RIGHT_EYE_CORNERS = (53, 56)
 
 #: The six action units of the report: upper lip raiser, jaw drop, lip stretcher,
 #: brow lowerer, lip corner depressor, outer brow raiser.

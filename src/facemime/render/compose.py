@@ -29,6 +29,7 @@ from functools import lru_cache
 import numpy as np
 
 from ..model.candide import rotation_matrix, vertex_normals
+from ..model.vertices import MOUTH_LOOP
 from ..retarget.target import Target, model_to_image
 from . import get_renderer
 from .cpu import coverage_mask, mesh_window
@@ -61,9 +62,6 @@ from .mouth import (
 __all__ = ["ViewSettings", "front_view", "profile_view", "profile_frame", "grid", "fit_into",
            "plain", "MOUTH_LOOP"]
 
-#: The inner lip contour of CANDIDE-3, around the mouth opening: left corner, upper
-#: lip (left, middle, right), right corner, lower lip (right, middle, left).
-MOUTH_LOOP = (88, 81, 87, 82, 89, 84, 40, 83)
 MOUTH_COLOUR = (52, 18, 22)
 BACKGROUND = (38, 40, 46)
 LABEL_COLOUR = (235, 235, 235)

@@ -1,10 +1,10 @@
 """Eyelids that close: the eyeball as a layer under lids that slide over it.
 
 CANDIDE-3 fills each eye opening with triangles between the lid margins and a quad of
-eyeball vertices (``data/eyes.txt``). Textured from a photo, those triangles hold its
-iris and sclera; when the upper margin moves down ("Eyes closed" AUV6, FAP19/20) they
-are squashed, the iris and lashes drag into streaks and the eye still looks open. The
-views draw the eyes in three parts instead:
+eyeball vertices (:data:`facemime.model.vertices.EYES`, from ``data/candide_vertices.toml``).
+Textured from a photo, those triangles hold its iris and sclera; when the upper margin
+moves down ("Eyes closed" AUV6, FAP19/20) they are squashed, the iris and lashes drag into
+streaks and the eye still looks open. The views draw the eyes in three parts instead:
 
 1. **The eyeball layer** (:func:`eye_layers`). The eye-opening triangles (those using an
    eyeball vertex) are taken from the target's rest mask and textured with the rest
@@ -17,7 +17,7 @@ views draw the eyes in three parts instead:
 
        c = clip(1 - a / a_rest, 0, 1),   a = mean over columns of (y_upper - y_lower)
 
-   (:func:`closure`; model units, the columns of ``data/eyes.txt``), the upper lid's
+   (:func:`closure`; model units, the columns of :class:`Eye`), the upper lid's
    band (corners, margin, crease; its own copies of the corners and crease, so the skin
    above the crease keeps the photo's texture) takes its texture from a patch of its
    own: the photo around the eye at and below the crease, and above it a lid skin
@@ -44,13 +44,11 @@ larger z is nearer, in both renderers).
 
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass
-from functools import cache
-from importlib import resources
 
 import numpy as np
 
+from ..model.vertices import EYES, Eye
 from .cpu import coverage_fraction, rasterize, sample_bilinear, sample_positions
 
 __all__ = ["Eye", "EyeLayers", "load_eyes", "aperture", "closure", "shut_lids",
@@ -131,72 +129,12 @@ LASH_OPACITY = 0.9
 #: while a half-open eye (``0.9 ** 6 = 0.53``, ``0.5 ** 6 = 0.016``) shows its iris.
 SLIT_POWER = 6.0
 
-_ROW = re.compile(r"^\s*(left|right)\s+([a-z]+)\s*:\s*([\d\s]+?)\s*#\s*(\S.*?)\s*$")
-_PARTS = ("corners", "upper", "lower", "crease", "below", "eyeball")
 _LUMA = np.array([0.299, 0.587, 0.114])
 
 
-@dataclass(frozen=True)
-class Eye:
-    """The vertices of one eye of CANDIDE-3 (see ``data/eyes.txt``).
-
-    Attributes
-    ----------
-    side : str
-        ``left`` or ``right``, the subject's own.
-    outer, inner : int
-        The corners.
-    upper, lower, crease, below : tuple of int
-        Upper-lid margin, lower-lid margin, lid crease and the lower lid band's lower
-        edge, one vertex a column, outer to inner.
-    eyeball : tuple of int
-        The eyeball quad behind the margins.
-    """
-
-    side: str
-    outer: int
-    inner: int
-    upper: tuple[int, ...]
-    lower: tuple[int, ...]
-    crease: tuple[int, ...]
-    below: tuple[int, ...]
-    eyeball: tuple[int, ...]
-
-    @property
-    def margin(self) -> tuple[int, ...]:
-        """The upper lid's edge from corner to corner: outer, upper margin, inner."""
-        return (self.outer, *self.upper, self.inner)
-
-    @property
-    def fold(self) -> tuple[int, ...]:
-        """The crease from corner to corner: outer, crease, inner."""
-        return (self.outer, *self.crease, self.inner)
-
-
-@cache
 def load_eyes() -> tuple[Eye, Eye]:
-    """The two eyes of ``data/eyes.txt``: (left, right)."""
-    text = resources.files("facemime.data").joinpath("eyes.txt").read_text("utf-8")
-    parts: dict[tuple[str, str], tuple[int, ...]] = {}
-    for number, line in enumerate(text.splitlines(), start=1):
-        if not line.strip() or line.lstrip().startswith("#"):
-            continue
-        m = _ROW.match(line)
-        if not m or m.group(2) not in _PARTS:
-            raise ValueError(f"eyes.txt:{number}: expected 'left|right part: vertices  # what'"
-                             f" with part one of {', '.join(_PARTS)}")
-        parts[m.group(1), m.group(2)] = tuple(int(x) for x in m.group(3).split())
-    eyes = []
-    for side in ("left", "right"):
-        missing = [p for p in _PARTS if (side, p) not in parts]
-        if missing:
-            raise ValueError(f"eyes.txt: the {side} eye lacks {', '.join(missing)}")
-        corners, upper, lower, crease, below, eyeball = (parts[side, p] for p in _PARTS)
-        if len(corners) != 2 or not len(upper) == len(lower) == len(crease) == len(below):
-            raise ValueError(f"eyes.txt: the {side} eye needs two corners and one vertex a "
-                             "column in each of its upper, lower, crease and below rows")
-        eyes.append(Eye(side, *corners, upper, lower, crease, below, eyeball))
-    return eyes[0], eyes[1]
+    """The two eyes of CANDIDE-3, (left, right): :data:`facemime.model.vertices.EYES`."""
+    return EYES
 
 
 def aperture(g: np.ndarray, eye: Eye) -> np.ndarray:

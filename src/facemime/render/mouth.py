@@ -14,7 +14,8 @@ animated mask ``g`` and the target's rest mask, a mesh of its own in model coord
   depth.
 * **upper teeth**, a curved band fixed to the head (the rest mask's lip line), and
 * **lower teeth and a tongue**, which follow the jaw: the chin's displacement
-  ``J = g[CHIN] - rest[CHIN]`` (jaw drop moves the chin, the lower-lip units do not).
+  ``J = g[CHIN] - rest[CHIN]`` (:data:`facemime.model.vertices.CHIN`: jaw drop moves the
+  chin, the lower-lip units do not).
 
 Every vertex is an affine function of ``g`` (the rest mask, through the target's shape,
 fixes the rest), so the same construction gives exact morph targets for the glTF export
@@ -39,6 +40,8 @@ from functools import cache
 
 import numpy as np
 
+from ..model.vertices import CHIN, INNER_LIP_LEFT, INNER_LIP_MIDLINE, INNER_LIP_RIGHT, MOUTH_LOOP
+
 __all__ = ["MouthMesh", "mouth_interior", "mouth_atlas", "atlas_regions", "photo_tone",
            "with_atlas", "interior_light", "lip_backs", "mouth_open", "MOUTH_MODES", "LOOP",
            "CHIN", "ATLAS_SIZE", "driver_fan", "driver_mouth", "lip_colour"]
@@ -50,10 +53,8 @@ __all__ = ["MouthMesh", "mouth_interior", "mouth_atlas", "atlas_regions", "photo
 #: polygon, the front view only: the background shows through it in a turned view).
 MOUTH_MODES = ("synthetic", "driver", "dark")
 #: The inner lip loop of CANDIDE-3: left corner, upper lip (left, middle, right), right
-#: corner, lower lip (right, middle, left).
-LOOP = (88, 81, 87, 82, 89, 84, 40, 83)
-#: The chin's vertex: jaw drop (AUV11) moves it, the lip units do not.
-CHIN = 10
+#: corner, lower lip (right, middle, left) (:data:`facemime.model.vertices.MOUTH_LOOP`).
+LOOP = MOUTH_LOOP
 #: Where each loop vertex lies around the mouth: x from -1 (the subject's right) to 1,
 #: and +1 on the upper lip, -1 on the lower, 0 at the corners.
 _AROUND = np.array([[1.0, 0.0], [0.5, 1.0], [0.0, 1.0], [-0.5, 1.0], [-1.0, 0.0],
@@ -91,8 +92,8 @@ SLIT_OPENING, LIT_OPENING, DARKEST = 0.02, 0.15, 0.12
 #: show the dark cavity as a broken line (the views then show the photo there, as with
 #: ``dark``).
 SHUT_OPENING = 0.01
-#: Lip pairs (upper, lower) across the opening, as in :data:`LOOP`.
-_PAIRS = ((81, 83), (87, 40), (82, 84))
+#: Lip pairs (upper, lower) across the opening, as in :data:`LOOP`: left, middle, right.
+_PAIRS = (INNER_LIP_LEFT, INNER_LIP_MIDLINE, INNER_LIP_RIGHT)
 #: The atlas's size in pixels (width, height) and its regions (x0, y0, x1, y1).
 ATLAS_SIZE = (512, 512)
 _REGIONS = {"cavity": (0, 0, 96, 384), "upper": (96, 0, 512, 128),

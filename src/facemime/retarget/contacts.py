@@ -41,6 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..model import vertices as named
 from ..model.candide import CandideModel
 from ..tracking.track import LEFT_LIDS, RIGHT_LIDS
 
@@ -48,16 +49,23 @@ __all__ = ["ContactGeometry", "EYES", "LIP_PAIRS", "CORNERS", "TOUCH", "TOUCH_MA
            "contact_geometry", "eye_apertures", "lip_gaps", "corner_lifts", "mouth_width",
            "lid_ratio", "contact_alpha"]
 
+
+def _lid_pairs(eye: named.Eye) -> tuple[tuple[int, int], ...]:
+    """An eye's (upper, lower) lid margin pairs, one a column, the middle column first
+    (then the others outer to inner: the order of the sum that averages them)."""
+    pairs = tuple(zip(eye.upper, eye.lower, strict=True))
+    middle = len(pairs) // 2
+    return (pairs[middle], *pairs[:middle], *pairs[middle + 1:])
+
+
 #: Per eye (the subject's left, right): the upper-lid unit and the (upper, lower) lid
 #: margin vertex pairs whose mean gap is the aperture.
-EYES = (
-    ("FAP19", ((21, 22), (97, 99), (105, 107))),
-    ("FAP20", ((54, 55), (98, 100), (106, 108))),
-)
+EYES = (("FAP19", _lid_pairs(named.EYES[0])), ("FAP20", _lid_pairs(named.EYES[1])))
 #: Inner-lip (upper, lower) vertex pairs, each with the unit raising its lower vertex.
-LIP_PAIRS = (((87, 40), "FAP5"), ((81, 83), "FAP10"), ((82, 84), "FAP11"))
+LIP_PAIRS = ((named.INNER_LIP_MIDLINE, "FAP5"), (named.INNER_LIP_LEFT, "FAP10"),
+             (named.INNER_LIP_RIGHT, "FAP11"))
 #: The outer lip corners (the subject's left, right), each with its raising unit.
-CORNERS = ((31, "FAP59"), (64, "FAP60"))
+CORNERS = ((named.MOUTH_CORNERS[0], "FAP59"), (named.MOUTH_CORNERS[1], "FAP60"))
 #: Largest inner-lip gap (model units, about 0.03 of the eye-corner distance) of a
 #: driver's lips at rest that still counts as closed: where the tracked lips touch, the
 #: fitted mask's widest pair stays apart by up to this much (its 90th percentile there was
@@ -98,7 +106,8 @@ def lip_gaps(g: np.ndarray) -> np.ndarray:
 def corner_lifts(g: np.ndarray) -> np.ndarray:
     """(..., 2) height of each outer lip corner above the inner lips' midline, model units."""
     g = np.asarray(g, dtype=np.float64)
-    middle = 0.5 * (g[..., 87, 1] + g[..., 40, 1])
+    upper, lower = named.INNER_LIP_MIDLINE
+    middle = 0.5 * (g[..., upper, 1] + g[..., lower, 1])
     return np.stack([g[..., v, 1] - middle for v, _ in CORNERS], axis=-1)
 
 
