@@ -81,7 +81,7 @@ TURNED = 15.0
 #: (21 deg) | bill_clinton 0.027 / 0.997 / 1.000 / 1.000 (28) | julia_roberts 0.035 /
 #: 0.463 / 0.506 / 0.498 (42) | noam_chomsky 0.518 / 0.995 / 1.000 / 1.000 (17) |
 #: 2015-10-15-15-14 0.808 / 1.000 / 1.000 / 1.000 (2). The smoothed figure moves with the
-#: smoothing's tuning (data/smoothing.txt). Bounds: observed less about 30%.
+#: smoothing's tuning (data/smoothing.toml). Bounds: observed less about 30%.
 CLIP_BOUNDS = {
     "ytc_0188_03_021_al_pacino.avi": (0.70, 0.70, 0.70),
     "ytc_0417_02_003_bill_clinton.avi": (0.70, 0.70, 0.70),

@@ -111,14 +111,14 @@ class NamedVertices:
 def _eye(data: Mapping[str, Any], side: str, file: str) -> Eye:
     key = f"eyes.{side}"
     check_keys(as_table(data, file, key), file, key, required=_EYE_PARTS)
-    corners = as_indices(data["corners"], file, f"{key}.corners", length=2)
+    outer, inner = as_indices(data["corners"], file, f"{key}.corners", length=2)
     upper, lower, crease, below = (as_indices(data[p], file, f"{key}.{p}")
                                    for p in _EYE_PARTS[1:5])
     if not upper or not len(upper) == len(lower) == len(crease) == len(below):
         raise DataError("needs one vertex a column in each of upper, lower, crease and below",
                         file=file, key=key)
     eyeball = as_indices(data["eyeball"], file, f"{key}.eyeball")
-    return Eye(side, *corners, upper, lower, crease, below, eyeball)
+    return Eye(side, outer, inner, upper, lower, crease, below, eyeball)
 
 
 def named_vertices_from_data(data: Mapping[str, Any], file: str = FILE) -> NamedVertices:
