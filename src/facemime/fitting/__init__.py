@@ -4,7 +4,7 @@
 method:
 
 ``pose`` (the default, :mod:`.pose_method`)
-    3D head pose, scale and translation with every action unit of ``data/pose_units``
+    3D head pose, scale and translation with every action unit of ``data/pose_units.toml``
     (bounded, lightly penalised), by Gauss-Newton on the reprojection error of the dense
     correspondence table (:mod:`.pose`); the shape units jointly over several automatic
     neutral frames (:mod:`.identity`), and each action unit's neutral reference from the

@@ -5,7 +5,7 @@ dead weight, and its penalty only pulls the fit), and it must not sit at one of 
 bounds (else the bound, not the face, decides the fit, and the motion it cannot make
 leaks into the units beside it). :func:`unit_activity` measures both on a fitted
 clip; ``tools/unit_activity.py`` runs it over the shared clips, for
-``docs/performance.md`` and the bounds of ``data/pose_units.txt``.
+``docs/performance.md`` and the bounds of ``data/pose_units.toml``.
 
 The range of a unit is measured where a viewer sees it: the motion of the vertex it
 moves most, between the 1st and the 99th percentile of its coefficient over the
@@ -19,6 +19,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..model.candide import CandideModel
+from ..model.vertices import OUTER_EYE_CORNERS
 from .pose import UnitSet
 
 __all__ = ["UnitActivity", "unit_activity", "unit_sizes", "DEAD_RANGE", "PINNED_SHARE",
@@ -30,7 +31,7 @@ DEAD_RANGE = 0.01
 #: A unit at one of its bounds in more than this share of a clip's frames is pinned.
 PINNED_SHARE = 0.05
 #: CANDIDE-3's outer eye corners (the subject's left, right).
-EYE_CORNERS = (20, 53)
+EYE_CORNERS = OUTER_EYE_CORNERS
 
 
 @dataclass(frozen=True)

@@ -2,7 +2,8 @@
 
 The pose method fits every CANDIDE-3 vertex that has a reliable MediaPipe counterpart,
 not only the report's 24. The table ``mediapipe_candide_dense`` is derived here, once,
-and shipped as a data file (``tools/derive_dense_table.py`` writes it; a test checks that
+and shipped as a data file (``tools/derive_dense_table.py`` writes it with
+:func:`~facemime.fitting.correspondence.format_correspondences`; a test checks that
 the shipped file is what :func:`derive_dense_table` gives):
 
 1. Align MediaPipe's canonical face mesh (:mod:`facemime.tracking.canonical`, centimetres) to
@@ -14,7 +15,7 @@ the shipped file is what :func:`derive_dense_table` gives):
    other, so a vertex takes a landmark on its own side of the midline (or on it), and
    a vertex that CANDIDE's "eyes closed" unit moves down takes an upper-lid
    landmark, one that "jaw drop" moves down a lower-lip landmark, and so on
-   (:func:`vertex_regions`, regions in ``data/mediapipe_regions.txt``).
+   (:func:`vertex_regions`, regions in ``data/mediapipe_regions.toml``).
 4. Leave out the repeated copies of midline vertices (:func:`_duplicate`), and keep a
    pair only if the two points lie within :data:`MAX_DISTANCE` eye-corner
    distances of each other, each landmark used once (closest pair first).
@@ -25,19 +26,20 @@ counterpart and stay out.
 
 from __future__ import annotations
 
-import re
+from collections.abc import Mapping
 from functools import cache
-from importlib import resources
+from typing import Any
 
 import numpy as np
 
+from ..data import DataError, as_indices, as_table, check_keys, load_data
 from ..model.candide import CandideModel
+from ..model.vertices import LEFT_EYE_CORNERS, OUTER_EYE_CORNERS
 from ..tracking.canonical import CanonicalMesh
 from .correspondence import Correspondences, load_correspondences
 
-__all__ = ["DERIVED_WEIGHT", "MAX_DISTANCE", "derive_dense_table", "format_table",
-           "load_regions", "row_weights",
-           "similarity_fit", "vertex_regions"]
+__all__ = ["DERIVED_WEIGHT", "MAX_DISTANCE", "REGIONS", "derive_dense_table", "load_regions",
+           "regions_from_data", "row_weights", "similarity_fit", "vertex_regions"]
 
 #: Weight of a derived pair in the pose fit, against 1 for the report's 24 pairs, which
 #: were chosen by hand: a nearest canonical vertex is only near the point it stands for.
@@ -47,26 +49,43 @@ DERIVED_WEIGHT = 0.25
 #: shape (about 9 mm on an adult face).
 MAX_DISTANCE = 0.06
 
-_REGION_RE = re.compile(r"^\s*([a-z_]+)\s*:\s*([\d\s]+?)\s*#\s*(\S.*?)\s*$")
-_LEFT_OUTER, _RIGHT_OUTER = 20, 53  # CANDIDE's outer eye corners
-_LEFT_INNER = 23
+#: The landmark regions of ``data/mediapipe_regions.toml`` (:func:`vertex_regions` gives
+#: each vertex one of them, or ``face``).
+REGIONS = ("upper_lid", "lower_lid", "eye_corners", "upper_lip", "lower_lip", "lip_corners")
+_LEFT_OUTER, _RIGHT_OUTER = OUTER_EYE_CORNERS
+_LEFT_INNER = LEFT_EYE_CORNERS[1]
 _LID_REACH = 0.06  # model units from the corners' line: the lids, not the brow or cheek
 _CORNER_UNITS = ("FAP6", "FAP7", "FAP53", "FAP54")
 
 
+def regions_from_data(data: Mapping[str, Any], file: str = "mediapipe_regions.toml"
+                      ) -> dict[str, tuple[int, ...]]:
+    """The landmark regions of a file like ``data/mediapipe_regions.toml``, by name.
+
+    Raises
+    ------
+    DataError
+        If a region of :data:`REGIONS` is missing or another is named, a region is not an
+        array of landmark indices, or a landmark is in two regions.
+    """
+    check_keys(data, file, "", required=("regions",))
+    table = as_table(data["regions"], file, "regions")
+    check_keys(table, file, "regions", required=REGIONS)
+    regions = {name: as_indices(ids, file, f"regions.{name}") for name, ids in table.items()}
+    owner: dict[int, str] = {}
+    for name, ids in regions.items():
+        for landmark in ids:
+            if landmark in owner:
+                raise DataError(f"landmark {landmark} is in {owner[landmark]} too", file=file,
+                                key=f"regions.{name}")
+            owner[landmark] = name
+    return regions
+
+
 @cache
 def load_regions() -> dict[str, tuple[int, ...]]:
-    """The landmark regions of ``data/mediapipe_regions.txt``, by name."""
-    text = resources.files("facemime.data").joinpath("mediapipe_regions.txt").read_text("utf-8")
-    regions = {}
-    for number, line in enumerate(text.splitlines(), start=1):
-        if not line.strip() or line.lstrip().startswith("#"):
-            continue
-        m = _REGION_RE.match(line)
-        if not m:
-            raise ValueError(f"mediapipe_regions.txt:{number}: expected 'name: ids  # what'")
-        regions[m.group(1)] = tuple(int(x) for x in m.group(2).split())
-    return regions
+    """The landmark regions of ``data/mediapipe_regions.toml``, by name."""
+    return regions_from_data(load_data("mediapipe_regions"))
 
 
 def similarity_fit(source: np.ndarray, target: np.ndarray) -> tuple[float, np.ndarray, np.ndarray]:
@@ -245,12 +264,3 @@ def row_weights(table: Correspondences) -> np.ndarray:
     hand = set(zip(paper.vertices.tolist(), paper.landmarks.tolist(), strict=True))
     return np.array([1.0 if (int(v), int(lm)) in hand else DERIVED_WEIGHT
                      for v, lm in zip(table.vertices, table.landmarks, strict=True)])
-
-
-def format_table(table: Correspondences, header: str) -> str:
-    """The text of a correspondence data file: ``header`` comment lines, then the rows."""
-    lines = [f"# {line}".rstrip() for line in header.splitlines()]
-    lines.append("")
-    lines += [f"{v} = {lm:<4d}  # {label}" for v, lm, label in
-              zip(table.vertices, table.landmarks, table.labels, strict=True)]
-    return "\n".join(lines) + "\n"

@@ -34,6 +34,7 @@ import numpy as np
 from .._arrays import readonly
 from ..errors import UsageError
 from ..model.candide import CandideModel
+from ..model.vertices import LEFT_EYE_CORNERS, RIGHT_EYE_CORNERS
 from ..performance import Performance
 from .correspondence import Correspondences, load_correspondences
 from .result import (
@@ -60,11 +61,6 @@ __all__ = [
     "paper_fits",
     "fit_points",
 ]
-
-#: CANDIDE-3 vertices of the outer and inner corners of the subject's left eye
-#: (the viewer's right) and right eye; their midpoints define the eye line.
-LEFT_EYE_CORNERS = (20, 23)
-RIGHT_EYE_CORNERS = (53, 56)
 
 #: The six action units of the report: upper lip raiser, jaw drop, lip stretcher,
 #: brow lowerer, lip corner depressor, outer brow raiser.
@@ -322,8 +318,7 @@ def paper_fits(points: np.ndarray, model: CandideModel, table: Correspondences,
         translation=scatter(ok, position),
         actions=scatter(ok, frames.coefficients),
         residual=scatter(ok, frames.residual),
-        eye_distance=outer_eye_distance(points, table,
-                                        (LEFT_EYE_CORNERS[0], RIGHT_EYE_CORNERS[0]), ok),
+        eye_distance=outer_eye_distance(points, table, ok),
     )
 
 

@@ -209,7 +209,7 @@ def fit(
     track : Track
     model : CandideModel
     method : {'pose', 'paper'}
-        ``pose``: full 3D head pose and every unit of ``data/pose_units.txt`` (default);
+        ``pose``: full 3D head pose and every unit of ``data/pose_units.toml`` (default);
         ``paper``: the report's frontal 2D linear method, unchanged.
     neutral_frame : int or 'auto', default 'auto'
         ``auto``: the pose method judges each region of the face on its own
@@ -316,7 +316,7 @@ def fit(
     ))
 
 
-#: The gaze's channels, as data/smoothing.txt names them.
+#: The gaze's channels, as data/smoothing.toml names them.
 GAZE_CHANNELS = ("gaze_yaw_left", "gaze_pitch_left", "gaze_yaw_right", "gaze_pitch_right")
 
 

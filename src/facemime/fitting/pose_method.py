@@ -2,7 +2,7 @@
 
 Per frame, by Gauss-Newton on the reprojection error of the dense correspondence table
 (:mod:`.pose`): head rotation, scale, image position and every action unit of
-``data/pose_units`` (bounded, lightly penalised); the shape units jointly over several
+``data/pose_units.toml`` (bounded, lightly penalised); the shape units jointly over several
 neutral frames (:mod:`.identity`), or given; a per-frame confidence
 (:mod:`.confidence`); zero-lag smoothing of every channel (:mod:`.smoothing`), with the
 rotations smoothed on the rotation group.
@@ -33,7 +33,6 @@ from .correspondence import Correspondences, load_correspondences
 from .dense import row_weights
 from .identity import fit_identity, visible_shape_units
 from .neutral import reference_actions
-from .paper import LEFT_EYE_CORNERS, RIGHT_EYE_CORNERS
 from .pose import PoseProblem, UnitSet, load_unit_set, reprojection_residual, solve_pose
 from .result import (
     FrameFits,
@@ -56,7 +55,7 @@ FOCAL_PER_WIDTH = 500.0 / 640.0
 #: Millimetres per CANDIDE-3 model unit: the mean shape's outer eye corners (0.94 units
 #: apart) taken as an adult's 90 mm.
 MM_PER_UNIT = 90.0 / 0.94
-#: The smoothed channels before the action units, as ``data/smoothing`` names them.
+#: The smoothed channels before the action units, as ``data/smoothing.toml`` names them.
 POSE_CHANNELS = ("yaw", "pitch", "roll", "tx", "ty", "tz", "scale")
 
 
@@ -173,8 +172,7 @@ def pose_fits(obs: np.ndarray, model: CandideModel, table: Correspondences, ok: 
     scale = scatter(ok, result.scale)
     actions = scatter(ok, result.actions)
     residual = scatter(ok, result.residual)
-    eye_distance = outer_eye_distance(obs, table, (LEFT_EYE_CORNERS[0], RIGHT_EYE_CORNERS[0]),
-                                      ok)
+    eye_distance = outer_eye_distance(obs, table, ok)
     with np.errstate(invalid="ignore", divide="ignore"):
         confidence = frame_confidence(residual / eye_distance,
                                       inside_fraction(obs[..., :2], *frame_size))
@@ -255,7 +253,7 @@ def fit_pose_points(
     rotation : (n, 3, 3) array_like, optional
         Starting head rotation of each frame (default: frontal).
     units : UnitSet, optional
-        Action units with bounds and penalties (default: ``data/pose_units``).
+        Action units with bounds and penalties (default: ``data/pose_units.toml``).
     smoothing : {'offline', 'causal', 'none'}, optional
         Temporal smoothing of the fitted channels (default: ``offline`` when ``time`` is
         given, else ``none``: the filters' cutoffs are in Hz).
@@ -271,7 +269,7 @@ def fit_pose_points(
     neutral_frame_chosen : str
         ``auto``, ``given`` or ``from:<file>``, recorded.
     rest_frames : mapping, optional
-        Region name (``mouth``, ``eyes``, ``brows``: ``data/neutral_regions``) to its
+        Region name (``mouth``, ``eyes``, ``brows``: ``data/neutral_regions.toml``) to its
         rest frames, whose median action units are the neutral reference of the region's
         units (:func:`~.neutral.reference_actions`). Default: ``neutral_frames`` for
         every region.

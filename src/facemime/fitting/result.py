@@ -18,6 +18,7 @@ import numpy as np
 from .._arrays import readonly
 from ..errors import UsageError
 from ..model.candide import CandideModel, model_to_image
+from ..model.vertices import OUTER_EYE_CORNERS
 from ..performance import Camera, Performance, RegionNeutrality, SmoothingReport
 from .correspondence import Correspondences
 
@@ -245,12 +246,10 @@ def check_neutral_frames(frames: Sequence[int], ok: np.ndarray) -> list[int]:
     return chosen
 
 
-def outer_eye_distance(points: np.ndarray, table: Correspondences, corners: Sequence[int],
-                       ok: np.ndarray) -> np.ndarray:
-    """(n,) distance in pixels between the tracked outer eye corners; NaN without a face.
-
-    ``corners`` are the two CANDIDE-3 vertices (:data:`.paper.LEFT_EYE_CORNERS` and
-    :data:`.paper.RIGHT_EYE_CORNERS` each start with the outer one).
+def outer_eye_distance(points: np.ndarray, table: Correspondences, ok: np.ndarray
+                       ) -> np.ndarray:
+    """(n,) distance in pixels between the tracked outer eye corners
+    (:data:`~facemime.model.vertices.OUTER_EYE_CORNERS`); NaN without a face.
 
     Raises
     ------
@@ -258,7 +257,7 @@ def outer_eye_distance(points: np.ndarray, table: Correspondences, corners: Sequ
         If the table has no row for an outer eye corner.
     """
     try:
-        left, right = table.rows_of(tuple(corners))
+        left, right = table.rows_of(OUTER_EYE_CORNERS)
     except KeyError as exc:
         raise UsageError(f"fitting needs the outer eye corners: {exc.args[0]}") from None
     distance = np.linalg.norm(points[:, left, :2] - points[:, right, :2], axis=-1)

@@ -30,6 +30,7 @@ from typing import TYPE_CHECKING, cast
 import numpy as np
 
 from ..model.candide import model_to_image, rotation_matrix, vertex_normals
+from ..model.vertices import MOUTH_LOOP
 from ..retarget.target import Target
 from . import Renderer, get_renderer
 from .cpu import coverage_mask, mesh_window
@@ -65,9 +66,6 @@ if TYPE_CHECKING:
 __all__ = ["ViewSettings", "front_view", "profile_view", "profile_frame", "grid", "fit_into",
            "plain", "MOUTH_LOOP"]
 
-#: The inner lip contour of CANDIDE-3, around the mouth opening: left corner, upper
-#: lip (left, middle, right), right corner, lower lip (right, middle, left).
-MOUTH_LOOP = (88, 81, 87, 82, 89, 84, 40, 83)
 MOUTH_COLOUR = (52, 18, 22)
 BACKGROUND = (38, 40, 46)
 LABEL_COLOUR = (235, 235, 235)
