@@ -7,8 +7,8 @@ import numpy as np
 __all__ = ["readonly"]
 
 
-def readonly(array: object, dtype: type) -> np.ndarray:
+def readonly(array: object, dtype: type | np.dtype) -> np.ndarray:
     """A read-only copy of ``array`` as ``dtype`` (the records' fields never alias input)."""
-    out = np.array(array, dtype=dtype, copy=True)
+    out: np.ndarray = np.array(array, dtype=dtype, copy=True)
     out.setflags(write=False)
     return out

@@ -104,7 +104,7 @@ def openface_rotation(rotation_deg: np.ndarray) -> np.ndarray:
 
 def confidence_of(performance: Performance) -> np.ndarray:
     """(n,) the performance's ``confidence`` on fitted frames, 0 on the others."""
-    return np.where(performance.success, np.nan_to_num(performance.confidence), 0.0)
+    return np.where(performance.success, np.nan_to_num(np.asarray(performance.confidence)), 0.0)
 
 
 def openface_gaze(gaze_deg: np.ndarray, rotation_deg: np.ndarray) -> np.ndarray:
@@ -152,7 +152,8 @@ def _openface_table(p: Performance) -> tuple[list[str], np.ndarray, list[str]]:
 def _facemime_table(p: Performance) -> tuple[list[str], np.ndarray, list[str]]:
     depth = [] if p.depth_mm is None else [p.depth_mm]
     table = np.column_stack([
-        np.arange(p.n_frames), p.time, p.success.astype(np.float64), p.confidence, p.residual,
+        np.arange(p.n_frames), p.time, p.success.astype(np.float64), np.asarray(p.confidence),
+        p.residual,
         p.scale, p.rotation, p.translation, *depth, p.actions,
     ])
     names = [*FACEMIME_COLUMNS, *(["depth_mm"] if depth else []), *p.action_unit_ids]

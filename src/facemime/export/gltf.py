@@ -227,7 +227,8 @@ def texture_image(target: Target, *, size: int = TEXTURE_SIZE) -> tuple[bytes, n
     crop = Image.fromarray(np.ascontiguousarray(target.image[y0:y1, x0:x1]))
     # Power-of-two sides (rounded up, at most ``size``): mipmaps everywhere, and the
     # validator has nothing to say. The coordinates are relative, so stretching is free.
-    crop = crop.resize(tuple(_power_of_two(side, size) for side in crop.size), Image.LANCZOS)
+    sides = (_power_of_two(crop.size[0], size), _power_of_two(crop.size[1], size))
+    crop = crop.resize(sides, Image.Resampling.LANCZOS)
     buffer = io.BytesIO()
     crop.save(buffer, format="JPEG", quality=90)
     coords = (uv - [x0, y0]) / [x1 - x0, y1 - y0]
@@ -245,7 +246,7 @@ def mouth_image(tone: float = 1.0) -> bytes:
     atlas = np.clip(np.rint(mouth_atlas() * tone), 0, 255).astype(np.uint8)
     side = MOUTH_TEXTURE_SIZE
     buffer = io.BytesIO()
-    Image.fromarray(atlas).resize((side, side), Image.LANCZOS).save(buffer, format="PNG")
+    Image.fromarray(atlas).resize((side, side), Image.Resampling.LANCZOS).save(buffer, format="PNG")
     return buffer.getvalue()
 
 
@@ -303,7 +304,10 @@ def gaze_weights(performance: Performance, base: np.ndarray) -> np.ndarray:
     from ..performance.series import relative_gaze
     from ..render.gaze import MAX_SHIFT
 
-    moved = iris_offset(relative_gaze(performance), 1.0)  # (n, 2, 3), in eye widths
+    gaze = relative_gaze(performance)
+    if gaze is None:
+        raise ValueError("the performance has no gaze")
+    moved = iris_offset(gaze, 1.0)  # (n, 2, 3), in eye widths
     shift = moved[..., :2] / MAX_SHIFT  # x across, y up, in the largest shifts
     return np.clip(shift, -1.0, 1.0).reshape(len(moved), 4)
 
@@ -512,7 +516,7 @@ def build_gltf(performance: Performance, model: CandideModel, *, target: Target 
         "samplers": [{"magFilter": 9729, "minFilter": 9987, "wrapS": 33071, "wrapT": 33071}],
         "textures": [{"sampler": 0, "source": 0}],
     }
-    if texture is not None:
+    if texture is not None and target is not None:
         doc["images"].append({"mimeType": "image/jpeg", "name": target.name})
         doc["textures"].append({"sampler": 0, "source": 1})
         material["pbrMetallicRoughness"]["baseColorTexture"] = {"index": 1}
@@ -642,6 +646,6 @@ def _separate_files(path: Path, scene: GltfScene) -> dict[Path, bytes]:
 
     files[path] = pygltflib.GLTF2.from_json(json.dumps(doc)).gltf_to_json(indent=1).encode()
     files[bin_path] = blob
-    if scene.texture_view is not None:
+    if scene.texture_view is not None and scene.texture is not None:
         files[image_path] = scene.texture
     return files

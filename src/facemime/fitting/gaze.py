@@ -138,7 +138,7 @@ def directions_from_angles(angles: np.ndarray) -> np.ndarray:
 
 
 def gaze_angles(landmarks: np.ndarray, rotation: np.ndarray,
-                axes: np.ndarray = MEAN_CORNER_AXES) -> np.ndarray:
+                axes: np.ndarray | tuple = MEAN_CORNER_AXES) -> np.ndarray:
     """Each eye's gaze, relative to the head, from MediaPipe's landmarks.
 
     Parameters

@@ -47,7 +47,7 @@ from __future__ import annotations
 
 import fnmatch
 import warnings
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cache
 from typing import Any
@@ -733,7 +733,7 @@ def estimate_neutral(
                                   min_gap=min_gap)
     report = {r: region_report(rest[r], scores[:, i], ok[:, i], cues, cues.of(r))
               for i, r in enumerate(regions)}
-    report["face"] = region_report(identity, scores.sum(axis=1), ok.all(axis=1), cues,
+    report["face"] = region_report(identity, scores.sum(axis=1), np.asarray(ok.all(axis=1)), cues,
                                    _unrested_cues(cues, ok, identity))
     return NeutralEstimate(identity=identity, rest=rest, report=report, cues=cues,
                            scores=scores, ok=ok, candidates=candidates)
@@ -759,20 +759,21 @@ def given_neutral(frames, n: int, blendshapes, names, landmarks,
     """
     frames = np.asarray(frames, dtype=np.int64)
     b = np.asarray(blendshapes, dtype=np.float64)
-    faces = np.isfinite(b).all(axis=1) if b.shape[1] else np.ones(n, bool)
+    faces = np.asarray(np.isfinite(b).all(axis=1)) if b.shape[1] else np.ones(n, bool)
     cues = neutral_cues(b, names, landmarks, frames=faces, table=table)
     scores, ok = region_scores(cues, faces)
     regions = cues.region_names
     report = {r: region_report(frames, scores[:, i], ok[:, i], cues, cues.of(r))
               for i, r in enumerate(regions)}
-    report["face"] = region_report(frames, scores.sum(axis=1), ok.all(axis=1), cues,
+    report["face"] = region_report(frames, scores.sum(axis=1), np.asarray(ok.all(axis=1)), cues,
                                    _unrested_cues(cues, ok, frames))
     return NeutralEstimate(identity=frames, rest=dict.fromkeys(regions, frames), report=report,
                            cues=cues, scores=scores, ok=ok, candidates=faces)
 
 
 def reference_actions(actions: np.ndarray, unit_ids: tuple[str, ...], rest: dict,
-                      fallback: np.ndarray, table: RegionTable | None = None) -> np.ndarray:
+                      fallback: np.ndarray | Sequence[int],
+                      table: RegionTable | None = None) -> np.ndarray:
     """(K,) each action unit's neutral reference: its median over its region's rest frames.
 
     Parameters

@@ -179,7 +179,8 @@ def _fit_pose_track(track: Track, model: CandideModel, table: Correspondences,
     estimate = choose()
     performance = run(estimate)
     if not given:
-        occluded = occluded_frames(performance.normalised_residual(), performance.confidence)
+        occluded = occluded_frames(performance.normalised_residual(),
+                                   np.asarray(performance.confidence))
         used = np.concatenate([estimate.identity, *estimate.rest.values()])
         if occluded[used].any():
             estimate = choose(exclude=occluded)
@@ -280,12 +281,12 @@ def fit(
               "width": track.width, "height": track.height}
     if method == "pose":
         table = load_correspondences("mediapipe_candide_dense")
-        units = action_units if isinstance(action_units, UnitSet) else None
-        if action_units is not None and units is None:
-            for unit in action_units:
-                action_indices(model, [unit])
-            units = load_unit_set().subset(
-                tuple(model.action_unit_ids[model.action_unit_index(u)] for u in action_units))
+        units = None
+        if isinstance(action_units, UnitSet):
+            units = action_units
+        elif action_units is not None:
+            listed = [model.action_unit_ids[i] for i in action_indices(model, action_units)]
+            units = load_unit_set().subset(tuple(listed))
         still = track.n_frames == 1 or track.fps <= 0
         mode = smoothing or ("none" if still else "offline")
         return _with_gaze(track, model, mode, _fit_pose_track(

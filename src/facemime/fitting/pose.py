@@ -33,7 +33,7 @@ All frames are solved at once, in chunks of arrays.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from functools import cache
 from typing import Any
 
@@ -202,6 +202,16 @@ class PoseProblem:
     penalty: np.ndarray
     normals: np.ndarray
     z_weight: float = Z_WEIGHT
+    # Derived in __post_init__ (the sparse structure of the normal equations).
+    nz_unit: np.ndarray = field(init=False, repr=False)
+    nz_point: np.ndarray = field(init=False, repr=False)
+    nz_disp: np.ndarray = field(init=False, repr=False)
+    unit_rows: np.ndarray = field(init=False, repr=False)
+    unit_starts: np.ndarray = field(init=False, repr=False)
+    pair_a: np.ndarray = field(init=False, repr=False)
+    pair_b: np.ndarray = field(init=False, repr=False)
+    pair_starts: np.ndarray = field(init=False, repr=False)
+    pair_cells: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         """The nonzero (unit, point) pairs, sorted by unit, and their same-point pairs."""

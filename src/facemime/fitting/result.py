@@ -180,7 +180,7 @@ def to_performance(
         neutral_actions=neutral_actions,
         neutrality=dict(neutrality or {}),
         depth_mm=fits.depth_mm,
-        neutral_frames=neutral_frames,
+        neutral_frames=None if neutral_frames is None else tuple(neutral_frames),
         low_confidence_threshold=fits.low_confidence_threshold,
         smoothing=fits.smoothing,
         camera=fits.camera,

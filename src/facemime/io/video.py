@@ -15,6 +15,7 @@ import threading
 from fractions import Fraction
 from pathlib import Path
 from types import TracebackType
+from typing import Any
 
 import numpy as np
 
@@ -64,9 +65,9 @@ class VideoWriter:
         self.frames_written = 0
         self._pending = PendingFile(self.path)
         self._tmp = self._pending.tmp
-        self._container = None
-        self._stream = None
-        self._size: tuple[int, int] | None = None
+        self._container: Any = None  # av's OutputContainer once the first frame came
+        self._stream: Any = None
+        self._size: tuple[int, int] = (0, 0)
         self._queue: queue.Queue | None = queue.Queue(maxsize=4) if background else None
         self._thread: threading.Thread | None = None
         self._error: BaseException | None = None
@@ -144,7 +145,7 @@ class VideoWriter:
                               ) from self._error
 
     def _join(self) -> None:
-        if self._thread is not None:
+        if self._thread is not None and self._queue is not None:
             self._queue.put(None)
             self._thread.join()
             self._thread = None

@@ -32,8 +32,10 @@ from __future__ import annotations
 
 import dataclasses
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .._arrays import readonly
 
@@ -227,7 +229,7 @@ class CandideModel:
         :func:`oriented_triangles`."""
         return oriented_triangles(self.vertices, self.triangles)
 
-    def replace(self, **changes: object) -> CandideModel:
+    def replace(self, **changes: Any) -> CandideModel:
         """A copy with some fields changed (the model itself is immutable)."""
         return dataclasses.replace(self, **changes)
 
@@ -291,7 +293,7 @@ def _check_last(coefficients: np.ndarray, units: np.ndarray, name: str) -> None:
         )
 
 
-def rotation_matrix(yaw: np.ndarray, pitch: np.ndarray, roll: np.ndarray) -> np.ndarray:
+def rotation_matrix(yaw: ArrayLike, pitch: ArrayLike, roll: ArrayLike) -> np.ndarray:
     """Rotation ``R = Rz(roll) Ry(yaw) Rx(pitch)`` from angles in radians.
 
     Parameters
@@ -316,7 +318,7 @@ def rotation_matrix(yaw: np.ndarray, pitch: np.ndarray, roll: np.ndarray) -> np.
     return rz @ ry @ rx
 
 
-def rotation_matrix_degrees(angles: np.ndarray) -> np.ndarray:
+def rotation_matrix_degrees(angles: ArrayLike) -> np.ndarray:
     """(..., 3, 3) rotations from (..., 3) ``[yaw, pitch, roll]`` in degrees
     (:func:`rotation_matrix`'s convention, the performances' order)."""
     a = np.radians(np.asarray(angles, dtype=np.float64))
@@ -414,8 +416,8 @@ def mean_rotation(rotation: np.ndarray) -> np.ndarray:
     return u @ np.diag([1.0, 1.0, d]) @ vt
 
 
-def model_to_image(g: np.ndarray, scale: np.ndarray, rotation_deg: np.ndarray,
-                   translation: np.ndarray) -> np.ndarray:
+def model_to_image(g: ArrayLike, scale: ArrayLike, rotation_deg: ArrayLike,
+                   translation: ArrayLike) -> np.ndarray:
     """Model coordinates to image pixels, the convention of the fits.
 
     Parameters
@@ -492,7 +494,7 @@ def vertex_normals(vertices: np.ndarray, triangles: np.ndarray) -> np.ndarray:
     face = np.cross(b - a, c - a)
     normals = np.zeros_like(v)
     for corner in range(3):
-        np.add.at(normals, (..., tri[:, corner], slice(None)), face)
+        np.add.at(normals, (..., tri[:, corner], slice(None)), face)  # type: ignore[arg-type]
     length = np.linalg.norm(normals, axis=-1, keepdims=True)
     return np.divide(normals, length, out=np.zeros_like(normals), where=length > 0)
 

@@ -402,7 +402,7 @@ class Performance:
     @property
     def low_confidence(self) -> np.ndarray:
         """(n,) bool: fitted frames whose confidence is below the method's threshold."""
-        return self.success & (self.confidence < self.low_confidence_threshold)
+        return self.success & (np.asarray(self.confidence) < self.low_confidence_threshold)
 
     def normalised_residual(self) -> np.ndarray:
         """(n,) residual as a fraction of the outer-eye-corner distance."""
@@ -424,7 +424,7 @@ class Performance:
         if self.depth_mm is not None:  # the file's third column of translation
             frames["translation"] = _json_values(np.column_stack([self.translation,
                                                                   self.depth_mm]))
-        frames["confidence"] = _json_values(self.confidence)
+        frames["confidence"] = _json_values(np.asarray(self.confidence))
         if vertices and self.vertices_2d is not None:
             frames["vertices_2d"] = _json_values(self.vertices_2d)
         if self.gaze is not None:
@@ -450,7 +450,7 @@ class Performance:
                                               _json_values(self.neutral_actions), strict=True))
         if self.neutrality:
             doc["neutrality"] = {r: n.to_dict() for r, n in self.neutrality.items()}
-        doc["neutral_frames"] = list(self.neutral_frames)
+        doc["neutral_frames"] = list(self.neutral_frames or ())
         doc["low_confidence_threshold"] = self.low_confidence_threshold
         if self.camera is not None:
             doc["camera"] = self.camera.to_dict()

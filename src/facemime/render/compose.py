@@ -25,7 +25,7 @@ from __future__ import annotations
 import threading
 from dataclasses import dataclass
 from functools import lru_cache
-from typing import TYPE_CHECKING, cast
+from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
@@ -120,7 +120,7 @@ def fit_into(width: int, height: int, size: int) -> tuple[float, float, float]:
 def _resize(image: np.ndarray, width: int, height: int) -> np.ndarray:
     from PIL import Image
 
-    return np.asarray(Image.fromarray(image).resize((width, height), Image.LANCZOS))
+    return np.asarray(Image.fromarray(image).resize((width, height), Image.Resampling.LANCZOS))
 
 
 @lru_cache(maxsize=8)
@@ -221,17 +221,18 @@ def _look(texture: np.ndarray, target: Target, rest: np.ndarray | None,
     call and rewritten: a frame does not copy the whole texture. The GL renderer keeps
     textures by identity, so it gets a new array each time.
     """
-    openings = _openings(target)
-    if gaze is None or rest is None or openings is None or not np.isfinite(gaze).all():
+    openings, iris = _openings(target), target.iris
+    if gaze is None or rest is None or openings is None or iris is None \
+            or not np.isfinite(gaze).all():
         return texture
     shifts = iris_shift(gaze, rest, target.scale, target.rotation) * f
     if np.abs(shifts).max() < 0.05:
         return texture
     scaled = [o * f for o in openings]
     if not reuse:
-        return gaze_texture(texture, scaled, target.iris * f, shifts)
-    patches = gaze_patches(texture, scaled, target.iris * f, shifts)
-    store = getattr(_SCRATCH, "copies", None)
+        return gaze_texture(texture, scaled, iris * f, shifts)
+    patches = gaze_patches(texture, scaled, iris * f, shifts)
+    store: dict[int, list[Any]] | None = getattr(_SCRATCH, "copies", None)
     if store is None:
         store = _SCRATCH.copies = {}
     held = store.get(id(texture))
@@ -496,7 +497,7 @@ def front_view(target: Target, g: np.ndarray, triangles: np.ndarray,
     uv = uv * f
     synthetic = _draws_mouth(settings, g, rest)
     texture, shading = photo, None
-    if synthetic:
+    if synthetic and rest is not None:  # (synthetic needs the rest mask)
         texture, to_pixels = _with_mouth(target, cw, ch)
         n = len(vertices)
         vertices, triangles, uv, mouth = _add_mouth(vertices, triangles, uv, g, rest, to_pixels)
@@ -504,7 +505,7 @@ def front_view(target: Target, g: np.ndarray, triangles: np.ndarray,
     texture, uv = _lids_into(texture, uv, target, layers)
     renderer = get_renderer(settings.renderer)
     texture = _look(texture, target, rest, gaze, f, reuse=renderer.name == "cpu")
-    if synthetic and settings.mouth == "driver" and driver is not None:
+    if synthetic and rest is not None and settings.mouth == "driver" and driver is not None:
         patch, fan_uv = driver_mouth(driver[0], driver[1], _lips_of(target))
         texture = np.array(texture, copy=True)
         rx0, ry0, rx1, ry1 = atlas_regions()["driver"]
@@ -538,20 +539,20 @@ def front_view(target: Target, g: np.ndarray, triangles: np.ndarray,
         local[:, 0] -= wx0
         local[:, 1] -= wy0
         if synthetic:  # the opening is covered by the mouth's own mesh
-            mouth, box = np.zeros((0, 0)), (slice(0, 0), slice(0, 0))
+            fill, box = np.zeros((0, 0)), (slice(0, 0), slice(0, 0))
         else:
-            mouth, box = _mouth_fill(local, wx1 - wx0, wy1 - wy0, k)
+            fill, box = _mouth_fill(local, wx1 - wx0, wy1 - wy0, k)
         if renderer.composite_in_shaders:  # the same, in shaders
             out[win] = cast("GLRenderer", renderer).render_front(screen, triangles, uv, texture,
                                              (wx0, wy0, wx1, wy1), radius=radius,
                                              shading=shading,
-                                             mouth=mouth, mouth_box=box,
+                                             mouth=fill, mouth_box=box,
                                              mouth_colour=MOUTH_COLOUR, supersample=k)
         else:
             colour, coverage, (rx0, ry0) = renderer.render_window(
                 screen, triangles, uv, texture, cw, ch, shading=shading, supersample=k)
             out[win] = _composite(photo[win], (colour, coverage, (rx0 - wx0, ry0 - wy0)),
-                                  radius, mouth, box)
+                                  radius, fill, box)
         _blend_lashes(out, screen, target, layers)
     return canvas
 
@@ -614,7 +615,7 @@ def profile_view(target: Target, g: np.ndarray, triangles: np.ndarray,
     with_head = settings.head and rest is not None
     if with_head:
         texture, to_pixels, band_at = _profile_texture(target, triangles)
-    if _draws_mouth(settings, g, rest):
+    if rest is not None and _draws_mouth(settings, g, rest):
         if not with_head:
             texture, to_pixels = _with_mouth(target, None, None)
         vertices, drawn, uv, mouth = _add_mouth(vertices, drawn, uv, g, rest, to_pixels)
@@ -623,7 +624,7 @@ def profile_view(target: Target, g: np.ndarray, triangles: np.ndarray,
     texture = _look(texture, target, rest, gaze, tf, reuse=renderer.name == "cpu")
     n_faced = len(vertices)
     head_drawn = None
-    if with_head:
+    if with_head and rest is not None:
         head = head_mesh(g, rest, triangles)
         vertices = np.concatenate([vertices, head.vertices])
         head_drawn = head.triangles + n_faced

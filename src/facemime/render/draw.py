@@ -116,7 +116,7 @@ def draw_mesh(
     for a, b in ends[np.isfinite(ends).all(axis=(1, 2))].tolist():
         pen.line([tuple(a), tuple(b)], fill=colour, width=width)
     if size is not None:
-        canvas = canvas.resize(tuple(size), Image.BILINEAR)
+        canvas = canvas.resize((int(size[0]), int(size[1])), Image.Resampling.BILINEAR)
     return np.asarray(canvas)
 
 
@@ -147,7 +147,7 @@ def label_patch(text: str, height: int, colour: tuple[int, int, int]
     size = max(10, height // 24)
     font = _font(size)
     probe = ImageDraw.Draw(Image.new("RGB", (1, 1)))
-    x0, y0, x1, y1 = probe.textbbox((size // 2, size // 2), text, font=font)
+    x0, y0, x1, y1 = (int(v) for v in probe.textbbox((size // 2, size // 2), text, font=font))
     pad = size // 4
     left, top = max(0, x0 - pad), max(0, y0 - pad)
     box = Image.new("RGB", (x1 + pad - left + 1, y1 + pad - top + 1), (0, 0, 0))

@@ -200,7 +200,7 @@ def shut_lids(g: np.ndarray) -> np.ndarray:
 def eyeball_triangles(triangles: np.ndarray) -> np.ndarray:
     """(T,) bool: the triangles of the eye openings, those using an eyeball vertex."""
     tri = np.asarray(triangles, dtype=np.int64)
-    return np.isin(tri, [v for eye in load_eyes() for v in eye.eyeball]).any(axis=1)
+    return np.asarray(np.isin(tri, [v for eye in load_eyes() for v in eye.eyeball]).any(axis=1))
 
 
 def lid_skin(image: np.ndarray, uv: np.ndarray, *, reach: float = SKIN_REACH,
@@ -662,7 +662,7 @@ def eye_layers(g: np.ndarray, rest: np.ndarray, triangles: np.ndarray, uv: np.nd
     corner_uv = rest_uv[corner_source].reshape(2, 2, 2)
     crease_uv = rest_uv[crease]
     in_atlas = np.zeros(first + len(strip.source), dtype=bool)
-    for e in np.flatnonzero(c > 0):
+    for e in np.flatnonzero(c > 0).tolist():
         mask_uv[upper[e]] = atlas.margin[e]
         corner_uv[e], crease_uv[e], strip_uv[e] = atlas.corners[e], atlas.crease[e], atlas.strip[e]
         in_atlas[upper[e]] = True
@@ -732,7 +732,12 @@ def _lash_strip(g: np.ndarray, rest: np.ndarray, triangles: np.ndarray, first: i
         The layered mesh's crease row of each band.
     """
     band = triangles.copy()
-    moved, at_rest, sources, toward, owner, strips = [], [], [], [], [], []
+    moved: list[np.ndarray] = []
+    at_rest: list[np.ndarray] = []
+    sources: list[int] = []
+    toward: list[int] = []
+    owner: list[int] = []
+    strips: list[tuple[int, int, int]] = []
     for e, eye in enumerate(load_eyes()):
         up, cr = list(eye.upper), list(eye.crease)
         row = first + len(sources) + np.arange(len(up))

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import sys
 from concurrent.futures import ThreadPoolExecutor
+from typing import Any
 
 import numpy as np
 
@@ -165,7 +166,7 @@ class GLRenderer:
                        for prog in (self._blur, self._composite)]
         self._targets: dict[tuple[int, int, int], tuple] = {}
         self._passes: dict[tuple[int, int], tuple] = {}
-        self._textures: dict[int, tuple[np.ndarray, object]] = {}
+        self._textures: dict[int, tuple[np.ndarray, Any]] = {}  # id -> (image, texture)
 
     def _framebuffers(self, width: int, height: int, k: int):
         """(multisampled, resolved) framebuffers at least ``width x height``, k x k samples.
@@ -462,7 +463,8 @@ def _make_renderer(gl_thread: ThreadPoolExecutor) -> GLRenderer:
 
     try:
         if sys.platform.startswith("linux"):
-            ctx = moderngl.create_standalone_context(backend="egl")
+            # moderngl annotates backend as a dict; it is the name of the backend.
+            ctx = moderngl.create_standalone_context(backend="egl")  # type: ignore[arg-type]
         else:
             ctx = moderngl.create_standalone_context()
     except Exception as exc:

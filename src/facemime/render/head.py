@@ -86,7 +86,8 @@ def _border_loop(triangles: bytes, n: int) -> tuple[int, ...]:
     for a, b in keys[counts == 1]:
         neighbours.setdefault(int(a), []).append(int(b))
         neighbours.setdefault(int(b), []).append(int(a))
-    loops, seen = [], set()
+    loops: list[list[int]] = []
+    seen: set[int] = set()
     for start in neighbours:
         if start in seen:
             continue
@@ -100,7 +101,8 @@ def _border_loop(triangles: bytes, n: int) -> tuple[int, ...]:
             loop.append(current)
             seen.add(current)
         loops.append(loop)
-    return tuple(max(loops, key=len))
+    longest = max(loops, key=len)
+    return tuple(longest)
 
 
 @dataclass(frozen=True, eq=False)
@@ -192,7 +194,7 @@ def head_mesh(g: np.ndarray, rest: np.ndarray, triangles: np.ndarray) -> HeadMes
     a, b3, c = (vertices[tri[:, i]] for i in range(3))
     normal = np.cross(b3 - a, c - a)
     middle = (a + b3 + c) / 3
-    neck = (tri >= first).all(axis=1)[:, None]
+    neck = np.asarray((tri >= first).all(axis=1))[:, None]
     axis = np.where(neck, np.column_stack([np.full(len(tri), cx * k[0]), middle[:, 1],
                                            np.full(len(tri), cz * k[2])]), centre)
     inward = np.einsum("ij,ij->i", normal, middle - axis) < 0

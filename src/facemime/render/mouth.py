@@ -267,7 +267,8 @@ def _cavity(g: np.ndarray, frame: tuple[float, ...], jaw: np.ndarray
     u = np.tile((around[:, 0] + 1) / 2, 3)
     v = np.repeat([0.0, 0.25, 0.7], len(LOOP))
     return vertices, np.concatenate([_atlas_uv("cavity", u, v),
-                                     _atlas_uv("cavity", [0.5, 0.5], [1.0, 0.1])])
+                                     _atlas_uv("cavity", np.array([0.5, 0.5]),
+                                               np.array([1.0, 0.1]))])
 
 
 @cache
@@ -299,8 +300,8 @@ def _topology() -> tuple[np.ndarray, np.ndarray]:
     w, y_l, z_f = 0.4, 0.0, 0.1
     template = _template(w, y_l, z_f)
     inside = template[:m].mean(axis=0)
-    a, b, c = (template[cavity[:, i]] for i in range(3))
-    cavity = _orient(template, cavity, inside - (a + b + c) / 3)
+    p0, p1, p2 = (template[cavity[:, i]] for i in range(3))
+    cavity = _orient(template, cavity, inside - (p0 + p1 + p2) / 3)
     membrane = _orient(template, membrane, np.array([0.0, 0.0, -1.0]))
     forward = np.array([0.0, 0.0, 1.0])
     upper = _orient(template, upper, forward)
@@ -440,7 +441,7 @@ def driver_mouth(image: np.ndarray, loop: np.ndarray, target_lips: np.ndarray
     size = (rx1 - rx0 - 2 * _PAD, ry1 - ry0 - 2 * _PAD)
     crop = np.asarray(Image.fromarray(np.ascontiguousarray(img[y0:max(y1, y0 + 1),
                                                              x0:max(x1, x0 + 1)]))
-                      .resize(size, Image.BILINEAR), dtype=np.float32)
+                      .resize(size, Image.Resampling.BILINEAR), dtype=np.float32)
     gain = np.clip(np.asarray(target_lips, dtype=np.float64)
                    / np.maximum(lip_colour(img, loop), 1.0), 0.5, 2.0)
     patch = np.clip(crop * gain.astype(np.float32), 0, 255)

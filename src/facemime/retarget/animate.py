@@ -142,7 +142,7 @@ def _driver_cell(image: np.ndarray, mesh: np.ndarray | None, triangles: np.ndarr
     if mesh is not None and np.isfinite(mesh).all():
         small = draw_mesh(image, mesh, triangles, size=shape)
     else:
-        small = np.asarray(Image.fromarray(image).resize(shape, Image.BILINEAR))
+        small = np.asarray(Image.fromarray(image).resize(shape, Image.Resampling.BILINEAR))
     cell = np.zeros((size, size, 3), np.uint8)
     y0, x0 = int(round(oy)), int(round(ox))
     cell[y0:y0 + small.shape[0], x0:x0 + small.shape[1]] = small
@@ -205,7 +205,8 @@ def animation_frames(
     driver_mesh = _driver_vertices(performance, model) if (show_driver and options.overlay) \
         or mouths else None
     wanted = None if frames is None else set(frames)
-    images = iter(driver_images) if show_driver or mouths else None
+    images = iter(driver_images) if driver_images is not None and (show_driver or mouths) \
+        else None
 
     def render(i: int, image: np.ndarray | None) -> np.ndarray:
         cells, labels = [], []
@@ -222,7 +223,8 @@ def animation_frames(
                 labels.append("driver (no face: holding)" if missing else "driver")
         look = None if gaze is None else gaze[i]
         mouth = None
-        if mouths and image is not None and not missing and np.isfinite(driver_mesh[i]).all():
+        if mouths and image is not None and driver_mesh is not None and not missing \
+                and np.isfinite(driver_mesh[i]).all():
             mouth = (image, driver_mesh[i][list(LOOP)])
         for t, target, g in zip(range(len(targets)), targets, meshes, strict=True):
             for view in options.views:

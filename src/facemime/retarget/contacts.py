@@ -261,8 +261,8 @@ def contact_alpha(model: CandideModel, target_g: np.ndarray, target_rest: np.nda
     # on the mask as corrected so far.
     moved = np.flatnonzero(np.any(out, axis=0))
     tg = tg + np.einsum("nk,kvc->nvc", out[:, moved], model.action_units[moved])
-    ratio = float(mouth_width(tr) / max(float(mouth_width(dr)), 1e-9))
-    wanted = corner_lifts(tr) + (corner_lifts(dg) - corner_lifts(dr)) * ratio
+    widths = float(mouth_width(tr) / max(float(mouth_width(dr)), 1e-9))
+    wanted = corner_lifts(tr) + (corner_lifts(dg) - corner_lifts(dr)) * widths
     shift = (wanted - corner_lifts(tg)) / geo.corner
     for i, (_, uid) in enumerate(CORNERS):
         out[:, model.action_unit_index(uid)] += np.nan_to_num(shift[:, i])

@@ -97,10 +97,10 @@ class Target:
             if self.iris.shape != (2, 3):
                 raise ValueError(f"iris must be (2, 3): (x, y, r) of each eye, got "
                                  f"{self.iris.shape}")
-        ratio = np.ones(2) if self.lid_ratio is None else self.lid_ratio
-        object.__setattr__(self, "lid_ratio", readonly(ratio, np.float64))
-        if self.lid_ratio.shape != (2,):
-            raise ValueError(f"lid_ratio must be (left, right), got {self.lid_ratio.shape}")
+        ratio = readonly(np.ones(2) if self.lid_ratio is None else self.lid_ratio, np.float64)
+        if ratio.shape != (2,):
+            raise ValueError(f"lid_ratio must be (left, right), got {ratio.shape}")
+        object.__setattr__(self, "lid_ratio", ratio)
         object.__setattr__(self, "rest_alpha", readonly(self.rest_alpha, np.float64))
         object.__setattr__(self, "image", readonly(self.image, np.uint8))
         object.__setattr__(self, "shape_units", readonly(self.shape_units, np.float64))

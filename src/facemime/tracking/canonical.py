@@ -100,6 +100,7 @@ def wire_fields(data: bytes) -> Iterator[tuple[int, int, int | bytes]]:
     while i < len(data):
         key, i = _varint(data, i)
         number, wire = key >> 3, key & 7
+        value: int | bytes
         if wire == _VARINT:
             value, i = _varint(data, i)
         elif wire in (_FIXED32, _FIXED64, _BYTES):
@@ -115,21 +116,29 @@ def wire_fields(data: bytes) -> Iterator[tuple[int, int, int | bytes]]:
         yield number, wire, value
 
 
+def _as_bytes(value: int | bytes) -> bytes:
+    """A field's raw bytes (fixed or length-delimited), or a ValueError for a varint."""
+    if not isinstance(value, bytes):
+        raise ValueError("expected a fixed-size or length-delimited field, got a varint")
+    return value
+
+
 def _floats(wire: int, value: int | bytes) -> list[float]:
     if wire == _FIXED32:  # one unpacked float
-        return [struct.unpack("<f", value)[0]]
+        return [struct.unpack("<f", _as_bytes(value))[0]]
     if wire == _BYTES:  # packed
-        return list(np.frombuffer(value, dtype="<f4"))
+        return list(np.frombuffer(_as_bytes(value), dtype="<f4"))
     raise ValueError("expected a float field")
 
 
 def _uints(wire: int, value: int | bytes) -> list[int]:
-    if wire == _VARINT:
-        return [int(value)]
+    if wire == _VARINT and isinstance(value, int):
+        return [value]
     if wire == _BYTES:  # packed varints
+        packed = _as_bytes(value)
         out, i = [], 0
-        while i < len(value):
-            v, i = _varint(value, i)
+        while i < len(packed):
+            v, i = _varint(packed, i)
             out.append(v)
         return out
     raise ValueError("expected a varint field")
@@ -149,15 +158,18 @@ def parse_geometry_metadata(data: bytes) -> CanonicalMesh:
     weights: list[float] = []
     for number, wire, value in wire_fields(data):
         if number == 1 and wire == _BYTES:
-            for field, fwire, fvalue in wire_fields(value):
+            for field, fwire, fvalue in wire_fields(_as_bytes(value)):
                 if field == 3:
                     vertex_buffer.extend(_floats(fwire, fvalue))
                 elif field == 4:
                     index_buffer.extend(_uints(fwire, fvalue))
         elif number == 2 and wire == _BYTES:
-            ref = {field: fvalue for field, _, fvalue in wire_fields(value)}
-            landmarks.append(int(ref.get(1, 0)))
-            weights.append(struct.unpack("<f", ref[2])[0] if 2 in ref else 0.0)
+            ref = {field: fvalue for field, _, fvalue in wire_fields(_as_bytes(value))}
+            index = ref.get(1, 0)
+            if not isinstance(index, int):
+                raise ValueError("a Procrustes landmark index is not a varint")
+            landmarks.append(index)
+            weights.append(struct.unpack("<f", _as_bytes(ref[2]))[0] if 2 in ref else 0.0)
     if len(vertex_buffer) != N_CANONICAL * 5:
         raise ValueError(f"expected {N_CANONICAL} vertices of x y z u v, got "
                          f"{len(vertex_buffer)} floats")
