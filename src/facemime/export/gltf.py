@@ -462,7 +462,7 @@ def build_gltf(performance: Performance, model: CandideModel, *, target: Target 
               for i, j in enumerate(units)]
     names = [f"{uid} {name}".strip() for uid, name in
              zip(performance.action_unit_ids, performance.action_unit_names, strict=True)]
-    looks = gaze_targets(base) if getattr(performance, "gaze", None) is not None else None
+    looks = gaze_targets(base) if performance.gaze is not None else None
     if looks is not None:  # four more targets: each eyeball's quad, across and up
         morphs += [{"POSITION": pack.accessor(d.astype(np.float32), "VEC3",
                                               target=_ARRAY_BUFFER, bounds=True, name=name),
