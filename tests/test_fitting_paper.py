@@ -635,7 +635,7 @@ def test_fit_errors(candide):
                  blendshapes=np.zeros((1, N_BLENDSHAPES)), blendshape_names=NAMES,
                  transform=np.eye(4)[None], time=np.zeros(1), fps=0.0, width=64, height=48,
                  source="one.png")
-    with pytest.raises(UsageError, match="neutral frame must be"):
+    with pytest.raises(UsageError, match="neutral_frame must be"):
         fit(face, candide, neutral_frame="first")
 
 

@@ -355,7 +355,7 @@ def test_fit_pose_method_on_a_track(candide, dense):
 
 def test_fit_pose_errors(candide, dense):
     track, _, _ = synthetic_track(candide, dense, n=5)
-    with pytest.raises(UsageError, match="smoothing is part of the pose method"):
+    with pytest.raises(UsageError, match="smoothing is for the pose method"):
         fit(track, candide, method="paper", smoothing="offline")
     with pytest.raises(UsageError, match="AUV99"):
         fit(track, candide, action_units=["AUV99"])

@@ -19,9 +19,12 @@ Exit codes
 
 from __future__ import annotations
 
+from collections.abc import Mapping
+
 __all__ = [
     "FacemimeError",
     "UsageError",
+    "OptionError",
     "InputError",
     "ModelError",
     "WfmFormatError",
@@ -39,6 +42,43 @@ class FacemimeError(Exception):
 
 class UsageError(FacemimeError, ValueError):
     """An option or argument has a value that cannot be used."""
+
+
+class OptionError(UsageError):
+    """An option has a value that cannot be used; the message names the option.
+
+    The library names an option as its parameter (``neutral_count``); the command line
+    names it as its flag (``--neutral-count``), with :meth:`spelled`.
+
+    Parameters
+    ----------
+    template : str
+        The message, with ``{0}``, ``{1}``, ... where the options' names go and
+        ``{key}`` fields for ``values``.
+    *options : str
+        The options' parameter names, in the order of the template's fields.
+    **values : object
+        The other fields of the template (what was given, what is allowed), kept out of
+        the template so that braces in them are not read as fields.
+
+    Examples
+    --------
+    >>> error = OptionError("{0} must be >= 1, got {value}", "neutral_count", value=0)
+    >>> str(error)
+    'neutral_count must be >= 1, got 0'
+    >>> error.spelled({"neutral_count": "--neutral-count"})
+    '--neutral-count must be >= 1, got 0'
+    """
+
+    def __init__(self, template: str, *options: str, **values: object):
+        self.template = template
+        self.options = options
+        self.values = values
+        super().__init__(template.format(*options, **values))
+
+    def spelled(self, names: Mapping[str, str]) -> str:
+        """The message with each option named as ``names`` spells it (default: itself)."""
+        return self.template.format(*(names.get(o, o) for o in self.options), **self.values)
 
 
 class InputError(FacemimeError, OSError):

@@ -11,12 +11,13 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-from ..errors import UsageError
+from ..errors import OptionError, UsageError
+from ..io import check_writable
 from ..model.candide import CandideModel
 from ..performance import Performance
 from ..retarget.target import Target
 
-__all__ = ["export", "EXPORT_SUFFIXES"]
+__all__ = ["export", "check_export_path", "EXPORT_SUFFIXES"]
 
 #: Output suffixes and the format each writes.
 EXPORT_SUFFIXES = {".glb": "glTF 2.0 binary", ".gltf": "glTF 2.0 with .bin (and .jpg) beside it",
@@ -46,21 +47,59 @@ def export(performance: Performance, path: str | os.PathLike[str], *,
     -------
     list of Path
         The files written (a ``.gltf`` comes with a ``.bin`` and maybe a ``.jpg``).
+
+    Raises
+    ------
+    OutputError, UsageError
+        As :func:`check_export_path`.
+    UsageError
+        For glTF without the model, or a performance whose units the model lacks.
     """
-    path = Path(path)
-    suffix = path.suffix.lower()
-    if suffix == ".csv":
-        if target is not None or head_motion or relative:
-            raise UsageError("--target and --head-motion apply to glTF output, not CSV")
+    path = check_export_path(path, target=target is not None, head_motion=head_motion,
+                             relative=relative)
+    if path.suffix.lower() == ".csv":
         from .csvfile import write_csv
 
         return [write_csv(path, performance)]
-    if suffix in (".glb", ".gltf"):
-        if model is None:
-            raise UsageError("glTF export needs the CANDIDE-3 model")
-        from .gltf import write_gltf
+    if model is None:
+        raise UsageError("glTF export needs the CANDIDE-3 model")
+    from .gltf import write_gltf
 
-        return write_gltf(path, performance, model, target=target, head_motion=head_motion,
-                          relative=relative)
-    raise UsageError(f"export output must end in {', '.join(EXPORT_SUFFIXES)}, "
-                     f"got {str(path)!r}")
+    return write_gltf(path, performance, model, target=target, head_motion=head_motion,
+                      relative=relative)
+
+
+def check_export_path(path: str | os.PathLike[str], *, target: bool = False,
+                      head_motion: bool = False, relative: bool = False) -> Path:
+    """Check, before any work, an export's output and the options its format takes.
+
+    Parameters
+    ----------
+    path : path-like
+        The output: its suffix, one of :data:`EXPORT_SUFFIXES`, chooses the format.
+    target, head_motion, relative : bool, default False
+        Whether a target face, head motion or relative weights are asked for: glTF
+        options, refused for CSV.
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    OutputError
+        If the output cannot be written (:func:`~facemime.io.check_writable`).
+    UsageError
+        For an unknown suffix.
+    OptionError
+        For glTF options with CSV output.
+    """
+    path = check_writable(path)
+    suffix = path.suffix.lower()
+    if suffix not in EXPORT_SUFFIXES:
+        raise UsageError(f"export output must end in {', '.join(EXPORT_SUFFIXES)}, "
+                         f"got {str(path)!r}")
+    if suffix == ".csv" and (target or head_motion or relative):
+        raise OptionError("{0}, {1} and {2} apply to glTF output, not to CSV", "target",
+                          "head_motion", "relative")
+    return path

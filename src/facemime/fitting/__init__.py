@@ -23,13 +23,16 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import numbers
 import os
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError, NoFaceError, UsageError
+from .._checks import one_of
+from ..errors import InputError, NoFaceError, OptionError, UsageError
 from ..model.candide import (
     CandideModel,
     mean_rotation,
@@ -40,6 +43,7 @@ from ..model.candide import (
 )
 from ..performance import Performance, RegionNeutrality
 from ..tracking.track import Track
+from ..tracking.tracker import ProgressCallback, TrackOptions
 from .confidence import LOW_CONFIDENCE, frame_confidence, inside_fraction
 from .correspondence import Correspondences, load_correspondences
 from .dense import row_weights
@@ -75,8 +79,9 @@ from .pose import (
 from .smoothing import MODES as SMOOTHING_MODES
 from .smoothing import channel_parameters, jitter, smooth
 
-__all__ = ["fit", "fit_points", "fit_pose_points", "METHODS", "PAPER_ACTION_UNITS",
-           "paper_shape_units", "pose_observations", "mediapipe_rotation", "neutral_recording"]
+__all__ = ["fit", "fit_source", "FitOptions", "fit_points", "fit_pose_points", "METHODS", "AUTO",
+           "PAPER_ACTION_UNITS", "paper_shape_units", "pose_observations", "mediapipe_rotation",
+           "neutral_recording"]
 
 METHODS = ("pose", "paper")
 
@@ -538,6 +543,14 @@ NeutralSource = Performance | Track | str | os.PathLike
 PERF.json)."""
 
 
+def _existing_recording(path: str | os.PathLike) -> Path:
+    """``path`` of a neutral recording, if it is a file."""
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"neutral recording {str(path)!r} does not exist")
+    return path
+
+
 def neutral_recording(
     source: NeutralSource,
     model: CandideModel,
@@ -576,9 +589,7 @@ def neutral_recording(
     if isinstance(source, Track):
         tracked = source
     else:
-        path = Path(source)
-        if not path.is_file():
-            raise InputError(f"neutral recording {str(path)!r} does not exist")
+        path = _existing_recording(source)
         if path.suffix.lower() == ".json":
             return Performance.load(path)
         if path.suffix.lower() == ".npz":
@@ -676,24 +687,36 @@ def _fit_pose_track(track: Track, model: CandideModel, table: Correspondences,
     return performance
 
 
-def fit(
-    track: Track,
-    model: CandideModel,
-    *,
-    method: str = "pose",
-    neutral_frame: int | str = "auto",
-    action_units: Sequence[str] | UnitSet | None = None,
-    vertices: bool = False,
-    smoothing: str | None = None,
-    neutral_count: int = 5,
-    neutral: NeutralSource | None = None,
-) -> Performance:
-    """Fit CANDIDE-3 to a track: shape units once, pose and action units every frame.
+#: ``neutral_frame="auto"``: the method chooses the neutral frames itself.
+AUTO = "auto"
 
-    Parameters
+
+def _neutral_frame_option(value: object) -> int | str:
+    """``neutral_frame`` as ``"auto"`` or a frame number; text is read as either."""
+    given = value
+    if isinstance(value, str):
+        text = value.strip().lower()
+        if text == AUTO:
+            return AUTO
+        try:
+            value = int(text)
+        except ValueError:
+            raise OptionError("{0} must be a frame number or 'auto', got {value!r}",
+                              "neutral_frame", value=given) from None
+    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
+        raise OptionError("{0} must be a frame number or 'auto', got {value!r}",
+                          "neutral_frame", value=given)
+    if value < 0:
+        raise OptionError("{0} must be >= 0, got {value}", "neutral_frame", value=int(value))
+    return int(value)
+
+
+@dataclass(frozen=True)
+class FitOptions:
+    """How :func:`fit` fits a track; checked when made, before any work.
+
+    Attributes
     ----------
-    track : Track
-    model : CandideModel
     method : {'pose', 'paper'}
         ``pose``: full 3D head pose and every unit of ``data/pose_units.txt`` (default);
         ``paper``: the report's frontal 2D linear method, unchanged.
@@ -705,11 +728,11 @@ def fit(
         unit's neutral reference is its median over its region's rest frames; a region
         without a rest frame is named in a warning. The paper method takes the frame with
         the least expression (:func:`~.neutral.choose_neutral_frame`). A number: that
-        frame alone, for everything.
+        frame alone, for everything. Text (``"7"``, ``" Auto "``) is read as either.
     action_units : sequence of str or UnitSet, optional
         Action unit ids (default: the method's set; for ``pose`` the listed units keep
         their bounds from the default set, others get loose ones), or for ``pose`` a
-        :class:`~.pose.UnitSet` with bounds and penalties of its own.
+        :class:`~.pose.UnitSet` with bounds and penalties of its own. Kept as a tuple.
     vertices : bool, default False
         Keep every fitted vertex in the image (``Performance.vertices_2d``).
     smoothing : {'offline', 'causal', 'none'}, optional
@@ -723,44 +746,102 @@ def fit(
         the clip's; ``neutral_frame_chosen`` records ``from:<file>``, and
         ``neutral_frame`` is the clip's most neutral frame.
 
+    Raises
+    ------
+    OptionError
+        For an unknown method or smoothing, a neutral frame that is neither a frame
+        number nor ``auto``, ``neutral_count`` below 1, no action unit, smoothing, a
+        neutral recording or a ``UnitSet`` with the paper method, or both a neutral frame
+        and a neutral recording.
+    InputError
+        If ``neutral`` names a file that does not exist.
+    """
+
+    method: str = "pose"
+    neutral_frame: int | str = AUTO
+    action_units: Sequence[str] | UnitSet | None = None
+    vertices: bool = False
+    smoothing: str | None = None
+    neutral_count: int = 5
+    neutral: NeutralSource | None = None
+
+    def __post_init__(self) -> None:
+        if self.method not in METHODS:
+            raise OptionError("unknown fitting {0} {value!r}; expected one of {choices}",
+                              "method", value=self.method, choices=", ".join(METHODS))
+        object.__setattr__(self, "neutral_frame", _neutral_frame_option(self.neutral_frame))
+        if isinstance(self.action_units, UnitSet) and self.method != "pose":
+            raise OptionError("bounds and penalties of {0} are the pose method's; the paper "
+                              "method takes unit ids", "action_units")
+        if self.action_units is not None and not isinstance(self.action_units, UnitSet):
+            units = tuple(self.action_units)
+            if not units:
+                raise OptionError("{0} lists no action unit", "action_units")
+            object.__setattr__(self, "action_units", units)
+        if self.smoothing is not None:
+            one_of(self.smoothing, SMOOTHING_MODES, "smoothing")
+            if self.method != "pose":
+                raise OptionError("{0} is for the pose method; the paper method has none",
+                                  "smoothing")
+        if (isinstance(self.neutral_count, bool) or not isinstance(self.neutral_count,
+                                                                   numbers.Integral)
+                or self.neutral_count < 1):
+            raise OptionError("{0} must be >= 1, got {value}", "neutral_count",
+                              value=self.neutral_count)
+        if self.neutral is not None:
+            self._check_neutral()
+
+    def _check_neutral(self) -> None:
+        if self.method != "pose":
+            raise OptionError("{0} calibrates the pose method; the paper method fits its "
+                              "own neutral frame", "neutral")
+        if self.neutral_frame != AUTO:
+            raise OptionError("give either {0} or {1}, not both", "neutral_frame", "neutral")
+        if isinstance(self.neutral, str | os.PathLike):
+            _existing_recording(self.neutral)
+
+
+def fit(track: Track, model: CandideModel, options: FitOptions | None = None,
+        **changes: object) -> Performance:
+    """Fit CANDIDE-3 to a track: shape units once, pose and action units every frame.
+
+    Parameters
+    ----------
+    track : Track
+    model : CandideModel
+    options : FitOptions, optional
+        Method, neutral frames, action units, smoothing, calibration (default
+        ``FitOptions()``: the pose method, its neutral frames chosen).
+    **changes
+        Fields of :class:`FitOptions` to change from ``options``
+        (``fit(track, model, method="paper", neutral_frame=5)``).
+
     Returns
     -------
     Performance
 
     Raises
     ------
+    OptionError
+        For options :class:`FitOptions` refuses.
     NoFaceError
         If no frame of the track has a face.
     UsageError
-        For an unknown method or action unit, a neutral frame out of range or without a
-        face, or ``neutral`` with the paper method or a given ``neutral_frame``.
+        For an unknown action unit, or a neutral frame out of range or without a face.
     InputError
         If the neutral recording is missing, unreadable or shows no face.
     """
-    if method not in METHODS:
-        raise UsageError(f"unknown fitting method {method!r}; expected one of {', '.join(METHODS)}")
+    options = dataclasses.replace(options or FitOptions(), **changes)
+    method, action_units, vertices = options.method, options.action_units, options.vertices
     if not track.success.any():
         raise NoFaceError(f"no face in any of the {track.n_frames} frames of {track.source!r}")
-    if smoothing is not None and method != "pose":
-        raise UsageError("smoothing is part of the pose method; the paper method has none")
-    if neutral_count < 1:
-        raise UsageError(f"neutral_count must be >= 1, got {neutral_count}")
-    if neutral is not None and method != "pose":
-        raise UsageError("a neutral recording calibrates the pose method; the paper method "
-                         "fits its own neutral frame")
-    if neutral is not None and neutral_frame != "auto":
-        raise UsageError("give either a neutral frame or a neutral recording, not both")
-    if neutral_frame == "auto":
-        how = "auto"
+    if options.neutral_frame == AUTO:
+        how = AUTO
         chosen = [] if method == "pose" else [
             choose_neutral_frame(track.success, track.blendshapes, track.blendshape_names,
                                  track.transform)]
     else:
-        try:
-            chosen = [int(neutral_frame)]
-        except (TypeError, ValueError):
-            raise UsageError(f"neutral frame must be a frame number or 'auto', "
-                             f"got {neutral_frame!r}") from None
+        chosen = [int(options.neutral_frame)]
         how = "given"
     source = {"path": track.source, "frames": track.n_frames, "fps": track.fps,
               "width": track.width, "height": track.height}
@@ -773,9 +854,9 @@ def fit(
             units = load_unit_set().subset(
                 tuple(model.action_unit_ids[model.action_unit_index(u)] for u in action_units))
         still = track.n_frames == 1 or track.fps <= 0
-        mode = smoothing or ("none" if still else "offline")
+        mode = options.smoothing or ("none" if still else "offline")
         return _with_gaze(track, model, mode, _fit_pose_track(
-            track, model, table, units, chosen, neutral, neutral_count,
+            track, model, table, units, chosen, options.neutral, options.neutral_count,
             success=track.success,
             rotation=mediapipe_rotation(track.transform),
             smoothing=mode,
@@ -784,9 +865,6 @@ def fit(
             vertices=vertices,
             source=source,
         ))
-    if isinstance(action_units, UnitSet):
-        raise UsageError("bounds and penalties of action units are the pose method's; the "
-                         "paper method takes unit ids")
     table = load_correspondences("mediapipe_candide_paper")
     return _with_gaze(track, model, "none", fit_points(
         track.landmarks[:, table.landmarks, :2],
@@ -800,6 +878,59 @@ def fit(
         source=source,
         neutral_frame_chosen=how,
     ))
+
+
+
+def fit_source(
+    source: str | os.PathLike[str],
+    model: CandideModel,
+    options: FitOptions | None = None,
+    *,
+    tracking: TrackOptions | None = None,
+    landmarker: str | os.PathLike[str] | None = None,
+    progress: ProgressCallback | None = None,
+) -> tuple[Track, Performance]:
+    """Track (or load) a video, photo, folder, glob or track ``.npz``, and fit it.
+
+    A neutral recording that ``options.neutral`` names as a photo, video or track file
+    is fitted first (:func:`neutral_recording`, with ``landmarker``), so that a
+    recording without a face is known before the clip is tracked; a ``PERF.json`` is
+    read by :func:`fit`, which records its name.
+
+    Parameters
+    ----------
+    source : path-like
+        Anything :func:`~facemime.tracking.tracker.load_or_track` reads.
+    model : CandideModel
+    options : FitOptions, optional
+    tracking : TrackOptions, optional
+        How to track a source that is not a track file.
+    landmarker : path-like, optional
+        The face landmarker (:func:`~facemime.model.files.resolve_landmarker`).
+    progress : callable, optional
+        ``progress(done, total)`` after each frame tracked.
+
+    Returns
+    -------
+    Track, Performance
+        The track and its fit.
+
+    Raises
+    ------
+    InputError, NoFaceError, UsageError
+        As :func:`~facemime.tracking.tracker.load_or_track`, :func:`neutral_recording`
+        and :func:`fit`.
+    """
+    from ..tracking.tracker import load_or_track
+
+    options = options or FitOptions()
+    neutral = options.neutral
+    if isinstance(neutral, str | os.PathLike) and not os.fspath(neutral).lower().endswith(
+            ".json"):
+        options = dataclasses.replace(options, neutral=neutral_recording(
+            neutral, model, action_units=options.action_units, landmarker=landmarker))
+    tracked = load_or_track(source, tracking, landmarker=landmarker, progress=progress)
+    return tracked, fit(tracked, model, options)
 
 
 #: The gaze's channels, as data/smoothing.txt names them.

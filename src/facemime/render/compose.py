@@ -28,9 +28,10 @@ from functools import lru_cache
 
 import numpy as np
 
+from .._checks import finite_number, one_of, positive_int
 from ..model.candide import rotation_matrix, vertex_normals
 from ..retarget.target import Target, model_to_image
-from . import get_renderer
+from . import RENDERERS, get_renderer
 from .cpu import coverage_mask, mesh_window
 from .eyes import (
     EyeLayers,
@@ -84,7 +85,8 @@ class ViewSettings:
     supersample : int
         Antialiasing samples per pixel along each axis.
     renderer : str
-        ``auto``, ``gl`` or ``cpu`` (see :func:`facemime.render.get_renderer`).
+        One of :data:`~facemime.render.RENDERERS`: ``auto``, ``gl`` or ``cpu`` (see
+        :func:`facemime.render.get_renderer`).
     mouth : str
         How an open mouth's inside is drawn, one of
         :data:`~facemime.render.mouth.MOUTH_MODES`: ``synthetic`` (a cavity, teeth and
@@ -94,6 +96,12 @@ class ViewSettings:
     head : bool
         Close the mask into a head in the profile view: skull, temples and neck
         (:mod:`facemime.render.head`), with the rest mask.
+
+    Raises
+    ------
+    OptionError
+        For a size or supersampling that is not a positive integer, a yaw that is not a
+        finite number, or an unknown renderer or mouth.
     """
 
     size: int = 512
@@ -105,8 +113,11 @@ class ViewSettings:
     head: bool = True
 
     def __post_init__(self) -> None:
-        if self.mouth not in MOUTH_MODES:
-            raise ValueError(f"mouth must be one of {', '.join(MOUTH_MODES)}, not {self.mouth!r}")
+        object.__setattr__(self, "size", positive_int(self.size, "size"))
+        object.__setattr__(self, "yaw", finite_number(self.yaw, "yaw"))
+        object.__setattr__(self, "supersample", positive_int(self.supersample, "supersample"))
+        one_of(self.renderer, RENDERERS, "renderer")
+        one_of(self.mouth, MOUTH_MODES, "mouth")
 
 
 def fit_into(width: int, height: int, size: int) -> tuple[float, float, float]:

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._checks import frame_number
 from ..errors import InputError, UsageError
 from ..io import atomic_output, check_writable
 from ..io.video import VideoWriter
@@ -16,9 +17,34 @@ from ..tracking.track import Track
 from ..tracking.tracker import ProgressCallback
 from .draw import draw_label, draw_landmarks, draw_mesh
 
-__all__ = ["overlay_images", "write_overlay", "OVERLAY_SUFFIXES"]
+__all__ = ["overlay_images", "write_overlay", "check_overlay", "reader_for", "OVERLAY_SUFFIXES"]
 
+#: An overlay's outputs: one frame as a PNG, or every frame as an MP4.
 OVERLAY_SUFFIXES = (".png", ".mp4")
+
+
+def check_overlay(output: str | os.PathLike[str], *, frame: int | None = None) -> Path:
+    """Check, before any work, an overlay's output and the frame a PNG shows.
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    OutputError
+        If the output cannot be written.
+    UsageError
+        If it does not end in one of :data:`OVERLAY_SUFFIXES`, or (an
+        :class:`~facemime.errors.OptionError`) ``frame`` is not a frame number.
+    """
+    output = check_writable(output)
+    if output.suffix.lower() not in OVERLAY_SUFFIXES:
+        raise UsageError(f"overlay output must end in {' or '.join(OVERLAY_SUFFIXES)}, "
+                         f"got {str(output)!r}")
+    if frame is not None:
+        frame_number(frame, "frame")
+    return output
 
 
 def overlay_images(reader: FrameReader, track: Track,
@@ -84,12 +110,8 @@ def write_overlay(
     -------
     Path
     """
-    output = Path(output)
-    suffix = output.suffix.lower()
-    if suffix not in OVERLAY_SUFFIXES:
-        raise UsageError(f"overlay output must end in .png or .mp4, got {str(output)!r}")
-    check_writable(output)
-    if suffix == ".png":
+    output = check_overlay(output, frame=frame)
+    if output.suffix.lower() == ".png":
         from PIL import Image
 
         index = _default_frame(track) if frame is None else frame

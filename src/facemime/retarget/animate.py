@@ -8,14 +8,18 @@ is the scripted sequence of ``facemime demo``.
 
 from __future__ import annotations
 
+import dataclasses
 import os
 from collections import deque
 from collections.abc import Iterable, Iterator
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
+from pathlib import Path
 
 import numpy as np
 
+from .._checks import frame_number
+from ..errors import OptionError
 from ..model.candide import CandideModel, euler_degrees, relative_rotation, rotation_matrix_degrees
 from ..performance import Performance
 from ..render import get_renderer
@@ -30,6 +34,7 @@ from ..render.compose import (
 )
 from ..render.draw import draw_mesh
 from ..render.mouth import LOOP
+from ..tracking.tracker import ProgressCallback
 from .contacts import contact_alpha
 from .target import (
     Target,
@@ -40,9 +45,10 @@ from .target import (
     relative_gaze,
 )
 
-__all__ = ["AnimationOptions", "animation_frames", "target_meshes", "demo_performance",
-           "VIEWS", "VIDEO_PRESET"]
+__all__ = ["AnimationOptions", "animation_frames", "write_animation", "target_meshes",
+           "demo_performance", "VIEWS", "VIDEO_PRESET"]
 
+#: The views of each target: straight on, and turned by ``ViewSettings.yaw``.
 VIEWS = ("front", "profile")
 
 #: x264 preset of the animation's MP4. Encoding runs beside the rendering, on the
@@ -59,7 +65,8 @@ class AnimationOptions:
     Attributes
     ----------
     views : tuple of str
-        ``front``, ``profile`` or both, per target.
+        ``front``, ``profile`` or both (:data:`VIEWS`), per target; text is read as a
+        comma-separated list (``"front,profile"``).
     settings : ViewSettings
         Size, profile yaw, lighting, antialiasing.
     driver : bool
@@ -74,6 +81,11 @@ class AnimationOptions:
     gaze : bool
         Move the targets' irises where the driver looks (where the performance has gaze
         and the photo's irises are known).
+
+    Raises
+    ------
+    OptionError
+        If ``views`` names no view, or one that is not in :data:`VIEWS`.
     """
 
     views: tuple[str, ...] = VIEWS
@@ -83,6 +95,17 @@ class AnimationOptions:
     head_motion: bool = False
     contacts: bool = True
     gaze: bool = True
+
+    def __post_init__(self) -> None:
+        views = self.views
+        if isinstance(views, str):
+            views = tuple(v.strip() for v in views.split(",") if v.strip())
+        views = tuple(views)
+        if not views or any(v not in VIEWS for v in views):
+            raise OptionError("{0} must be {choices} or {both}, got {value!r}", "views",
+                              choices=", ".join(VIEWS), both=",".join(VIEWS),
+                              value=self.views)
+        object.__setattr__(self, "views", views)
 
 
 def target_meshes(performance: Performance, model: CandideModel, target: Target, *,
@@ -261,6 +284,104 @@ def animation_frames(
                 yield pending.popleft().result()
         while pending:
             yield pending.popleft().result()
+
+
+def _even(options: AnimationOptions) -> AnimationOptions:
+    """The options with each view's size rounded up to even (H.264 in yuv420p)."""
+    size = options.settings.size
+    if size % 2 == 0:
+        return options
+    return dataclasses.replace(options, settings=dataclasses.replace(options.settings,
+                                                                     size=size + 1))
+
+
+def write_animation(
+    performance: Performance,
+    targets: list[Target],
+    model: CandideModel,
+    options: AnimationOptions,
+    output: str | os.PathLike[str],
+    *,
+    driver_frames: str | os.PathLike[str] | None = None,
+    still: int | None = None,
+    frames_dir: str | os.PathLike[str] | None = None,
+    fps: float | None = None,
+    progress: ProgressCallback | None = None,
+) -> Path:
+    """Render the animation and write it as an MP4 (and PNG frames), or one still PNG.
+
+    Parameters
+    ----------
+    performance : Performance
+        The driver.
+    targets : list of Target
+    model : CandideModel
+    options : AnimationOptions
+        What it shows; each view's size is rounded up to even.
+    output : path-like
+        The MP4 (H.264, at the driver's frame rate, default 25), or the PNG of ``still``;
+        written whole or not at all.
+    driver_frames : path-like, optional
+        The driver's video (or frames), for the driver cell and ``mouth='driver'``.
+    still : int, optional
+        Write this frame only, as a PNG.
+    frames_dir : path-like, optional
+        An existing folder to write every frame into as ``frame_000000.png``, ...
+    fps : float, optional
+        Frame rate of ``driver_frames`` where it is an image sequence.
+    progress : callable, optional
+        ``progress(done, total)`` after each video frame.
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    OptionError
+        For ``mouth='driver'`` without the driver's frames, or a still out of range.
+    UsageError
+        For a renderer that is not available.
+    """
+    from PIL import Image
+
+    from ..io import atomic_output
+    from ..io.video import VideoWriter
+    from ..tracking.frames import open_frames
+
+    options = _even(options)
+    output = Path(output)
+    settings = options.settings
+    get_renderer(settings.renderer)  # fail early if a named renderer is missing
+    if settings.mouth == "driver" and driver_frames is None:
+        raise OptionError("{0} driver needs the driver's frames: give its video (or a "
+                          "PERF.json whose source video is there)", "mouth")
+    if still is not None:
+        still = frame_number(still, "still")
+        if still >= performance.n_frames:
+            raise OptionError("{0} {value} is out of range: the driver has {n} frames",
+                              "still", value=still, n=performance.n_frames)
+    driver_images = None
+    if (options.driver or settings.mouth == "driver") and driver_frames is not None:
+        driver_images = (f.image for f in open_frames(driver_frames, fps=fps))
+    if still is not None:
+        image = next(animation_frames(performance, targets, model, options,
+                                      driver_images=driver_images, frames=[still]))
+        with atomic_output(output) as tmp:
+            Image.fromarray(image).save(tmp, format="PNG")
+        return output
+    folder = None if frames_dir is None else Path(frames_dir)
+    with VideoWriter(output, fps=performance.source.get("fps") or 25.0,
+                     preset=VIDEO_PRESET) as video:
+        frames = animation_frames(performance, targets, model, options,
+                                  driver_images=driver_images)
+        for i, image in enumerate(frames):
+            video.write(image)
+            if folder is not None:
+                Image.fromarray(image).save(folder / f"frame_{i:06d}.png")
+            if progress is not None:
+                progress(i + 1, performance.n_frames)
+    return output
 
 
 def demo_performance(model: CandideModel, *, fps: float = 25.0) -> Performance:

@@ -28,10 +28,24 @@ from ..model.candide import CandideModel, model_to_image
 from ..performance import Performance
 from .contacts import lid_ratio
 
-__all__ = ["Target", "self_frame", "relative_actions", "relative_gaze", "rest_gaze",
+__all__ = ["Target", "target_photo", "self_frame", "relative_actions", "relative_gaze", "rest_gaze",
            "ease_over", "ease_low_confidence", "fill_missing", "model_to_image"]
 
 log = logging.getLogger(__name__)
+
+def target_photo(path: str | os.PathLike[str]) -> Path:
+    """``path`` of a target photo, checked before any work: it must be a file.
+
+    Raises
+    ------
+    InputError
+        If there is no such file.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"target photo {str(path)!r} does not exist")
+    return path
+
 
 #: Blendshapes that show an expression when strong (a smile, an open or rounded or
 #: down-turned mouth). Squint and brow scores are left out: many neutral photos have
@@ -178,7 +192,7 @@ class Target:
         from ..tracking.frames import open_frames
         from ..tracking.tracker import FaceCounter, track
 
-        path = Path(path)
+        path = target_photo(path)
         reader = open_frames(path)
         if not reader.info.is_still:
             raise InputError(f"target {str(path)!r} must be a photo, not a "

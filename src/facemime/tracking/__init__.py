@@ -11,6 +11,7 @@ from __future__ import annotations
 
 from .frames import Frame, FrameReader, SourceInfo, open_frames
 from .track import Track
-from .tracker import track
+from .tracker import TRACKER_MODES, TrackOptions, load_or_track, track
 
-__all__ = ["Frame", "FrameReader", "SourceInfo", "open_frames", "Track", "track"]
+__all__ = ["Frame", "FrameReader", "SourceInfo", "open_frames", "Track", "track", "load_or_track",
+           "TrackOptions", "TRACKER_MODES"]

@@ -25,6 +25,7 @@ from pathlib import Path
 
 import numpy as np
 
+from .._checks import positive_number
 from ..errors import InputError
 
 __all__ = ["Frame", "SourceInfo", "FrameReader", "open_frames", "natural_key", "IMAGE_SUFFIXES"]
@@ -267,13 +268,15 @@ def open_frames(source: str | os.PathLike[str], *, fps: float | None = None) -> 
 
     Raises
     ------
+    OptionError
+        If ``fps`` is not a positive number.
     InputError
         If the source does not exist, holds no images, or is neither image nor video.
     """
     text = os.fspath(source)
     path = Path(text).expanduser()
-    if fps is not None and not fps > 0:
-        raise InputError(f"frame rate must be positive, got {fps}")
+    if fps is not None:
+        fps = positive_number(fps, "fps")
     if path.is_dir():
         images = _image_files(path)
         if not images:

@@ -19,6 +19,7 @@ the subject among them. The result follows one person and never jumps to another
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import itertools
 import logging
 import os
@@ -30,18 +31,64 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError, ModelError, NoFaceError
+from .._checks import finite_number, one_of, positive_int, positive_number
+from ..errors import InputError, ModelError, NoFaceError, OptionError
 from ..model.files import resolve_landmarker
 from .frames import Frame, FrameReader, open_frames
 from .subject import SubjectFollower, face_boxes
 from .track import N_BLENDSHAPES, N_LANDMARKS, Track
 
-__all__ = ["Face", "FaceCounter", "Landmarker", "track", "ProgressCallback"]
+__all__ = ["Face", "FaceCounter", "Landmarker", "track", "load_or_track", "ProgressCallback",
+           "TrackOptions", "TRACKER_MODES"]
 
 log = logging.getLogger(__name__)
 
 #: Called after each frame with (frames done, total or None).
 ProgressCallback = Callable[[int, "int | None"], None]
+
+#: The landmarker's running modes: ``auto`` (IMAGE for one still, VIDEO otherwise),
+#: ``video`` or ``image`` (every frame on its own).
+TRACKER_MODES = ("auto", "video", "image")
+
+
+@dataclass(frozen=True)
+class TrackOptions:
+    """How :func:`track` runs the landmarker; checked when made.
+
+    Attributes
+    ----------
+    mode : {'auto', 'video', 'image'}
+        ``auto``: IMAGE mode for a single still, VIDEO mode otherwise. ``image`` treats
+        every frame on its own (a folder of unrelated photos) and keeps the largest face.
+    max_faces : int, default 4
+        Most faces to consider when several are in view.
+    min_confidence : float, default 0.5
+        MediaPipe's detection, presence and tracking thresholds, in [0, 1].
+    fps : float, optional
+        Frame rate of an image sequence (default 25).
+
+    Raises
+    ------
+    OptionError
+        For an unknown mode, ``max_faces`` below 1, a confidence outside [0, 1] or a
+        frame rate that is not a positive number.
+    """
+
+    mode: str = "auto"
+    max_faces: int = 4
+    min_confidence: float = 0.5
+    fps: float | None = None
+
+    def __post_init__(self) -> None:
+        one_of(self.mode, TRACKER_MODES, "mode")
+        object.__setattr__(self, "max_faces", positive_int(self.max_faces, "max_faces"))
+        confidence = finite_number(self.min_confidence, "min_confidence")
+        if not 0 <= confidence <= 1:
+            raise OptionError("{0} must be in [0, 1], got {value!r}", "min_confidence",
+                              value=self.min_confidence)
+        object.__setattr__(self, "min_confidence", confidence)
+        if self.fps is not None:
+            object.__setattr__(self, "fps", positive_number(self.fps, "fps"))
 
 
 @dataclass(frozen=True, eq=False)
@@ -310,14 +357,12 @@ def _largest(faces: list[Face]) -> Face | None:
 
 def track(
     source: str | os.PathLike[str] | FrameReader,
+    options: TrackOptions | None = None,
     *,
     landmarker: str | os.PathLike[str] | None = None,
-    mode: str = "auto",
-    max_faces: int = 4,
-    min_confidence: float = 0.5,
-    fps: float | None = None,
     progress: ProgressCallback | None = None,
     require_face: bool = True,
+    **changes: object,
 ) -> Track:
     """Track the face landmarks of one subject through a video, photo or sequence.
 
@@ -325,22 +370,19 @@ def track(
     ----------
     source : path-like or FrameReader
         Anything :func:`~facemime.tracking.frames.open_frames` reads.
+    options : TrackOptions, optional
+        Running mode, most faces, confidence, a sequence's frame rate (default
+        ``TrackOptions()``).
     landmarker : path-like, optional
         The ``face_landmarker.task`` file; else see
         :func:`~facemime.model.files.resolve_landmarker`.
-    mode : {'auto', 'video', 'image'}
-        ``auto``: IMAGE mode for a single still, VIDEO mode otherwise. ``image`` treats
-        every frame on its own (a folder of unrelated photos) and keeps the largest face.
-    max_faces : int, default 4
-        Most faces to consider when several are in view.
-    min_confidence : float, default 0.5
-        MediaPipe's detection, presence and tracking thresholds.
-    fps : float, optional
-        Frame rate of an image sequence (default 25).
     progress : callable, optional
         ``progress(done, total)`` after each frame.
     require_face : bool, default True
         Raise :class:`~facemime.errors.NoFaceError` when no frame has a face.
+    **changes
+        Fields of :class:`TrackOptions` to change from ``options``
+        (``track(path, mode="image")``).
 
     Returns
     -------
@@ -348,15 +390,16 @@ def track(
 
     Raises
     ------
+    OptionError
+        For options :class:`TrackOptions` refuses.
     InputError
         If the source cannot be read or decodes to no frame.
     NoFaceError
         If ``require_face`` and no frame holds a face.
     """
-    if mode not in ("auto", "video", "image"):
-        raise InputError(f"mode must be 'auto', 'video' or 'image', got {mode!r}")
-    if max_faces < 1:
-        raise InputError(f"max_faces must be at least 1, got {max_faces}")
+    options = dataclasses.replace(options or TrackOptions(), **changes)
+    mode, max_faces, min_confidence, fps = (options.mode, options.max_faces,
+                                            options.min_confidence, options.fps)
     reader = source if isinstance(source, FrameReader) else open_frames(source, fps=fps)
     info = reader.info
     model = resolve_landmarker(landmarker)
@@ -415,3 +458,38 @@ def track(
         mode="video" if video else "image",
         decode_failures=reader.failed,
     )
+
+
+def load_or_track(
+    source: str | os.PathLike[str],
+    options: TrackOptions | None = None,
+    *,
+    landmarker: str | os.PathLike[str] | None = None,
+    progress: ProgressCallback | None = None,
+) -> Track:
+    """The track of ``source``: read from a track ``.npz`` (``facemime track``), or
+    tracked now (:func:`track`) from a video, photo, folder or glob.
+
+    Parameters
+    ----------
+    source : path-like
+    options : TrackOptions, optional
+        How to track a source that is not a track file.
+    landmarker : path-like, optional
+    progress : callable, optional
+        ``progress(done, total)`` after each frame tracked.
+
+    Returns
+    -------
+    Track
+
+    Raises
+    ------
+    InputError
+        If the source (or the track file) cannot be read.
+    NoFaceError
+        If no frame of a source tracked now holds a face.
+    """
+    if os.fspath(source).lower().endswith(".npz"):
+        return Track.load(source)
+    return track(source, options, landmarker=landmarker, progress=progress)

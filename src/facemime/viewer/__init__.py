@@ -24,14 +24,14 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import FacemimeError, InputError, OutputError, UsageError
+from ..errors import FacemimeError, InputError, OptionError, OutputError, UsageError
 from ..io.files import _umask
 from ..model.candide import CandideModel
-from ..performance import Performance
+from ..performance import Performance, find_source
 from ..retarget.target import Target
 
 __all__ = ["VIEW_FORMAT", "build_view", "serve", "ViewServer", "viewer_script",
-           "browser_playable", "ViewerNotBuiltError"]
+           "browser_playable", "driver_video", "find_driver", "ViewerNotBuiltError"]
 
 log = logging.getLogger(__name__)
 
@@ -59,6 +59,48 @@ def viewer_script() -> Path:
             "without npm; install a wheel made by 'make dist', or run 'make viewer' in a "
             "source folder")
     return path
+
+
+def driver_video(path: str | os.PathLike[str]) -> Path:
+    """``path`` of a driver video to show, checked before any work: it must be a file.
+
+    Raises
+    ------
+    InputError
+        If there is no such file.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"driver video {str(path)!r} does not exist")
+    return path
+
+
+def find_driver(performance: Performance, beside: str | os.PathLike[str],
+                driver: str | os.PathLike[str] | None = None) -> Path | None:
+    """The driver video to show beside a performance.
+
+    Parameters
+    ----------
+    performance : Performance
+    beside : path-like
+        The performance's ``PERF.json``: its source video is looked for as written,
+        then beside it (:func:`~facemime.performance.find_source`).
+    driver : path-like, optional
+        The video to show instead (checked by :func:`driver_video`).
+
+    Returns
+    -------
+    Path or None
+        None where the source video is in neither place (with a warning).
+    """
+    if driver is not None:
+        return driver_video(driver)
+    found = find_source(performance.source, beside=beside)
+    if found is None and performance.source.get("path"):
+        log.warning("the driver video %s is not there (nor beside %s): showing the face "
+                    "only (--driver VIDEO names it)", performance.source["path"],
+                    os.fspath(beside))
+    return found
 
 
 def browser_playable(path: str | os.PathLike[str]) -> bool:
@@ -149,8 +191,8 @@ def build_view(folder: str | os.PathLike[str] | None, performance: Performance,
     from ..export.gltf import write_gltf
 
     script = viewer_script()
-    if driver is not None and not Path(driver).is_file():
-        raise InputError(f"driver video {str(driver)!r} does not exist")
+    if driver is not None:
+        driver = driver_video(driver)
     final = None if folder is None else Path(folder)
     if final is not None:
         if final.exists() and not (final / MARKER).is_file():
@@ -274,11 +316,16 @@ class ViewServer:
 
     Raises
     ------
+    OptionError
+        If the port is not a port number, 0 to 65535.
     UsageError
         If the port is in use (or not allowed).
     """
 
     def __init__(self, folder: str | os.PathLike[str] | None, *, port: int = 0):
+        if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
+            raise OptionError("{0} must be a port number 0..65535, got {value!r}", "port",
+                              value=port)
         self.folder = None if folder is None else Path(folder)
 
         def handler(*args, **kwargs):
