@@ -41,7 +41,7 @@ def test_option_error_spells_options():
     ({"action_units": []}, "action_units lists no action unit"),
     ({"smoothing": "fast"}, "smoothing must be one of offline, causal, none, got 'fast'"),
     ({"method": "paper", "smoothing": "offline"},
-     "smoothing is for the pose method; the paper method has none"),
+     "smoothing is for the pose method; the paper method has no smoothing"),
     ({"method": "paper", "neutral": "calm.png"},
      "neutral calibrates the pose method; the paper method fits its own neutral frame"),
     ({"neutral_frame": 3, "neutral": "calm.png"}, "give either neutral_frame or neutral, "
@@ -185,3 +185,19 @@ def test_load_driver_refuses_a_recording_for_a_performance(candide, tmp_path):
     calm.write_bytes(b"")
     with pytest.raises(OptionError, match="neutral calibrates a fit"):
         load_driver(tmp_path / "missing.json", candide, FitOptions(neutral=calm))
+
+
+def test_animation_output(tmp_path):
+    """An animation is an MP4, or with a still a PNG; the still is a frame number."""
+    from facemime.retarget.animate import check_animation_output
+
+    assert check_animation_output(tmp_path / "a.mp4").name == "a.mp4"
+    assert check_animation_output(tmp_path / "a.png", still=0).name == "a.png"
+    with pytest.raises(OptionError) as info:
+        check_animation_output(tmp_path / "a.gif")
+    assert info.value.spelled({"still": "--still"}).startswith(
+        "animate output must end in .mp4 (or .png with --still), got '")
+    with pytest.raises(OptionError, match="with still the output must end in .png"):
+        check_animation_output(tmp_path / "a.mp4", still=3)
+    with pytest.raises(OptionError, match="still must be a frame number >= 0, got -1"):
+        check_animation_output(tmp_path / "a.png", still=-1)

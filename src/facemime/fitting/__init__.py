@@ -781,7 +781,7 @@ class FitOptions:
         if self.smoothing is not None:
             one_of(self.smoothing, SMOOTHING_MODES, "smoothing")
             if self.method != "pose":
-                raise OptionError("{0} is for the pose method; the paper method has none",
+                raise OptionError("{0} is for the pose method; the paper method has no smoothing",
                                   "smoothing")
         if (isinstance(self.neutral_count, bool) or not isinstance(self.neutral_count,
                                                                    numbers.Integral)

@@ -9,15 +9,17 @@ from pathlib import Path
 import numpy as np
 
 from .._checks import frame_number
-from ..errors import InputError, UsageError
+from ..errors import InputError, NoFaceError, UsageError
 from ..io import atomic_output, check_writable
 from ..io.video import VideoWriter
+from ..model.candide import CandideModel
 from ..tracking.frames import FrameReader, open_frames
 from ..tracking.track import Track
 from ..tracking.tracker import ProgressCallback
 from .draw import draw_label, draw_landmarks, draw_mesh
 
-__all__ = ["overlay_images", "write_overlay", "check_overlay", "reader_for", "OVERLAY_SUFFIXES"]
+__all__ = ["overlay_images", "write_overlay", "check_overlay", "fitted_mesh", "reader_for",
+           "OVERLAY_SUFFIXES"]
 
 #: An overlay's outputs: one frame as a PNG, or every frame as an MP4.
 OVERLAY_SUFFIXES = (".png", ".mp4")
@@ -131,6 +133,24 @@ def write_overlay(
             if progress is not None:
                 progress(i + 1, track.n_frames)
     return output
+
+
+def fitted_mesh(track: Track, model: CandideModel) -> tuple[np.ndarray, np.ndarray] | None:
+    """The CANDIDE-3 mesh fitted to a track, to draw under its landmarks.
+
+    Returns
+    -------
+    ((n, V, 2) ndarray, (T, 3) ndarray) or None
+        Every frame's fitted vertices in the image and the model's triangles, as
+        :func:`write_overlay` takes them; None where no frame has a face.
+    """
+    from ..fitting import fit
+
+    try:
+        performance = fit(track, model, vertices=True)
+    except NoFaceError:
+        return None
+    return performance.vertices_2d, model.triangles
 
 
 def reader_for(track: Track, source: str | os.PathLike[str] | None = None,

@@ -45,7 +45,8 @@ from .target import (
     relative_gaze,
 )
 
-__all__ = ["AnimationOptions", "animation_frames", "write_animation", "target_meshes",
+__all__ = ["AnimationOptions", "animation_frames", "write_animation", "check_animation_output",
+           "target_meshes",
            "demo_performance", "VIEWS", "VIDEO_PRESET"]
 
 #: The views of each target: straight on, and turned by ``ViewSettings.yaw``.
@@ -293,6 +294,37 @@ def _even(options: AnimationOptions) -> AnimationOptions:
         return options
     return dataclasses.replace(options, settings=dataclasses.replace(options.settings,
                                                                      size=size + 1))
+
+
+def check_animation_output(output: str | os.PathLike[str], *, still: int | None = None
+                           ) -> Path:
+    """Check, before any work, an animation's output: an MP4, or the PNG of a still.
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    OutputError
+        If the output cannot be written.
+    OptionError
+        If it does not end in ``.mp4`` (``.png`` with ``still``), or ``still`` is not a
+        frame number.
+    """
+    from ..io import check_writable
+
+    output = check_writable(output)
+    suffix = output.suffix.lower()
+    if still is not None:
+        frame_number(still, "still")
+        if suffix != ".png":
+            raise OptionError("with {0} the output must end in .png, got {value!r}", "still",
+                              value=str(output))
+    elif suffix != ".mp4":
+        raise OptionError("animate output must end in .mp4 (or .png with {0}), got {value!r}",
+                          "still", value=str(output))
+    return output
 
 
 def write_animation(

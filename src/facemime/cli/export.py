@@ -1,0 +1,130 @@
+"""``facemime export`` and ``facemime view``: a performance as glTF or CSV, or in the browser."""
+
+from __future__ import annotations
+
+import argparse
+import time
+
+from ..errors import FacemimeError
+from .common import EXIT_OK
+
+
+def add_parsers(sub, common: argparse.ArgumentParser) -> None:
+    """Register ``export`` and ``view``."""
+    from ..export import EXPORT_SUFFIXES
+
+    p = sub.add_parser("export", parents=[common],
+                       help="a performance as glTF morph-target animation or CSV",
+                       description="Export PERF.json (from 'fit') as glTF 2.0 (.glb, or .gltf "
+                                   "with .bin and .jpg beside it): the target's neutral mask, "
+                                   "one morph target per action unit, an animation of their "
+                                   "weights; or as an OpenFace-style CSV, one row a frame.")
+    p.add_argument("input", metavar="PERF.json", help="performance from 'facemime fit'")
+    p.add_argument("-o", "--output", required=True,
+                   metavar="|".join(f"OUT{s}" for s in EXPORT_SUFFIXES))
+    _export_options(p)
+    p.set_defaults(run=run_export)
+
+    p = sub.add_parser("view", parents=[common],
+                       help="play a performance in the browser beside its driver video",
+                       description="Build a folder with a web page that plays the driver video "
+                                   "and the animated face in sync (three.js, works offline), "
+                                   "and serve it on 127.0.0.1 until Ctrl-C.")
+    p.add_argument("input", metavar="PERF.json", help="performance from 'facemime fit'")
+    _export_options(p)
+    p.add_argument("--driver", metavar="VIDEO",
+                   help="the driver video (default: the performance's source, if it is there)")
+    p.add_argument("--no-driver", action="store_true", help="show the face only")
+    p.add_argument("-o", "--output", metavar="DIR",
+                   help="folder to build (default: a temporary one, removed on exit)")
+    p.add_argument("--port", type=int, default=0, metavar="N",
+                   help="port on 127.0.0.1 (default: a free one)")
+    p.add_argument("--no-browser", action="store_true", help="do not open a browser")
+    p.set_defaults(run=run_view)
+
+
+def _export_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--target", metavar="FACE",
+                   help="photo of a neutral face to animate, textured (default: the bare "
+                        "CANDIDE-3 mask)")
+    p.add_argument("--head-motion", action="store_true",
+                   help="also animate the head's rotation, translation and scale")
+    p.add_argument("--relative", action="store_true",
+                   help="action units relative to the driver's neutral frame, as 'animate' "
+                        "uses them (default: as fitted)")
+
+
+def _target(args: argparse.Namespace, model):
+    """The fitted target of ``--target``, or None."""
+    from ..retarget.target import Target
+
+    if not args.target:
+        return None
+    return Target.from_photo(args.target, model, landmarker=args.landmarker)
+
+
+def run_export(args: argparse.Namespace) -> int:
+    from ..export import check_export_path, export
+    from ..model.files import load_candide
+    from ..performance import Performance
+
+    out = check_export_path(args.output, target=bool(args.target),
+                            head_motion=args.head_motion, relative=args.relative)
+    performance = Performance.load(args.input)
+    start = time.perf_counter()
+    model = target = None
+    if out.suffix.lower() != ".csv":
+        model = load_candide(args.candide)
+        target = _target(args, model)
+    written = export(performance, out, model=model, target=target,
+                     head_motion=args.head_motion, relative=args.relative)
+    elapsed = time.perf_counter() - start
+    face = f" on {target.name}" if target is not None else ""
+    motion = " with head motion" if args.head_motion else ""
+    print(f"{args.input}: {performance.n_frames} frames, {len(performance.action_unit_ids)} "
+          f"action units{face}{motion}, {elapsed:.1f} s -> "
+          f"{', '.join(str(p) for p in written)}")
+    return EXIT_OK
+
+
+def run_view(args: argparse.Namespace) -> int:
+    import shutil
+    import webbrowser
+
+    from ..model.files import load_candide
+    from ..performance import Performance
+    from ..retarget.target import target_photo
+    from ..viewer import ViewServer, build_view, driver_video, find_driver, viewer_script
+
+    viewer_script()  # fail first if the page's JavaScript was never built
+    if args.driver:
+        driver_video(args.driver)
+    if args.target:
+        target_photo(args.target)
+    server = ViewServer(None, port=args.port)  # a port in use is an error before any work
+    try:
+        performance = Performance.load(args.input)
+    except FacemimeError:
+        server.close()
+        raise
+    driver = None if args.no_driver else find_driver(performance, args.input, args.driver)
+    folder = None
+    try:
+        model = load_candide(args.candide)
+        folder = build_view(args.output, performance, model, target=_target(args, model),
+                            driver=driver, head_motion=args.head_motion,
+                            relative=args.relative)
+        server.folder = folder
+        server.start()
+        print(f"{args.input}: {performance.n_frames} frames -> {folder}, serving at "
+              f"{server.url} (Ctrl-C to stop)", flush=True)
+        if not args.no_browser:
+            webbrowser.open(server.url)
+        server.wait()
+    except KeyboardInterrupt:
+        return EXIT_OK
+    finally:
+        server.close()
+        if folder is not None and args.output is None:
+            shutil.rmtree(folder, ignore_errors=True)
+    return EXIT_OK
