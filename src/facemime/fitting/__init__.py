@@ -1,6 +1,7 @@
 """Fitting CANDIDE-3 to tracked landmarks: a :class:`~facemime.performance.Performance`.
 
-:func:`fit` takes a :class:`~facemime.tracking.track.Track` and a method:
+:func:`fit` takes a :class:`~facemime.tracking.track.Track` and :class:`FitOptions`
+(checked when made), whose method is one of :data:`METHODS`:
 
 ``pose`` (the default, :func:`fit_pose_points`)
     3D head pose, scale and translation with every action unit of
@@ -17,6 +18,7 @@
 
 :func:`fit_points` and :func:`fit_pose_points` take the points at the correspondences
 directly (synthetic data, other detectors).
+:func:`fit_source` tracks (or loads) a video, photo or track file and fits it.
 """
 
 from __future__ import annotations

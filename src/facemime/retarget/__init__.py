@@ -2,6 +2,8 @@
 
 - :mod:`.target`: the :class:`~.target.Target`, a photo of a face with its own fit;
 - :mod:`.contacts`: closures (lids, lips) that carry over as closures;
+- :mod:`.driver`: the driver (a ``PERF.json`` read, or a clip fitted) and the targets it
+  drives, photos or its own face;
 - :mod:`.animate`: the target's meshes frame by frame, rendered (``facemime animate``).
 """
 

@@ -2,8 +2,9 @@
 
 :func:`animation_frames` turns a :class:`~facemime.performance.Performance` and one or
 more :class:`~facemime.retarget.target.Target` faces into video frames: a grid of the driver
-frame (with its fitted mesh) and each target's views, labelled. :func:`demo_performance`
-is the scripted sequence of ``facemime demo``.
+frame (with its fitted mesh) and each target's views, labelled; :func:`write_animation`
+writes them as an MP4 or one still. :func:`demo_performance` is the scripted sequence of
+``facemime demo``.
 """
 
 from __future__ import annotations
@@ -46,8 +47,7 @@ from .target import (
 )
 
 __all__ = ["AnimationOptions", "animation_frames", "write_animation", "check_animation_output",
-           "target_meshes",
-           "demo_performance", "VIEWS", "VIDEO_PRESET"]
+           "target_meshes", "demo_performance", "VIEWS", "VIDEO_PRESET"]
 
 #: The views of each target: straight on, and turned by ``ViewSettings.yaw``.
 VIEWS = ("front", "profile")
