@@ -42,13 +42,11 @@ $(VIEWER_JS): node_modules/.installed js/viewer.js
 
 viewer: $(VIEWER_JS)
 
-test: $(VENV)/.installed $(if $(HAVE_NPM),viewer)
-	$(PY) -m ruff check src tests benchmarks tools
+test: lint $(if $(HAVE_NPM),viewer)
 	$(PY) -m pytest
 
 # The tests that do not run the landmarker over whole videos (pytest -m "not slow").
-test-fast: $(VENV)/.installed $(if $(HAVE_NPM),viewer)
-	$(PY) -m ruff check src tests benchmarks tools
+test-fast: lint $(if $(HAVE_NPM),viewer)
 	$(PY) -m pytest -m "not slow"
 
 demo: $(VENV)/.installed
@@ -61,8 +59,10 @@ dist: $(VENV)/.installed viewer
 	rm -rf dist
 	$(PY) -m build --outdir dist .
 
+# ruff (with RUF100: no stale noqa) and mypy over the package (it ships py.typed).
 lint: $(VENV)/.installed
 	$(PY) -m ruff check src tests benchmarks tools
+	$(PY) -m mypy
 
 bench: $(VENV)/.installed
 	$(PY) benchmarks/bench_track.py

@@ -1,7 +1,7 @@
 """Fitting CANDIDE-3 to tracked landmarks: a :class:`~facemime.performance.Performance`.
 
-:func:`fit` (:mod:`.pipeline`) takes a :class:`~facemime.tracking.track.Track` and a
-method:
+:func:`fit` (:mod:`.pipeline`) takes a :class:`~facemime.tracking.track.Track` and
+:class:`FitOptions` (checked when made), whose method is one of :data:`METHODS`:
 
 ``pose`` (the default, :mod:`.pose_method`)
     3D head pose, scale and translation with every action unit of ``data/pose_units.toml``
@@ -19,16 +19,26 @@ method:
 Each method returns a :class:`~.result.FrameFits`, which
 :func:`~.result.to_performance` turns into the record. :func:`fit_points` and
 :func:`fit_pose_points` take the points at the correspondences directly (synthetic
-data, other detectors).
+data, other detectors). :func:`fit_source` tracks (or loads) a video, photo or track file
+and fits it.
 """
 
 from __future__ import annotations
 
 from .paper import PAPER_ACTION_UNITS, fit_points, paper_shape_units
-from .pipeline import GAZE_CHANNELS, METHODS, NeutralSource, fit, neutral_recording
+from .pipeline import (
+    AUTO,
+    GAZE_CHANNELS,
+    METHODS,
+    FitOptions,
+    NeutralSource,
+    fit,
+    fit_source,
+    neutral_recording,
+)
 from .pose_method import fit_pose_points, mediapipe_rotation, pose_observations
 from .result import FrameFits, to_performance
 
-__all__ = ["fit", "fit_points", "fit_pose_points", "METHODS", "PAPER_ACTION_UNITS",
-           "paper_shape_units", "pose_observations", "mediapipe_rotation", "neutral_recording",
-           "NeutralSource", "GAZE_CHANNELS", "FrameFits", "to_performance"]
+__all__ = ["fit", "fit_source", "FitOptions", "AUTO", "fit_points", "fit_pose_points", "METHODS",
+           "PAPER_ACTION_UNITS", "paper_shape_units", "pose_observations", "mediapipe_rotation",
+           "neutral_recording", "NeutralSource", "GAZE_CHANNELS", "FrameFits", "to_performance"]

@@ -12,9 +12,23 @@ import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 
-from ..errors import OutputError
+from ..errors import InputError, OutputError
 
-__all__ = ["atomic_output", "check_writable", "PendingFile"]
+__all__ = ["atomic_output", "check_writable", "existing_file", "PendingFile"]
+
+
+def existing_file(path: str | os.PathLike[str], what: str) -> Path:
+    """``path``, checked before any work: it must be a file.
+
+    Raises
+    ------
+    InputError
+        ``"<what> '<path>' does not exist"`` if there is no such file.
+    """
+    path = Path(path)
+    if not path.is_file():
+        raise InputError(f"{what} {str(path)!r} does not exist")
+    return path
 
 
 def check_writable(path: str | os.PathLike[str]) -> Path:

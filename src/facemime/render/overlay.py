@@ -8,17 +8,45 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError, UsageError
+from .._checks import frame_number
+from ..errors import InputError, NoFaceError, UsageError
 from ..io import atomic_output, check_writable
 from ..io.video import VideoWriter
+from ..model.candide import CandideModel
 from ..tracking.frames import FrameReader, open_frames
 from ..tracking.track import Track
 from ..tracking.tracker import ProgressCallback
 from .draw import draw_label, draw_landmarks, draw_mesh
 
-__all__ = ["overlay_images", "write_overlay", "OVERLAY_SUFFIXES"]
+__all__ = ["overlay_images", "write_overlay", "check_overlay", "fitted_mesh", "reader_for",
+           "OVERLAY_SUFFIXES"]
 
+#: An overlay's outputs: one frame as a PNG, or every frame as an MP4.
 OVERLAY_SUFFIXES = (".png", ".mp4")
+
+
+def check_overlay(output: str | os.PathLike[str], *, frame: int | None = None) -> Path:
+    """Check, before any work, an overlay's output and the frame a PNG shows.
+
+    Returns
+    -------
+    Path
+
+    Raises
+    ------
+    OutputError
+        If the output cannot be written.
+    UsageError
+        If it does not end in one of :data:`OVERLAY_SUFFIXES`, or (an
+        :class:`~facemime.errors.OptionError`) ``frame`` is not a frame number.
+    """
+    output = check_writable(output)
+    if output.suffix.lower() not in OVERLAY_SUFFIXES:
+        raise UsageError(f"overlay output must end in {' or '.join(OVERLAY_SUFFIXES)}, "
+                         f"got {str(output)!r}")
+    if frame is not None:
+        frame_number(frame, "frame")
+    return output
 
 
 def overlay_images(reader: FrameReader, track: Track,
@@ -84,12 +112,8 @@ def write_overlay(
     -------
     Path
     """
-    output = Path(output)
-    suffix = output.suffix.lower()
-    if suffix not in OVERLAY_SUFFIXES:
-        raise UsageError(f"overlay output must end in .png or .mp4, got {str(output)!r}")
-    check_writable(output)
-    if suffix == ".png":
+    output = check_overlay(output, frame=frame)
+    if output.suffix.lower() == ".png":
         from PIL import Image
 
         index = _default_frame(track) if frame is None else frame
@@ -109,6 +133,26 @@ def write_overlay(
             if progress is not None:
                 progress(i + 1, track.n_frames)
     return output
+
+
+def fitted_mesh(track: Track, model: CandideModel) -> tuple[np.ndarray, np.ndarray] | None:
+    """The CANDIDE-3 mesh fitted to a track, to draw under its landmarks.
+
+    Returns
+    -------
+    ((n, V, 2) ndarray, (T, 3) ndarray) or None
+        Every frame's fitted vertices in the image and the model's triangles, as
+        :func:`write_overlay` takes them; None where no frame has a face.
+    """
+    from ..fitting import fit
+
+    try:
+        performance = fit(track, model, vertices=True)
+    except NoFaceError:
+        return None
+    if performance.vertices_2d is None:
+        return None
+    return performance.vertices_2d, model.triangles
 
 
 def reader_for(track: Track, source: str | os.PathLike[str] | None = None,

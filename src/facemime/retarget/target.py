@@ -24,13 +24,25 @@ import numpy as np
 
 from .._arrays import readonly
 from ..errors import InputError, NoFaceError
+from ..io import existing_file
 from ..model.candide import CandideModel
 from ..performance import Performance
 from .contacts import lid_ratio
 
-__all__ = ["Target", "self_frame", "SELF_MAX_TURN"]
+__all__ = ["Target", "target_photo", "self_frame", "SELF_MAX_TURN"]
 
 log = logging.getLogger(__name__)
+
+def target_photo(path: str | os.PathLike[str]) -> Path:
+    """``path`` of a target photo, checked before any work: it must be a file.
+
+    Raises
+    ------
+    InputError
+        If there is no such file.
+    """
+    return existing_file(path, "target photo")
+
 
 #: Blendshapes that show an expression when strong (a smile, an open or rounded or
 #: down-turned mouth). Squint and brow scores are left out: many neutral photos have
@@ -177,7 +189,7 @@ class Target:
         from ..tracking.frames import open_frames
         from ..tracking.tracker import FaceCounter, track
 
-        path = Path(path)
+        path = target_photo(path)
         reader = open_frames(path)
         if not reader.info.is_still:
             raise InputError(f"target {str(path)!r} must be a photo, not a "

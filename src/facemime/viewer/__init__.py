@@ -7,8 +7,16 @@ served, copied or opened by any static server.
 
 from __future__ import annotations
 
-from .build import VIEW_FORMAT, ViewerNotBuiltError, browser_playable, build_view, viewer_script
+from .build import (
+    VIEW_FORMAT,
+    ViewerNotBuiltError,
+    browser_playable,
+    build_view,
+    driver_video,
+    find_driver,
+    viewer_script,
+)
 from .serve import ViewServer, serve
 
 __all__ = ["VIEW_FORMAT", "build_view", "serve", "ViewServer", "viewer_script",
-           "browser_playable", "ViewerNotBuiltError"]
+           "browser_playable", "driver_video", "find_driver", "ViewerNotBuiltError"]

@@ -10,7 +10,7 @@ import os
 import threading
 from pathlib import Path
 
-from ..errors import UsageError
+from ..errors import OptionError, UsageError
 
 __all__ = ["serve", "ViewServer"]
 
@@ -92,11 +92,16 @@ class ViewServer:
 
     Raises
     ------
+    OptionError
+        If the port is not a port number, 0 to 65535.
     UsageError
         If the port is in use (or not allowed).
     """
 
     def __init__(self, folder: str | os.PathLike[str] | None, *, port: int = 0):
+        if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= 65535:
+            raise OptionError("{0} must be a port number 0..65535, got {value!r}", "port",
+                              value=port)
         self.folder = None if folder is None else Path(folder)
 
         def handler(*args, **kwargs):
