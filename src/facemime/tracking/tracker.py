@@ -230,7 +230,9 @@ class Landmarker:
             if self.blendshape_names is None and categories:
                 self.blendshape_names = tuple(c.category_name for c in categories)
             matrices = result.facial_transformation_matrixes
-            transform = (np.asarray(matrices[i], dtype=np.float32) if matrices
+            # A copy: MediaPipe's matrix is a view whose owner would keep the frame's
+            # whole result alive for as long as the track keeps the matrix.
+            transform = (np.array(matrices[i], dtype=np.float32, copy=True) if matrices
                          else np.full((4, 4), np.nan, np.float32))
             if xyz.shape != (N_LANDMARKS, 3):
                 raise ModelError(f"the landmarker returned {xyz.shape[0]} landmarks, "
