@@ -4,11 +4,65 @@ from __future__ import annotations
 
 import numpy as np
 
-__all__ = ["readonly"]
+__all__ = ["readonly", "FrameStack"]
 
 
 def readonly(array: object, dtype: type | np.dtype) -> np.ndarray:
-    """A read-only copy of ``array`` as ``dtype`` (the records' fields never alias input)."""
+    """``array`` as a read-only array of ``dtype`` that aliases nothing writable.
+
+    A copy, except for an array that is already read-only, of ``dtype``, and owns its
+    memory (as the records' own fields and :meth:`FrameStack.take` are): nothing can
+    write through it, so records share it instead of doubling their memory.
+    """
+    if (isinstance(array, np.ndarray) and not array.flags.writeable and array.base is None
+            and array.dtype == np.dtype(dtype)):
+        return array
     out: np.ndarray = np.array(array, dtype=dtype, copy=True)
     out.setflags(write=False)
     return out
+
+
+class FrameStack:
+    """Per-frame arrays of one shape, appended one at a time, stacked once at the end.
+
+    Rows go into blocks of ``block`` frames, so a long video costs its frames once,
+    not a list of small arrays and then their stack: :meth:`take` copies the blocks into
+    the result one by one, letting each go as it is copied.
+
+    Parameters
+    ----------
+    shape : tuple of int
+        Shape of one frame's array.
+    dtype : dtype
+    block : int, default 256
+        Frames a block holds.
+    """
+
+    def __init__(self, shape: tuple[int, ...], dtype: type | np.dtype, *, block: int = 256):
+        self.shape, self.dtype, self.block = tuple(shape), np.dtype(dtype), int(block)
+        self._blocks: list[np.ndarray] = []
+        self._n = 0
+
+    def __len__(self) -> int:
+        return self._n
+
+    def append(self, row: np.ndarray) -> None:
+        """Add one frame's array (copied)."""
+        at = self._n % self.block
+        if at == 0:
+            self._blocks.append(np.empty((self.block, *self.shape), self.dtype))
+        self._blocks[-1][at] = row
+        self._n += 1
+
+    def take(self) -> np.ndarray:
+        """(n, *shape) every frame appended, read-only; the stack is empty after."""
+        out = np.empty((self._n, *self.shape), self.dtype)
+        blocks, self._blocks = self._blocks, []
+        for k in range(len(blocks)):
+            start = k * self.block
+            rows = min(self.block, self._n - start)
+            out[start:start + rows] = blocks[k][:rows]
+            blocks[k] = out[:0]  # the block can go now
+        self._n = 0
+        out.setflags(write=False)
+        return out

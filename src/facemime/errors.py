@@ -15,6 +15,8 @@ Exit codes
     No face was found in any frame.
 130
     Interrupted (Ctrl-C); nothing half-written is left behind.
+143, 129
+    Stopped by SIGTERM or SIGHUP (128 + the signal's number), cleaned up as after Ctrl-C.
 """
 
 from __future__ import annotations

@@ -1,7 +1,9 @@
 """The ``facemime`` command line: parse, call the library, map errors to exit codes.
 
 Every error is one line on stderr, ``facemime: error: ...``; exit codes are 0 (done),
-2 (bad usage or unreadable input), 3 (no face in any frame), 130 (interrupted).
+2 (bad usage or unreadable input), 3 (no face in any frame), 130 (interrupted), 143 and
+129 (stopped by SIGTERM or SIGHUP, which are handled as Ctrl-C: everything half-written
+is removed on the way out).
 
 One module a group of commands (:mod:`.track`: track and overlay, :mod:`.fit`,
 :mod:`.animate`: animate and demo, :mod:`.export`: export and view, :mod:`.models`),
@@ -11,6 +13,7 @@ each with ``add_parsers(sub, common)``; what they share is in :mod:`.common`.
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from collections.abc import Callable, Sequence
 
@@ -23,11 +26,13 @@ from .common import (
     EXIT_OK,
     EXIT_USAGE,
     Parser,
+    Stopped,
     common_options,
     error_message,
     log,
     logging_to_stderr,
     native_chatter_hidden,
+    stop_signals_as_interrupts,
 )
 
 __all__ = ["main", "build_parser"]
@@ -55,6 +60,15 @@ def build_parser() -> argparse.ArgumentParser:
 def main(argv: Sequence[str] | None = None) -> int:
     """Run ``facemime`` with ``argv`` (default ``sys.argv[1:]``); return the exit code."""
     parser = build_parser()
+    try:
+        with stop_signals_as_interrupts():
+            return _run(parser, argv)
+    except Stopped as stop:  # a signal during the clean-up of another error
+        sys.stderr.write(f"facemime: stopped by {signal.Signals(stop.signum).name}\n")
+        return 128 + stop.signum
+
+
+def _run(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> int:
     verbosity = 0
     try:
         args = parser.parse_args(argv)
@@ -73,6 +87,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except FacemimeError as exc:
         sys.stderr.write(f"facemime: error: {error_message(exc)}\n")
         return exc.exit_code
+    except Stopped as stop:
+        sys.stderr.write(f"facemime: stopped by {signal.Signals(stop.signum).name}\n")
+        return 128 + stop.signum
     except KeyboardInterrupt:
         sys.stderr.write("facemime: interrupted\n")
         return EXIT_INTERRUPTED

@@ -6,7 +6,7 @@ import argparse
 import time
 
 from ..errors import FacemimeError
-from .common import EXIT_OK
+from .common import EXIT_OK, Stopped
 
 
 def add_parsers(sub, common: argparse.ArgumentParser) -> None:
@@ -121,7 +121,9 @@ def run_view(args: argparse.Namespace) -> int:
         if not args.no_browser:
             webbrowser.open(server.url)
         server.wait()
-    except KeyboardInterrupt:
+    except Stopped:
+        raise  # SIGTERM or SIGHUP: exit 128 + the signal (the folder is removed below)
+    except KeyboardInterrupt:  # Ctrl-C: how a user stops the server
         return EXIT_OK
     finally:
         server.close()

@@ -158,17 +158,21 @@ def gaze_angles(landmarks: np.ndarray, rotation: np.ndarray,
         Degrees, ``[eye, (yaw, pitch)]`` with eye 0 the subject's left; NaN on frames
         without landmarks or pose.
     """
-    lm = np.asarray(landmarks, dtype=np.float64)[..., :2]
-    if lm.ndim != 3 or lm.shape[1] < 478:
-        raise ValueError(f"landmarks must be (n, 478, 2|3) with the iris points, got {lm.shape}")
+    raw = np.asarray(landmarks)
+    if raw.ndim != 3 or raw.shape[1] < 478:
+        raise ValueError(f"landmarks must be (n, 478, 2|3) with the iris points, got {raw.shape}")
+
+    def lm(index: int) -> np.ndarray:  # float64 only where read (12 KB a frame otherwise)
+        return np.asarray(raw[:, index, :2], dtype=np.float64)
+
     r = np.asarray(rotation, dtype=np.float64)
     if r.ndim == 2:
         r = rotation_matrix_degrees(r)
     axes = np.asarray(axes, dtype=np.float64)
-    out = np.full((len(lm), 2, 2), np.nan)
+    out = np.full((len(raw), 2, 2), np.nan)
     for e in range(2):
         outer, inner = EYE_CORNERS[e]
-        d = eye_directions(lm[:, IRIS_CENTRES[e]], lm[:, outer], lm[:, inner], r, axes[e])
+        d = eye_directions(lm(IRIS_CENTRES[e]), lm(outer), lm(inner), r, axes[e])
         out[:, e] = angles_from_directions(d)
     return out
 

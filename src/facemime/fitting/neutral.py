@@ -283,7 +283,19 @@ _LIDS = ((159, 145, 33, 133), (386, 374, 263, 362))  # upper lid, lower lid, cor
 _BROWS = ((105, 33, 133), (334, 263, 362))  # brow middle, the eye's corners
 
 
-def _distance(points: np.ndarray, a: int, b: int) -> np.ndarray:
+class _Float64Points:
+    """(n, L, d) landmarks read as float64 only where indexed: the cues use a few of
+    MediaPipe's 478 points, and a long track in float64 would cost 12 KB a frame."""
+
+    def __init__(self, points: np.ndarray):
+        self.points = points
+        self.shape = points.shape
+
+    def __getitem__(self, key: Any) -> np.ndarray:
+        return np.asarray(self.points[key], dtype=np.float64)
+
+
+def _distance(points: np.ndarray | _Float64Points, a: int, b: int) -> np.ndarray:
     return np.linalg.norm(points[:, a, :2] - points[:, b, :2], axis=-1)
 
 
@@ -323,7 +335,8 @@ def landmark_cues(landmarks: np.ndarray, frames: np.ndarray | None = None) -> np
         midpoints of their eyes' corners, over 33-263, as a fraction away from its
         median. NaN where the landmarks are NaN or degenerate.
     """
-    p = np.asarray(landmarks, dtype=np.float64)
+    raw = np.asarray(landmarks)
+    p = _Float64Points(raw)
     with np.errstate(invalid="ignore", divide="ignore"):
         eyes = _distance(p, *_OUTER_EYE_CORNERS)
         eyes = np.where(eyes > 0, eyes, np.nan)
@@ -332,7 +345,8 @@ def landmark_cues(landmarks: np.ndarray, frames: np.ndarray | None = None) -> np
                            for up, low, c0, c1 in _LIDS], axis=0)
         height = np.mean([np.linalg.norm(p[:, brow, :2] - 0.5 * (p[:, c0, :2] + p[:, c1, :2]),
                                          axis=-1) for brow, c0, c1 in _BROWS], axis=0) / eyes
-        d = p if p.shape[-1] == 3 else np.concatenate([p, np.zeros_like(p[..., :1])], -1)
+        d = p if raw.shape[-1] == 3 else _Float64Points(
+            np.concatenate([raw, np.zeros_like(raw[..., :1])], -1))
         jaw = (np.linalg.norm(d[:, _JAW[0]] - d[:, _JAW[1]], axis=-1)
                / np.linalg.norm(d[:, _OUTER_EYE_CORNERS[0]] - d[:, _OUTER_EYE_CORNERS[1]],
                                 axis=-1))

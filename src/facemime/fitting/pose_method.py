@@ -64,7 +64,7 @@ def pose_observations(landmarks: np.ndarray, table: Correspondences) -> np.ndarr
 
     ``x, y`` pixels as tracked; depth ``-z`` (MediaPipe's z grows away from the camera).
     """
-    points = np.asarray(landmarks, dtype=np.float64)[:, table.landmarks]
+    points = np.asarray(np.asarray(landmarks)[:, table.landmarks], dtype=np.float64)
     return points * np.array([1.0, 1.0, -1.0])
 
 

@@ -32,6 +32,7 @@ from typing import Any
 
 import numpy as np
 
+from .._arrays import FrameStack
 from .._checks import finite_number, one_of, positive_int, positive_number
 from ..errors import InputError, ModelError, NoFaceError, OptionError
 from ..model.files import resolve_landmarker
@@ -408,9 +409,9 @@ def track(
     model = resolve_landmarker(landmarker)
     video = mode == "video" or (mode == "auto" and not info.is_still)
 
-    landmarks: list[np.ndarray] = []
-    blendshapes: list[np.ndarray] = []
-    transforms: list[np.ndarray] = []
+    landmarks = FrameStack((N_LANDMARKS, 3), np.float32)
+    blendshapes = FrameStack((N_BLENDSHAPES,), np.float32)
+    transforms = FrameStack((4, 4), np.float32)
     times: list[float] = []
     success: list[bool] = []
     names: tuple[str, ...] | None = None
@@ -448,11 +449,11 @@ def track(
     if require_face and not any(success):
         raise NoFaceError(f"no face found in any of the {len(times)} frames of {info.path!r}")
     return Track(
-        landmarks=np.stack(landmarks),
+        landmarks=landmarks.take(),
         success=np.array(success),
-        blendshapes=np.stack(blendshapes),
+        blendshapes=blendshapes.take(),
         blendshape_names=names or tuple(f"blendshape{i}" for i in range(N_BLENDSHAPES)),
-        transform=np.stack(transforms),
+        transform=transforms.take(),
         time=np.array(times),
         fps=info.fps,
         width=info.width,
