@@ -149,3 +149,69 @@ def test_view_stopped_removes_its_folder(tmp_path, candide):
     assert code == 143, log.read_text()
     assert _last_line(log.read_text()) == "facemime: stopped by SIGTERM"
     assert list(scratch.iterdir()) == []
+
+
+# -- inputs and sizes ---------------------------------------------------------------------
+def test_a_16_bit_grey_png_reads_as_its_picture(tmp_path):
+    """PIL's I;16 (a 16-bit greyscale PNG) is scaled to 8 bits, not clipped to white."""
+    from PIL import Image
+
+    from facemime.tracking.frames import open_frames
+
+    grey = np.asarray(Image.open(shared_file("data", "images", "audrey.jpg")).convert("L"))
+    deep = grey.astype(np.uint16) * 257
+    Image.fromarray(deep).save(tmp_path / "deep.png")
+    assert Image.open(tmp_path / "deep.png").mode == "I;16"
+    with open_frames(tmp_path / "deep.png") as frames:
+        (frame,) = list(frames)
+    assert frame.image.shape == (*grey.shape, 3) and frame.image.dtype == np.uint8
+    np.testing.assert_array_equal(frame.image[..., 1], grey)
+
+
+def test_a_16_bit_png_face_is_found(tmp_path, landmarker_path):
+    from PIL import Image
+
+    from facemime.tracking.tracker import track
+
+    grey = np.asarray(Image.open(shared_file("data", "images", "audrey.jpg")).convert("L"))
+    Image.fromarray(grey.astype(np.uint16) * 257).save(tmp_path / "deep.png")
+    assert track(tmp_path / "deep.png", landmarker=landmarker_path).success.all()
+
+
+def test_an_image_past_the_pixel_limit_is_refused(tmp_path, monkeypatch, capsys):
+    """Past PIL's limit (lowered here: a real one is 89 Mpx): exit 2, one line, fast."""
+    from PIL import Image
+
+    from conftest import one_error_line
+    from facemime.cli import main
+
+    photo = shared_file("data", "images", "audrey.jpg")
+    monkeypatch.setattr(Image, "MAX_IMAGE_PIXELS", 10_000)
+    start = time.monotonic()
+    assert main(["track", str(photo), "-o", str(tmp_path / "t.npz")]) == 2
+    assert time.monotonic() - start < 1.0
+    assert "too large" in one_error_line(capsys.readouterr().err)
+    assert list(tmp_path.iterdir()) == []
+
+
+@pytest.mark.parametrize("flag, value, says", [
+    ("--size", "100000", "--size must be at most 4096"),
+    ("--size", "0", "--size must be a positive integer"),
+    ("--yaw", "inf", "--yaw must be a finite number"),
+    ("--yaw", "nan", "--yaw must be a finite number"),
+])
+def test_animate_refuses_sizes_it_cannot_draw(tmp_path, candide, capsys, flag, value, says):
+    """Every user-controlled size is bounded: refused with exit 2 in under a second, before
+    any work (no track, no file)."""
+    from conftest import one_error_line
+    from facemime.cli import main
+
+    perf = _long_performance(tmp_path, candide, frames=10)
+    photo = shared_file("data", "images", "audrey.jpg")
+    start = time.monotonic()
+    code = main(["animate", str(perf), "--target", str(photo), flag, value,
+                 "-o", str(tmp_path / "a.mp4")])
+    assert code == 2
+    assert time.monotonic() - start < 1.0
+    assert says in one_error_line(capsys.readouterr().err)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["long.json"]

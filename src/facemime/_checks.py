@@ -13,7 +13,8 @@ from collections.abc import Collection
 
 from .errors import OptionError
 
-__all__ = ["positive_int", "frame_number", "positive_number", "finite_number", "one_of"]
+__all__ = ["positive_int", "at_most", "frame_number", "positive_number", "finite_number",
+           "one_of"]
 
 
 def _integer(value: object) -> bool:
@@ -25,6 +26,14 @@ def positive_int(value: object, option: str) -> int:
     if not _integer(value) or int(value) < 1:  # type: ignore[call-overload]
         raise OptionError("{0} must be a positive integer, got {value!r}", option, value=value)
     return int(value)  # type: ignore[call-overload]
+
+
+def at_most(value: int | float, limit: int | float, option: str, why: str) -> int | float:
+    """``value``, if it is at most ``limit`` (``why``: what the limit protects)."""
+    if value > limit:
+        raise OptionError("{0} must be at most {limit} ({why}), got {value!r}", option,
+                          limit=limit, why=why, value=value)
+    return value
 
 
 def frame_number(value: object, option: str) -> int:

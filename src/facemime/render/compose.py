@@ -29,7 +29,7 @@ from typing import TYPE_CHECKING, Any, cast
 
 import numpy as np
 
-from .._checks import finite_number, one_of, positive_int
+from .._checks import at_most, finite_number, one_of, positive_int
 from ..model.candide import model_to_image, rotation_matrix, vertex_normals
 from ..model.vertices import MOUTH_LOOP
 from ..retarget.target import Target
@@ -70,6 +70,13 @@ __all__ = ["ViewSettings", "front_view", "profile_view", "profile_frame", "grid"
 MOUTH_COLOUR = (52, 18, 22)
 BACKGROUND = (38, 40, 46)
 LABEL_COLOUR = (235, 235, 235)
+
+
+#: Largest view, pixels a side (a 4K frame's height is 2160): larger ones would take
+#: gigabytes and minutes a frame.
+MAX_SIZE = 4096
+#: Most samples a pixel, each way.
+MAX_SUPERSAMPLE = 4
 
 
 @dataclass(frozen=True)
@@ -115,9 +122,12 @@ class ViewSettings:
     head: bool = True
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "size", positive_int(self.size, "size"))
+        size = positive_int(self.size, "size")
+        object.__setattr__(self, "size", at_most(size, MAX_SIZE, "size", "pixels a side"))
         object.__setattr__(self, "yaw", finite_number(self.yaw, "yaw"))
-        object.__setattr__(self, "supersample", positive_int(self.supersample, "supersample"))
+        k = positive_int(self.supersample, "supersample")
+        object.__setattr__(self, "supersample", at_most(k, MAX_SUPERSAMPLE, "supersample",
+                                                        "samples a pixel, each way"))
         one_of(self.renderer, RENDERERS, "renderer")
         one_of(self.mouth, MOUTH_MODES, "mouth")
 

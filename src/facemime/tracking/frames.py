@@ -15,13 +15,16 @@ did not.
 
 from __future__ import annotations
 
+import contextlib
 import glob
 import logging
 import os
 import re
+import warnings
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -94,26 +97,43 @@ def natural_key(name: str) -> list[object]:
     return [int(part) if part.isdigit() else part.lower() for part in re.split(r"(\d+)", name)]
 
 
-def _read_image(path: Path) -> np.ndarray:
+def _rgb(im) -> np.ndarray:
+    """(H, W, 3) uint8 of a PIL image; 16- and 32-bit grey scaled down, not clipped."""
+    if im.mode.startswith("I"):  # I;16, I;16B, I;16L, I: integers beyond 8 bits
+        grey = np.asarray(im, dtype=np.float64)
+        top = 65535.0 if im.mode.startswith("I;16") or grey.max(initial=0) <= 65535 \
+            else float(grey.max())
+        grey = np.rint(np.clip(grey, 0, top) * (255.0 / top)).astype(np.uint8)
+        return np.repeat(grey[..., None], 3, axis=2)
+    return np.asarray(im.convert("RGB"))
+
+
+@contextlib.contextmanager
+def _opened(path: Path) -> Iterator[Any]:
+    """A PIL image of ``path`` in its displayed orientation, or an InputError: unreadable,
+    or larger than PIL's limit on pixels (``Image.MAX_IMAGE_PIXELS``, 89 million)."""
     from PIL import Image, ImageOps, UnidentifiedImageError
 
+    bombs = (Image.DecompressionBombError, Image.DecompressionBombWarning)
     try:
-        with Image.open(path) as im:
-            im = ImageOps.exif_transpose(im)
-            return np.asarray(im.convert("RGB"))
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", Image.DecompressionBombWarning)
+            with Image.open(path) as im:
+                yield ImageOps.exif_transpose(im)
+    except bombs as exc:
+        raise InputError(f"image {str(path)!r} is too large: {exc}") from None
     except (UnidentifiedImageError, OSError, ValueError, SyntaxError) as exc:
         raise InputError(f"cannot read image {str(path)!r}: {exc}") from exc
+
+
+def _read_image(path: Path) -> np.ndarray:
+    with _opened(path) as im:
+        return _rgb(im)
 
 
 def _image_size(path: Path) -> tuple[int, int]:
-    from PIL import Image, ImageOps, UnidentifiedImageError
-
-    try:
-        with Image.open(path) as im:
-            im = ImageOps.exif_transpose(im)
-            return im.size
-    except (UnidentifiedImageError, OSError, ValueError, SyntaxError) as exc:
-        raise InputError(f"cannot read image {str(path)!r}: {exc}") from exc
+    with _opened(path) as im:
+        return im.size
 
 
 class FrameReader:
