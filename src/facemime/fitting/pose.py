@@ -501,10 +501,17 @@ def reprojection_residual(observed: np.ndarray, problem: PoseProblem, rotation: 
     obs = np.asarray(observed, dtype=np.float64)
     rotation = np.asarray(rotation, dtype=np.float64)
     scale = np.asarray(scale, dtype=np.float64)
+    actions = np.asarray(actions, dtype=np.float64)
+    translation = np.asarray(translation, dtype=np.float64)
     pw = np.ones(obs.shape[1]) if point_weight is None else np.asarray(point_weight, float)
-    state = _State(problem, rotation, scale, np.asarray(actions, float) * scale[:, None],
-                   np.asarray(translation, dtype=np.float64))
-    return _rms(obs - state.pred, _weights(problem, rotation, pw))
+    out = np.empty(len(obs))
+    for start in range(0, len(obs), _CHUNK):  # in chunks: memory flat in the clip's length
+        c = slice(start, start + _CHUNK)
+        weight = pw[c] if pw.ndim == 2 else pw
+        state = _State(problem, rotation[c], scale[c], actions[c] * scale[c, None],
+                       translation[c])
+        out[c] = _rms(obs[c] - state.pred, _weights(problem, rotation[c], weight))
+    return out
 
 
 def solve_pose(

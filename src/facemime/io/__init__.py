@@ -3,6 +3,6 @@
 
 from __future__ import annotations
 
-from .files import PendingFile, atomic_output, check_writable, existing_file
+from .files import PendingFile, atomic_output, check_writable, existing_file, write_npz
 
-__all__ = ["atomic_output", "check_writable", "existing_file", "PendingFile"]
+__all__ = ["atomic_output", "check_writable", "existing_file", "write_npz", "PendingFile"]

@@ -9,12 +9,16 @@ from __future__ import annotations
 import contextlib
 import os
 import tempfile
-from collections.abc import Iterator
+import zipfile
+from collections.abc import Iterator, Mapping
 from pathlib import Path
+from typing import BinaryIO
+
+import numpy as np
 
 from ..errors import InputError, OutputError
 
-__all__ = ["atomic_output", "check_writable", "existing_file", "PendingFile"]
+__all__ = ["atomic_output", "check_writable", "existing_file", "write_npz", "PendingFile"]
 
 
 def existing_file(path: str | os.PathLike[str], what: str) -> Path:
@@ -130,3 +134,28 @@ def atomic_output(path: str | os.PathLike[str]) -> Iterator[str]:
     except BaseException:
         pending.discard()
         raise
+
+
+#: Bytes of an array handed to the compressor at a time (:func:`write_npz`).
+NPZ_PIECE = 1 << 20
+
+
+def write_npz(file: BinaryIO, arrays: Mapping[str, np.ndarray]) -> None:
+    """Write ``arrays`` as a compressed ``.npz`` that :func:`numpy.load` reads.
+
+    What :func:`numpy.savez_compressed` writes, but each array goes to the compressor in
+    pieces of :data:`NPZ_PIECE` bytes straight from its memory, so that saving a long
+    track costs no copy of it.
+    """
+    with zipfile.ZipFile(file, "w", compression=zipfile.ZIP_DEFLATED) as archive:
+        for name, value in arrays.items():
+            array = np.asarray(value)
+            if array.dtype.hasobject:
+                raise ValueError(f"{name}: object arrays are not written")
+            array = np.require(array, requirements="C")  # keeps a 0-d array 0-d
+            with archive.open(f"{name}.npy", "w", force_zip64=True) as member:
+                np.lib.format.write_array_header_1_0(
+                    member, np.lib.format.header_data_from_array_1_0(array))
+                data = array.reshape(-1).view(np.uint8)
+                for start in range(0, len(data), NPZ_PIECE):
+                    member.write(data[start:start + NPZ_PIECE].data)

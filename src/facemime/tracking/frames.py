@@ -16,6 +16,7 @@ did not.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import glob
 import logging
 import os
@@ -76,7 +77,15 @@ class SourceInfo:
     fps : float
         Frames per second (nominal for videos; as chosen for sequences; 0 for a still).
     n_frames : int or None
-        Number of frames, if the container says or the source is a list of images.
+        Number of frames, if the container says or the source is a list of images (for
+        a video without a count, estimated from its duration).
+    rotation : int
+        Degrees counter-clockwise that a video's display matrix turns its stored frames
+        (a phone's portrait video: 90 or -90); the frames come turned, and ``width`` and
+        ``height`` are those of the displayed frames.
+    counted : bool
+        Whether ``n_frames`` is a count (not an estimate), so that fewer frames decoded
+        means frames were lost.
     """
 
     path: str
@@ -85,6 +94,8 @@ class SourceInfo:
     height: int
     fps: float
     n_frames: int | None
+    rotation: int = 0
+    counted: bool = True
 
     @property
     def is_still(self) -> bool:
@@ -202,6 +213,7 @@ class FrameReader:
             fps = self.info.fps or DEFAULT_SEQUENCE_FPS
             start: float | None = None
             last_time = -np.inf
+            turns = _quarter_turns(self.info.rotation)
             packets = container.demux(stream)
             while True:
                 try:
@@ -229,10 +241,11 @@ class FrameReader:
                     if t <= last_time:  # repeated or missing timestamps: keep order
                         t = last_time + 1.0 / fps
                     last_time = t
-                    image = frame.to_ndarray(format="rgb24")
+                    stored = frame.to_ndarray(format="rgb24")
+                    image = np.ascontiguousarray(np.rot90(stored, turns)) if turns else stored
                     yield Frame(self.decoded, t, image)
                     self.decoded += 1
-            expected = self.info.n_frames
+            expected = self.info.n_frames if self.info.counted else None
             if expected and self.decoded < expected:
                 self.failed = max(self.failed, expected - self.decoded)
             if self.failed:
@@ -259,11 +272,33 @@ def _probe_video(path: Path) -> SourceInfo:
         rate = stream.average_rate or stream.guessed_rate or stream.base_rate
         fps = float(rate) if rate else 0.0
         n = int(stream.frames or 0)
+        counted = n > 0
         if n <= 0 and stream.duration is not None and stream.time_base is not None and fps:
             n = int(round(float(stream.duration * stream.time_base) * fps))
         elif n <= 0 and container.duration and fps:
             n = int(round(container.duration / 1e6 * fps))
-    return SourceInfo(str(path), "video", width, height, fps or DEFAULT_SEQUENCE_FPS, n or None)
+        rotation = _display_rotation(container)
+    if _quarter_turns(rotation) % 2:
+        width, height = height, width
+    return SourceInfo(str(path), "video", width, height, fps or DEFAULT_SEQUENCE_FPS, n or None,
+                      rotation=rotation, counted=counted)
+
+
+def _display_rotation(container) -> int:
+    """Degrees counter-clockwise the first frame's display matrix turns it (0: none, or
+    a first frame that does not decode)."""
+    import av
+
+    try:
+        frame = next(container.decode(video=0))
+    except (StopIteration, av.error.FFmpegError, ValueError):
+        return 0
+    return int(round(frame.rotation or 0))
+
+
+def _quarter_turns(rotation: int) -> int:
+    """``rotation`` (degrees) as quarter turns counter-clockwise, 0 to 3."""
+    return int(round(rotation / 90.0)) % 4
 
 
 def _image_files(folder: Path) -> list[Path]:
@@ -326,8 +361,7 @@ def open_frames(source: str | os.PathLike[str], *, fps: float | None = None) -> 
         except InputError:
             raise InputError(f"{text!r} is neither an image nor a video") from None
         return FrameReader(SourceInfo(text, "image", width, height, 0.0, 1), images=[path])
-    return FrameReader(SourceInfo(text, info.kind, info.width, info.height, info.fps,
-                                  info.n_frames))
+    return FrameReader(dataclasses.replace(info, path=text))
 
 
 def _sequence(text: str, images: list[Path], fps: float | None) -> FrameReader:

@@ -25,7 +25,7 @@ import numpy as np
 
 from .._arrays import readonly
 from ..errors import InputError
-from ..io import atomic_output
+from ..io import atomic_output, write_npz
 
 __all__ = ["Track", "N_LANDMARKS", "N_BLENDSHAPES", "TRACK_FORMAT", "LEFT_LIDS", "RIGHT_LIDS"]
 
@@ -122,8 +122,7 @@ class Track:
         """Write the track as ``.npz`` (atomically); see the module notes for the keys."""
         path = Path(path)
         with atomic_output(path) as tmp, open(tmp, "wb") as f:
-            np.savez_compressed(
-                f,
+            write_npz(f, dict(
                 format=np.array(TRACK_FORMAT),
                 landmarks=self.landmarks,
                 success=self.success,
@@ -137,7 +136,7 @@ class Track:
                 source=np.array(self.source),
                 mode=np.array(self.mode),
                 decode_failures=np.int64(self.decode_failures),
-            )
+            ))
         return path
 
     @classmethod
