@@ -215,3 +215,72 @@ def test_animate_refuses_sizes_it_cannot_draw(tmp_path, candide, capsys, flag, v
     assert time.monotonic() - start < 1.0
     assert says in one_error_line(capsys.readouterr().err)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["long.json"]
+
+
+def _write_video(path: Path, frames: list[np.ndarray], *, rotation: int = 0,
+                 times: list[float] | None = None, fps: int = 25) -> Path:
+    import fractions
+
+    import av
+
+    with av.open(str(path), "w") as out:
+        stream = out.add_stream("libx264", rate=fps)
+        h, w = frames[0].shape[:2]
+        stream.width, stream.height, stream.pix_fmt = w, h, "yuv420p"
+        stream.codec_context.time_base = fractions.Fraction(1, 1000)
+        if rotation:
+            stream.set_display_rotation(rotation)
+        for i, image in enumerate(frames):
+            frame = av.VideoFrame.from_ndarray(np.ascontiguousarray(image), format="rgb24")
+            frame.pts = int(round(1000 * (times[i] if times else i / fps)))
+            frame.time_base = fractions.Fraction(1, 1000)
+            for packet in stream.encode(frame):
+                out.mux(packet)
+        for packet in stream.encode():
+            out.mux(packet)
+    return path
+
+
+def test_a_phone_video_is_tracked_as_displayed(tmp_path, landmarker_path):
+    """A portrait video stored sideways with a 90-degree display matrix: frames, size and
+    head pose are those of the picture as players show it."""
+    from PIL import Image
+
+    from facemime.tracking.frames import open_frames
+    from facemime.tracking.tracker import track
+
+    upright = np.asarray(Image.open(shared_file("data", "images", "audrey.jpg")).convert("RGB"))
+    upright = upright[: upright.shape[0] // 2 * 2, : upright.shape[1] // 2 * 2]
+    stored = np.rot90(upright, -1)  # turned a quarter clockwise, as a phone stores it
+    video = _write_video(tmp_path / "phone.mp4", [stored] * 6, rotation=90)
+    with open_frames(video) as frames:
+        assert (frames.info.width, frames.info.height) == (upright.shape[1], upright.shape[0])
+        first = next(iter(frames)).image
+    assert first.shape == upright.shape
+    assert np.abs(first.astype(int) - upright).mean() < 8  # the codec's loss only
+    tracked = track(video, landmarker=landmarker_path)
+    assert (tracked.width, tracked.height) == (upright.shape[1], upright.shape[0])
+    from facemime.fitting import fit
+    from facemime.model.files import load_candide
+
+    perf = fit(tracked, load_candide(None), neutral_frame=0, smoothing="none")
+    assert np.abs(perf.rotation[:, 2]).max() < 15, perf.rotation[:, 2]
+
+
+def test_a_video_without_a_frame_count_loses_no_frames(tmp_path, caplog):
+    """Matroska keeps no frame count: the duration-times-rate estimate is not a count,
+    and irregular frame times do not make 'frames that did not decode'."""
+    import logging
+
+    from facemime.tracking.frames import open_frames
+
+    rng = np.random.default_rng(5)
+    frames = [rng.integers(0, 255, (48, 64, 3), dtype=np.uint8) for _ in range(30)]
+    times = np.cumsum(rng.uniform(0.02, 0.2, 30)) - 0.02  # variable frame rate
+    video = _write_video(tmp_path / "vfr.mkv", frames, times=list(times))
+    with caplog.at_level(logging.WARNING), open_frames(video) as reader:
+        got = list(reader)
+        assert len(got) == 30 and reader.failed == 0
+    assert not reader.info.counted
+    assert "did not decode" not in caplog.text
+    np.testing.assert_allclose([f.time for f in got], times - times[0], atol=2e-3)
