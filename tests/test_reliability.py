@@ -284,3 +284,52 @@ def test_a_video_without_a_frame_count_loses_no_frames(tmp_path, caplog):
     assert not reader.info.counted
     assert "did not decode" not in caplog.text
     np.testing.assert_allclose([f.time for f in got], times - times[0], atol=2e-3)
+
+
+def test_overlay_refuses_another_videos_track(tmp_path, shared_track, capsys):
+    from conftest import one_error_line
+    from facemime.cli import main
+
+    other = shared_track("grid/bbaf2n.mpg").save(tmp_path / "grid.npz")  # 360x288, 75 frames
+    video = shared_file("data", "videos", "default.wmv")  # 640x480, 288 frames
+    out = tmp_path / "o.mp4"
+    assert main(["overlay", str(video), "--track", str(other), "-q", "-o", str(out)]) == 2
+    assert "not this video's track" in one_error_line(capsys.readouterr().err)
+    assert not out.exists() and not _parts(tmp_path)
+
+
+def test_overlay_does_not_replace_its_input(tmp_path, capsys):
+    from PIL import Image
+
+    from conftest import one_error_line
+    from facemime.cli import main
+
+    photo = tmp_path / "face.png"
+    Image.open(shared_file("data", "images", "audrey.jpg")).save(photo)
+    before = photo.read_bytes()
+    assert main(["overlay", str(photo), "-o", str(photo)]) == 2
+    assert "replace its own input" in one_error_line(capsys.readouterr().err)
+    assert photo.read_bytes() == before
+
+
+def test_animate_a_performance_from_the_neutral_frame_given(tmp_path, candide, capsys):
+    """--neutral-frame with a PERF.json driver takes the motion relative to that frame (it
+    was silently ignored); a frame out of range is refused."""
+    from conftest import one_error_line
+    from facemime.cli import main
+
+    perf = _long_performance(tmp_path, candide, frames=10)
+    photo = shared_file("data", "images", "audrey.jpg")
+    stills = {}
+    for frame in ("auto", "0", "40"):
+        out = tmp_path / f"still_{frame}.png"
+        assert main(["animate", str(perf), "--target", str(photo), "--views", "front",
+                     "--size", "128", "--renderer", "cpu", "--no-driver", "--still", "60",
+                     "--neutral-frame", frame, "-q", "-o", str(out)]) == 0
+        stills[frame] = out.read_bytes()
+    assert stills["0"] == stills["auto"]  # the demo's neutral frame is 0
+    assert stills["40"] != stills["0"]
+    capsys.readouterr()
+    assert main(["animate", str(perf), "--target", str(photo), "--neutral-frame", "99999",
+                 "-q", "-o", str(tmp_path / "x.mp4")]) == 2
+    assert "out of range" in one_error_line(capsys.readouterr().err)

@@ -61,12 +61,12 @@ def run_track(args: argparse.Namespace) -> int:
 
 
 def run_overlay(args: argparse.Namespace) -> int:
-    from ..render.overlay import check_overlay, reader_for, write_overlay
+    from ..render.overlay import check_overlay, check_track_of, reader_for, write_overlay
     from ..tracking.track import Track
     from ..tracking.tracker import load_or_track
 
     options = track_options(args)
-    out = check_overlay(args.output, frame=args.frame)
+    out = check_overlay(args.output, frame=args.frame, source=args.input)
     if args.track:
         result, source = Track.load(args.track), args.input
     else:
@@ -75,6 +75,7 @@ def run_overlay(args: argparse.Namespace) -> int:
                                    progress=bar)
         source = None if args.input.lower().endswith(".npz") else args.input
     reader = reader_for(result, source, fps=options.fps)
+    check_track_of(result, reader)  # before the mesh is fitted
     mesh = None if args.no_mesh else _fitted_mesh(args, result)
     with progress("drawing", args) as bar:
         write_overlay(reader, result, out, frame=args.frame, progress=bar, mesh=mesh)

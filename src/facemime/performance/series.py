@@ -15,10 +15,29 @@ from dataclasses import replace
 
 import numpy as np
 
+from ..errors import UsageError
 from .record import Performance
 
 __all__ = ["relative_actions", "relative_gaze", "rest_gaze", "ease_over",
-           "ease_low_confidence", "fill_missing"]
+           "ease_low_confidence", "fill_missing", "with_neutral_frame"]
+
+
+def with_neutral_frame(performance: Performance, frame: int) -> Performance:
+    """The performance taken relative to ``frame``: its neutral frame (the rest of the
+    head pose in animation) and the neutral reference of every action unit.
+
+    Raises
+    ------
+    UsageError
+        If ``frame`` is out of range or has no face.
+    """
+    if not 0 <= frame < performance.n_frames:
+        raise UsageError(f"neutral frame {frame} is out of range: there are "
+                         f"{performance.n_frames} frames")
+    if not performance.success[frame]:
+        raise UsageError(f"neutral frame {frame} has no face")
+    return replace(performance, neutral_frame=int(frame), neutral_frame_chosen="given",
+                   neutral_actions=np.nan_to_num(performance.actions[frame]))
 
 
 def relative_actions(performance: Performance) -> np.ndarray:

@@ -18,15 +18,19 @@ from ..tracking.track import Track
 from ..tracking.tracker import ProgressCallback
 from .draw import draw_label, draw_landmarks, draw_mesh
 
-__all__ = ["overlay_images", "write_overlay", "check_overlay", "fitted_mesh", "reader_for",
+__all__ = ["overlay_images", "write_overlay", "check_overlay", "check_track_of", "fitted_mesh",
+           "reader_for",
            "OVERLAY_SUFFIXES"]
 
 #: An overlay's outputs: one frame as a PNG, or every frame as an MP4.
 OVERLAY_SUFFIXES = (".png", ".mp4")
 
 
-def check_overlay(output: str | os.PathLike[str], *, frame: int | None = None) -> Path:
+def check_overlay(output: str | os.PathLike[str], *, frame: int | None = None,
+                  source: str | os.PathLike[str] | None = None) -> Path:
     """Check, before any work, an overlay's output and the frame a PNG shows.
+
+    ``source``, the video or photo drawn over, must not be the output.
 
     Returns
     -------
@@ -46,7 +50,32 @@ def check_overlay(output: str | os.PathLike[str], *, frame: int | None = None) -
                          f"got {str(output)!r}")
     if frame is not None:
         frame_number(frame, "frame")
+    if source is not None and Path(source).exists() and output.exists() \
+            and output.samefile(source):
+        raise UsageError(f"the overlay would replace its own input {str(source)!r}: "
+                         "choose another output")
     return output
+
+
+def check_track_of(track: Track, reader: FrameReader) -> None:
+    """Check that ``track`` was made from ``reader``'s frames: the same frame size, and as
+    many frames where the source counts them.
+
+    Raises
+    ------
+    InputError
+        Naming what differs.
+    """
+    info = reader.info
+    where = f"the track of {Path(track.source).name or 'a source'!r}"
+    if (track.width, track.height) != (info.width, info.height):
+        raise InputError(f"{where} is of {track.width}x{track.height} frames, "
+                         f"{info.path!r} has {info.width}x{info.height}: it is not this "
+                         "video's track")
+    if info.counted and info.n_frames and info.kind != "image" \
+            and track.n_frames != info.n_frames - track.decode_failures:
+        raise InputError(f"{where} has {track.n_frames} frames, {info.path!r} has "
+                         f"{info.n_frames}: it is not this video's track")
 
 
 def overlay_images(reader: FrameReader, track: Track,
@@ -112,7 +141,8 @@ def write_overlay(
     -------
     Path
     """
-    output = check_overlay(output, frame=frame)
+    output = check_overlay(output, frame=frame, source=reader.info.path)
+    check_track_of(track, reader)
     if output.suffix.lower() == ".png":
         from PIL import Image
 

@@ -17,9 +17,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..errors import OptionError
-from ..fitting import FitOptions, fit_source
+from ..fitting import AUTO, FitOptions, fit_source
 from ..model.candide import CandideModel
 from ..performance import Performance, find_source
+from ..performance.series import with_neutral_frame
 from ..tracking.tracker import ProgressCallback, TrackOptions
 from .target import Target, self_frame, target_photo
 
@@ -97,6 +98,8 @@ def load_driver(
             raise OptionError("{0} calibrates a fit: give the driver video or track, not a "
                               "PERF.json (or fit it with {0} first)", "neutral")
         performance = Performance.load(source)
+        if options.neutral_frame != AUTO:
+            performance = with_neutral_frame(performance, int(options.neutral_frame))
         found = find_source(performance.source, beside=source)
         if found is None and performance.source.get("path"):
             log.warning("the driver video %s is not there (nor beside %s): showing the "
