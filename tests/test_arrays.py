@@ -42,3 +42,15 @@ def test_frame_stack_copies_each_row():
     stack.append(row)
     row[:] = 0.0
     np.testing.assert_array_equal(stack.take(), [[1.0, 2.0]])
+
+
+@pytest.mark.parametrize("n", [0, 3, 7, 8, 12])
+def test_frame_stack_with_a_capacity(n):
+    """A capacity of 7: seven frames come back as the block itself, others copied."""
+    rows = np.arange(n * 2, dtype=np.float64).reshape(n, 2)
+    stack = FrameStack((2,), np.float64, block=2, capacity=7)
+    for row in rows:
+        stack.append(row)
+    out = stack.take()
+    np.testing.assert_array_equal(out, rows)
+    assert not out.flags.writeable and out.base is None

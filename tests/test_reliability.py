@@ -333,3 +333,48 @@ def test_animate_a_performance_from_the_neutral_frame_given(tmp_path, candide, c
     assert main(["animate", str(perf), "--target", str(photo), "--neutral-frame", "99999",
                  "-q", "-o", str(tmp_path / "x.mp4")]) == 2
     assert "out of range" in one_error_line(capsys.readouterr().err)
+
+
+# -- a full disk ----------------------------------------------------------------------------
+@pytest.fixture
+def small_disk(tmp_path):
+    """A 16 KB tmpfs (root, and a kernel that lets the test mount one), unmounted after."""
+    folder = tmp_path / "small"
+    folder.mkdir()
+    if not hasattr(os, "geteuid") or os.geteuid() != 0:
+        pytest.skip("mounting a small tmpfs needs root")
+    done = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=16k", "tmpfs", str(folder)],
+                          capture_output=True, text=True)
+    if done.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {done.stderr.strip()}")
+    try:
+        yield folder
+    finally:
+        subprocess.run(["umount", str(folder)], check=False)
+
+
+def test_a_full_disk_is_a_clean_error(small_disk, tmp_path, candide, capsys):
+    """Every writer on a full disk: exit 2, "no space left on device writing X", and
+    nothing left on the disk."""
+    from conftest import one_error_line
+    from facemime.cli import main
+
+    perf = _long_performance(tmp_path, candide, frames=10)
+    photo = shared_file("data", "images", "audrey.jpg")
+    runs = {
+        "PERF.json": ["fit", str(photo), "--vertices", "-q"],
+        "face.glb": ["export", str(perf)],
+        "perf.csv": ["export", str(perf)],
+        "overlay.png": ["overlay", str(photo), "--no-mesh"],
+        "anim.mp4": ["animate", str(perf), "--target", str(photo), "--views", "front",
+                     "--size", "128", "--renderer", "cpu", "-q"],
+    }
+    for name, argv in runs.items():
+        target = small_disk / name
+        filler = small_disk / "filler"
+        filler.write_bytes(b"\0" * 12288)  # three quarters full before each run
+        assert main([*argv, "-o", str(target)]) == 2, name
+        line = one_error_line(capsys.readouterr().err)
+        assert "no space left on device writing" in line and name in line, line
+        filler.unlink()
+        assert list(small_disk.iterdir()) == [], name

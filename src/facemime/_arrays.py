@@ -36,33 +36,43 @@ class FrameStack:
     dtype : dtype
     block : int, default 256
         Frames a block holds.
+    capacity : int, optional
+        Frames expected (a video's count): the first block holds them all, and if as
+        many come, :meth:`take` returns it without a copy.
     """
 
-    def __init__(self, shape: tuple[int, ...], dtype: type | np.dtype, *, block: int = 256):
+    def __init__(self, shape: tuple[int, ...], dtype: type | np.dtype, *, block: int = 256,
+                 capacity: int | None = None):
         self.shape, self.dtype, self.block = tuple(shape), np.dtype(dtype), int(block)
         self._blocks: list[np.ndarray] = []
         self._n = 0
+        self._first = int(capacity) if capacity and capacity > 0 else self.block
 
     def __len__(self) -> int:
         return self._n
 
     def append(self, row: np.ndarray) -> None:
         """Add one frame's array (copied)."""
-        at = self._n % self.block
+        at = self._n if self._n < self._first else (self._n - self._first) % self.block
         if at == 0:
-            self._blocks.append(np.empty((self.block, *self.shape), self.dtype))
+            rows = self._first if not self._blocks else self.block
+            self._blocks.append(np.empty((rows, *self.shape), self.dtype))
         self._blocks[-1][at] = row
         self._n += 1
 
     def take(self) -> np.ndarray:
         """(n, *shape) every frame appended, read-only; the stack is empty after."""
-        out = np.empty((self._n, *self.shape), self.dtype)
         blocks, self._blocks = self._blocks, []
-        for k in range(len(blocks)):
-            start = k * self.block
-            rows = min(self.block, self._n - start)
-            out[start:start + rows] = blocks[k][:rows]
-            blocks[k] = out[:0]  # the block can go now
-        self._n = 0
+        n, self._n = self._n, 0
+        if len(blocks) == 1 and len(blocks[0]) == n:  # exactly as many as expected
+            out = blocks[0]
+        else:
+            out = np.empty((n, *self.shape), self.dtype)
+            start = 0
+            for k in range(len(blocks)):
+                rows = min(len(blocks[k]), n - start)
+                out[start:start + rows] = blocks[k][:rows]
+                start += rows
+                blocks[k] = out[:0]  # the block can go now
         out.setflags(write=False)
         return out

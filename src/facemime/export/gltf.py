@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 
 from ..errors import InputError, UsageError
-from ..io import PendingFile
+from ..io.files import PendingFile, full_disk_is_an_error
 from ..model.candide import CandideModel, euler_degrees, relative_rotation, rotation_matrix_degrees
 from ..model.candide import vertex_normals as mask_normals
 from ..performance import Performance, portable_source
@@ -618,7 +618,8 @@ def write_gltf(path: str | os.PathLike[str], performance: Performance, model: Ca
     pending = [PendingFile(p) for p in files]
     try:
         for file, data in zip(pending, files.values(), strict=True):
-            Path(file.tmp).write_bytes(data)
+            with full_disk_is_an_error(file.path):
+                Path(file.tmp).write_bytes(data)
         for file in reversed(pending):  # the .gltf last: it names the others
             file.commit()
     finally:

@@ -7,6 +7,7 @@ output is ever left under the name the user asked for.
 from __future__ import annotations
 
 import contextlib
+import errno
 import os
 import tempfile
 import zipfile
@@ -18,7 +19,8 @@ import numpy as np
 
 from ..errors import InputError, OutputError
 
-__all__ = ["atomic_output", "check_writable", "existing_file", "write_npz", "PendingFile"]
+__all__ = ["atomic_output", "check_writable", "existing_file", "write_npz", "PendingFile",
+           "disk_full", "full_disk_is_an_error", "FULL"]
 
 
 def existing_file(path: str | os.PathLike[str], what: str) -> Path:
@@ -125,14 +127,36 @@ def atomic_output(path: str | os.PathLike[str]) -> Iterator[str]:
     Raises
     ------
     OutputError
-        If the folder is missing or not writable.
+        If the folder is missing or not writable, or the disk fills up (nothing is left
+        behind then either).
     """
     pending = PendingFile(path)
     try:
-        yield pending.tmp
-        pending.commit()
+        with full_disk_is_an_error(pending.path):
+            yield pending.tmp
+            pending.commit()
     except BaseException:
         pending.discard()
+        raise
+
+
+#: The errors of a full disk (or quota).
+FULL = frozenset(e for e in (errno.ENOSPC, getattr(errno, "EDQUOT", None)) if e is not None)
+
+
+def disk_full(path: str | os.PathLike[str]) -> OutputError:
+    """The error for a disk that filled up while ``path`` was written."""
+    return OutputError(f"no space left on device writing {str(path)!r}")
+
+
+@contextlib.contextmanager
+def full_disk_is_an_error(path: str | os.PathLike[str]) -> Iterator[None]:
+    """Turn a full disk (or quota) inside into :func:`disk_full`'s error for ``path``."""
+    try:
+        yield
+    except OSError as exc:
+        if exc.errno in FULL:
+            raise disk_full(path) from None
         raise
 
 

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from ..errors import OutputError
-from . import PendingFile
+from .files import FULL, PendingFile, disk_full
 
 __all__ = ["VideoWriter", "fps_fraction"]
 
@@ -108,7 +108,10 @@ class VideoWriter:
         if width % 2 or height % 2:
             image = np.pad(image, ((0, height % 2), (0, width % 2), (0, 0)), mode="edge")
         if self._queue is None:
-            self._encode(image, self.frames_written)
+            try:
+                self._encode(image, self.frames_written)
+            except OSError as exc:  # PyAV's errors are OSErrors too
+                raise self._failed(exc) from exc
         else:
             if self._thread is None:
                 self._thread = threading.Thread(target=self._work, name="facemime-encoder",
@@ -139,10 +142,15 @@ class VideoWriter:
                 except BaseException as exc:
                     self._error = exc
 
+    def _failed(self, exc: BaseException) -> OutputError:
+        """The error to raise for ``exc``, raised while encoding or writing the file."""
+        if isinstance(exc, OSError) and exc.errno in FULL:
+            return disk_full(self.path)
+        return OutputError(f"cannot write video {str(self.path)!r}: {exc}")
+
     def _raise_worker_error(self) -> None:
         if self._error is not None:
-            raise OutputError(f"cannot write video {str(self.path)!r}: {self._error}"
-                              ) from self._error
+            raise self._failed(self._error) from self._error
 
     def _join(self) -> None:
         if self._thread is not None and self._queue is not None:
@@ -163,11 +171,17 @@ class VideoWriter:
             if not discard:
                 self._raise_worker_error()
             if self._container is not None:
-                if not discard:
-                    for packet in self._stream.encode():
-                        self._container.mux(packet)
-                self._container.close()
-                self._container = None
+                try:
+                    if not discard:
+                        for packet in self._stream.encode():
+                            self._container.mux(packet)
+                    self._container.close()
+                except OSError as exc:
+                    if discard:
+                        raise
+                    raise self._failed(exc) from exc
+                finally:
+                    self._container = None
             if discard:
                 self._pending.discard()
                 return

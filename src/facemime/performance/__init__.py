@@ -9,13 +9,15 @@ from __future__ import annotations
 
 from .record import (
     PERFORMANCE_FORMAT,
+    SCRIPTED,
     Camera,
     Performance,
     RegionNeutrality,
     SmoothingReport,
     find_source,
+    names_a_video,
     portable_source,
 )
 
 __all__ = ["Performance", "PERFORMANCE_FORMAT", "RegionNeutrality", "SmoothingReport",
-           "Camera", "portable_source", "find_source"]
+           "Camera", "portable_source", "find_source", "names_a_video", "SCRIPTED"]

@@ -38,9 +38,19 @@ from ..errors import InputError
 from ..io import atomic_output
 
 __all__ = ["Performance", "PERFORMANCE_FORMAT", "RegionNeutrality", "SmoothingReport",
-           "Camera", "portable_source", "find_source"]
+           "Camera", "portable_source", "find_source", "names_a_video", "SCRIPTED"]
 
 PERFORMANCE_FORMAT = "facemime.performance/1"
+
+
+#: The source path of a scripted performance (``facemime demo``): no video behind it.
+SCRIPTED = "demo script"
+
+
+def names_a_video(source: dict) -> bool:
+    """Whether a source record names a driver video (not a script, not nothing)."""
+    path = source.get("path")
+    return bool(path) and path != SCRIPTED
 
 
 def portable_source(source: dict) -> dict:
@@ -48,7 +58,7 @@ def portable_source(source: dict) -> dict:
     in (which say things about the user's machine and break when files move)."""
     out = dict(source)
     path = out.get("path")
-    if path and path != "demo script":
+    if names_a_video(out):
         out["path"] = Path(str(path)).name
     return out
 
@@ -58,7 +68,7 @@ def find_source(source: dict, beside: str | os.PathLike[str] | None = None) -> P
     full path, or relative to the working folder), else beside ``beside`` (the PERF.json
     that holds the record); None where neither has it."""
     path = source.get("path")
-    if not path:
+    if not names_a_video(source):
         return None
     candidates = [Path(str(path))]
     if beside is not None:

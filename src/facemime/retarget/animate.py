@@ -28,7 +28,7 @@ from ..model.candide import (
     relative_rotation,
     rotation_matrix_degrees,
 )
-from ..performance import Performance
+from ..performance import SCRIPTED, Performance
 from ..performance.series import ease_low_confidence, fill_missing, relative_actions, relative_gaze
 from ..render import get_renderer
 from ..render.compose import (
@@ -451,7 +451,7 @@ def demo_performance(model: CandideModel, *, fps: float = 25.0) -> Performance:
     actions = np.array(rows)
     n = len(actions)
     return Performance(
-        source={"path": "demo script", "frames": n, "fps": fps, "width": 0, "height": 0},
+        source={"path": SCRIPTED, "frames": n, "fps": fps, "width": 0, "height": 0},
         model={"name": "CANDIDE-3", "version": model.version, "sha256": model.sha256},
         method="script",
         neutral_frame=0,

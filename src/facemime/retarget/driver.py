@@ -19,7 +19,7 @@ import numpy as np
 from ..errors import OptionError
 from ..fitting import AUTO, FitOptions, fit_source
 from ..model.candide import CandideModel
-from ..performance import Performance, find_source
+from ..performance import Performance, find_source, names_a_video
 from ..performance.series import with_neutral_frame
 from ..tracking.tracker import ProgressCallback, TrackOptions
 from .target import Target, self_frame, target_photo
@@ -101,7 +101,7 @@ def load_driver(
         if options.neutral_frame != AUTO:
             performance = with_neutral_frame(performance, int(options.neutral_frame))
         found = find_source(performance.source, beside=source)
-        if found is None and performance.source.get("path"):
+        if found is None and names_a_video(performance.source):
             log.warning("the driver video %s is not there (nor beside %s): showing the "
                         "targets only", performance.source["path"], os.fspath(source))
         return Driver(performance, None if found is None else str(found))

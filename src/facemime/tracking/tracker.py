@@ -409,9 +409,10 @@ def track(
     model = resolve_landmarker(landmarker)
     video = mode == "video" or (mode == "auto" and not info.is_still)
 
-    landmarks = FrameStack((N_LANDMARKS, 3), np.float32)
-    blendshapes = FrameStack((N_BLENDSHAPES,), np.float32)
-    transforms = FrameStack((4, 4), np.float32)
+    expected = info.n_frames if info.counted else None  # room for them from the start
+    landmarks = FrameStack((N_LANDMARKS, 3), np.float32, capacity=expected)
+    blendshapes = FrameStack((N_BLENDSHAPES,), np.float32, capacity=expected)
+    transforms = FrameStack((4, 4), np.float32, capacity=expected)
     times: list[float] = []
     success: list[bool] = []
     names: tuple[str, ...] | None = None

@@ -23,7 +23,7 @@ import numpy as np
 from ..errors import FacemimeError, OutputError
 from ..io.files import _umask, existing_file
 from ..model.candide import CandideModel
-from ..performance import Performance, find_source
+from ..performance import Performance, find_source, names_a_video
 from ..retarget.target import Target
 
 __all__ = ["VIEW_FORMAT", "MARKER", "build_view", "view_data", "viewer_script",
@@ -89,7 +89,7 @@ def find_driver(performance: Performance, beside: str | os.PathLike[str],
     if driver is not None:
         return driver_video(driver)
     found = find_source(performance.source, beside=beside)
-    if found is None and performance.source.get("path"):
+    if found is None and names_a_video(performance.source):
         log.warning("the driver video %s is not there (nor beside %s): showing the face "
                     "only (--driver VIDEO names it)", performance.source["path"],
                     os.fspath(beside))
