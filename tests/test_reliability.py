@@ -378,3 +378,84 @@ def test_a_full_disk_is_a_clean_error(small_disk, tmp_path, candide, capsys):
         assert "no space left on device writing" in line and name in line, line
         filler.unlink()
         assert list(small_disk.iterdir()) == [], name
+
+
+# -- bad numbers and odd files: one line, exit 2 ---------------------------------------------
+def _audio_only(path: Path) -> Path:
+    import av
+
+    with av.open(str(path), "w") as out:
+        stream = out.add_stream("aac", rate=8000)
+        samples = np.zeros((1, 1024), np.float32)
+        for i in range(4):
+            frame = av.AudioFrame.from_ndarray(samples, format="fltp", layout="mono")
+            frame.sample_rate, frame.pts = 8000, i * 1024
+            for packet in stream.encode(frame):
+                out.mux(packet)
+        for packet in stream.encode():
+            out.mux(packet)
+    return path
+
+
+def _perf_with(tmp_path: Path, candide, edit) -> Path:
+    import json
+
+    doc = json.loads(_long_performance(tmp_path, candide, frames=10).read_text())
+    edit(doc)
+    path = tmp_path / "edited.json"
+    path.write_text(json.dumps(doc))
+    return path
+
+
+def _nan_scale(doc):
+    doc["frames"]["scale"][3] = None
+
+
+def _huge_action(doc):
+    doc["frames"]["actions"][5][0] = 1e300
+
+
+@pytest.mark.parametrize("case", ["fps-inf", "fps-tiny", "audio-only", "candide-folder",
+                                  "binary-wfm", "perf-nan", "perf-huge", "still-gif",
+                                  "actions-twice"])
+def test_bad_input_is_one_line_and_exit_2(case, tmp_path, candide, candide_path, capsys,
+                                          monkeypatch):
+    from conftest import one_error_line
+    from facemime.cli import main
+
+    photo = str(shared_file("data", "images", "audrey.jpg"))
+    video = str(shared_file("data", "videos", "grid", "bbaf2n.mpg"))
+    out = str(tmp_path / "out.npz")
+    cases = {
+        "fps-inf": lambda: (["track", video, "--fps", "inf", "-o", out], "--fps must be"),
+        "fps-tiny": lambda: (["track", video, "--fps", "1e-300", "-o", out],
+                             "--fps must be from"),
+        "audio-only": lambda: (["track", str(_audio_only(tmp_path / "a.m4a")), "-o", out],
+                               "has no video stream"),
+        "candide-folder": lambda: (["models"], "is a folder, not a file"),
+        "binary-wfm": lambda: (["models"], "binary.wfm"),
+        "perf-nan": lambda: (["export", str(_perf_with(tmp_path, candide, _nan_scale)), "-o",
+                              str(tmp_path / "x.csv")],
+                             "frame 3 is marked fitted but its scale"),
+        "perf-huge": lambda: (["export", str(_perf_with(tmp_path, candide, _huge_action)),
+                               "-o", str(tmp_path / "x.csv")],
+                              "frame 5 is marked fitted but its actions"),
+        "still-gif": lambda: (["demo", "-o", str(tmp_path / "d.mp4"), "--still",
+                               str(tmp_path / "d.gif")], "--still must end in .png"),
+        "actions-twice": lambda: (["fit", photo, "--actions", "AUV11,AUV11", "-o",
+                                   str(tmp_path / "p.json")], "listed twice"),
+    }
+    argv, says = cases[case]()
+    if case == "candide-folder":
+        monkeypatch.setenv("FACEMIME_CANDIDE", str(tmp_path))
+    if case == "binary-wfm":
+        blob = tmp_path / "binary.wfm"
+        blob.write_bytes(b"\x7fELF" + bytes(range(1, 256)) * 40)
+        monkeypatch.setenv("FACEMIME_CANDIDE", str(blob))
+    before = set(tmp_path.iterdir())
+    code = main(argv)
+    line = one_error_line(capsys.readouterr().err)
+    assert code == 2, line
+    assert says in line, line
+    assert len(line) < 400
+    assert set(tmp_path.iterdir()) == before

@@ -13,8 +13,8 @@ from collections.abc import Collection
 
 from .errors import OptionError
 
-__all__ = ["positive_int", "at_most", "frame_number", "positive_number", "finite_number",
-           "one_of"]
+__all__ = ["positive_int", "at_most", "frame_rate", "frame_number", "positive_number",
+           "finite_number", "one_of", "MIN_FPS", "MAX_FPS"]
 
 
 def _integer(value: object) -> bool:
@@ -34,6 +34,19 @@ def at_most(value: int | float, limit: int | float, option: str, why: str) -> in
         raise OptionError("{0} must be at most {limit} ({why}), got {value!r}", option,
                           limit=limit, why=why, value=value)
     return value
+
+
+def frame_rate(value: object, option: str = "fps") -> float:
+    """``value`` as frames per second: a number from :data:`MIN_FPS` to :data:`MAX_FPS`."""
+    fps = positive_number(value, option)
+    if not MIN_FPS <= fps <= MAX_FPS:
+        raise OptionError("{0} must be from {low:g} to {high:g} frames per second, got "
+                          "{value!r}", option, low=MIN_FPS, high=MAX_FPS, value=value)
+    return fps
+
+
+#: Frame rates facemime accepts: from a frame every 1000 s (a time-lapse) to 1000 a second.
+MIN_FPS, MAX_FPS = 1e-3, 1000.0
 
 
 def frame_number(value: object, option: str) -> int:

@@ -157,7 +157,6 @@ def run_animate(args: argparse.Namespace) -> int:
 
 
 def run_demo(args: argparse.Namespace) -> int:
-    from ..io import check_writable
     from ..model.files import load_candide
     from ..retarget.animate import demo_performance, write_animation
     from ..retarget.driver import Driver, load_driver
@@ -166,7 +165,7 @@ def run_demo(args: argparse.Namespace) -> int:
     tracking = track_options(args)
     options = animation_options(args, driver=args.driver is not None)
     out = output_file(args.output, (".mp4",), "demo output")
-    still = check_writable(args.still or out.with_suffix(".png"))
+    still = output_file(args.still or str(out.with_suffix(".png")), (".png",), "--still")
     try:
         from skimage import data
     except ImportError as exc:

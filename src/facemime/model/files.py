@@ -129,7 +129,8 @@ def _existing(path: str | os.PathLike[str], what: str, origin: str) -> Path:
     p = Path(path).expanduser()
     if not p.is_file():
         source = {"flag": "", "environment": f" (from ${what})"}.get(origin, "")
-        raise InputError(f"model file {str(p)!r}{source} does not exist")
+        state = "is a folder, not a file" if p.is_dir() else "does not exist"
+        raise InputError(f"model file {str(p)!r}{source} {state}")
     return p
 
 

@@ -58,6 +58,15 @@ _FAPU_RE = re.compile(r"^[A-Z]{1,8}$")
 _VERSION_RE = re.compile(r"Candide-?\s*(\d+(?:\.\d+)+)", re.IGNORECASE)
 
 
+#: Most characters of a line an error message quotes (a binary file has long "lines").
+SHOWN = 60
+
+
+def _shown(text: str) -> str:
+    """``text`` quoted for an error message, cut to :data:`SHOWN` characters."""
+    return repr(text if len(text) <= SHOWN else text[:SHOWN] + "...")
+
+
 @dataclass(frozen=True)
 class _Line:
     number: int  # 1-based
@@ -92,8 +101,8 @@ class _Cursor:
             if not line.text:
                 continue
             if not line.text.startswith("#"):
-                raise self.error(f"expected the section header '# {title}:', got {line.text!r}",
-                                 line.number)
+                raise self.error(f"expected the section header '# {title}:', got "
+                                 f"{_shown(line.text)}", line.number)
             m = _SECTION_RE.match(line.text)
             if m and m.group(1).upper() == title:
                 self.comments = []
@@ -115,7 +124,7 @@ class _Cursor:
             if line.text.startswith("#"):
                 m = _SECTION_RE.match(line.text)
                 if m and m.group(1).upper() in _SECTIONS + ("END OF FILE",):
-                    raise self.error(f"expected {what}, got the section header {line.text!r}",
+                    raise self.error(f"expected {what}, got the section header {_shown(line.text)}",
                                      line.number)
                 self.comments.append(line)
                 continue
@@ -136,16 +145,18 @@ def _numbers(cur: _Cursor, line: _Line, kinds: str, what: str) -> list[float | i
     """Parse one data line holding exactly ``len(kinds)`` numbers ('i' int, 'f' float)."""
     fields = line.text.split()
     if len(fields) != len(kinds):
-        raise cur.error(f"expected {what} ({len(kinds)} numbers), got {line.text!r}", line.number)
+        raise cur.error(f"expected {what} ({len(kinds)} numbers), got {_shown(line.text)}",
+                        line.number)
     out: list[float | int] = []
     for field, kind in zip(fields, kinds, strict=True):
         try:
             value: float | int = int(field) if kind == "i" else float(field)
         except ValueError:
             number = "an integer" if kind == "i" else "a number"
-            raise cur.error(f"expected {number} in {what}, got {field!r}", line.number) from None
+            raise cur.error(f"expected {number} in {what}, got {_shown(field)}",
+                            line.number) from None
         if kind == "f" and not np.isfinite(value):
-            raise cur.error(f"expected a finite number in {what}, got {field!r}", line.number)
+            raise cur.error(f"expected a finite number in {what}, got {_shown(field)}", line.number)
         out.append(value)
     return out
 
@@ -273,7 +284,7 @@ def parse_wfm(text: str, *, path: str | None = None, sha256: str | None = None) 
         if m and m.group(1).upper() == "VERTEX LIST":
             break
         if line.text and not line.text.startswith("#"):
-            raise cur.error(f"expected a comment or '# VERTEX LIST:', got {line.text!r}",
+            raise cur.error(f"expected a comment or '# VERTEX LIST:', got {_shown(line.text)}",
                             line.number)
         header.append(line.text[1:] if line.text.startswith("#") else line.text)
     while header and not header[-1].strip():
@@ -316,7 +327,7 @@ def parse_wfm(text: str, *, path: str | None = None, sha256: str | None = None) 
         motion[i] = _numbers(cur, line, "fff", what)
     for line in cur.rest():
         if line.text and not line.text.startswith("#"):
-            raise cur.error(f"expected the end of the file, got {line.text!r}", line.number)
+            raise cur.error(f"expected the end of the file, got {_shown(line.text)}", line.number)
 
     return CandideModel(
         vertices=vertices,

@@ -80,6 +80,28 @@ _FRAME_ARRAYS = ("time", "success", "scale", "rotation", "translation", "actions
                  "eye_distance")
 
 
+#: The largest magnitude of each channel a file may hold on a fitted frame (beyond them
+#: the numbers are nonsense, and rendering them overflows).
+PLAUSIBLE = {"scale": 1e6, "rotation": 720.0, "translation": 1e7, "actions": 100.0}
+
+
+def _check_fitted(arrays: dict[str, np.ndarray], where: str) -> None:
+    """Every channel of every fitted frame finite and within :data:`PLAUSIBLE`."""
+    ok = arrays["success"]
+    for name, limit in PLAUSIBLE.items():
+        values = arrays[name].reshape(len(ok), -1)[ok]
+        bad = ~(np.isfinite(values) & (np.abs(values) <= limit)).all(axis=1)
+        if name == "scale":
+            bad |= ~(values[:, 0] > 0)
+        if bad.any():
+            frame = int(np.flatnonzero(ok)[np.flatnonzero(bad)[0]])
+            raise InputError(f"{where}: frame {frame} is marked fitted but its {name} is "
+                             f"{values[np.flatnonzero(bad)[0]].tolist()} (not finite, or "
+                             f"beyond {limit:g})")
+    if not np.isfinite(arrays["time"]).all():
+        raise InputError(f"{where}: a frame time is not a finite number")
+
+
 def _json_values(array: np.ndarray) -> list:
     """Nested lists with NaN as None (JSON has no NaN)."""
     if array.dtype == bool:
@@ -495,6 +517,7 @@ class Performance:
             position = arrays["translation"].reshape(n, -1) if n else np.zeros((0, 2))
             depth = position[:, 2] if position.shape[1] >= 3 else None
             arrays["translation"] = position[:, :2]
+            _check_fitted(arrays, where)
             confidence = frames.get("confidence")
             vertices = frames.get("vertices_2d")
             gaze = frames.get("gaze_deg")

@@ -29,7 +29,7 @@ from typing import Any
 
 import numpy as np
 
-from .._checks import positive_number
+from .._checks import frame_rate
 from ..errors import InputError
 
 __all__ = ["Frame", "SourceInfo", "FrameReader", "open_frames", "natural_key", "IMAGE_SUFFIXES"]
@@ -254,13 +254,18 @@ class FrameReader:
             container.close()
 
 
+class _NotAContainer(InputError):
+    """PyAV cannot open the file at all (it may still be an image)."""
+
+
 def _probe_video(path: Path) -> SourceInfo:
     import av
 
     try:
         container = av.open(str(path))
     except (av.error.FFmpegError, OSError, ValueError) as exc:
-        raise InputError(f"{str(path)!r} is not an image or a video PyAV can read: {exc}") from exc
+        raise _NotAContainer(f"{str(path)!r} is not an image or a video PyAV can read: "
+                             f"{exc}") from exc
     with container:
         if not container.streams.video:
             raise InputError(f"{str(path)!r} has no video stream")
@@ -331,7 +336,7 @@ def open_frames(source: str | os.PathLike[str], *, fps: float | None = None) -> 
     text = os.fspath(source)
     path = Path(text).expanduser()
     if fps is not None:
-        fps = positive_number(fps, "fps")
+        fps = frame_rate(fps, "fps")
     if path.is_dir():
         images = _image_files(path)
         if not images:
@@ -354,7 +359,7 @@ def open_frames(source: str | os.PathLike[str], *, fps: float | None = None) -> 
         return FrameReader(SourceInfo(text, "image", width, height, 0.0, 1), images=[path])
     try:
         info = _probe_video(path)
-    except InputError:
+    except _NotAContainer:
         # Maybe an image with an unusual name.
         try:
             width, height = _image_size(path)

@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from .._arrays import FrameStack
-from .._checks import finite_number, one_of, positive_int, positive_number
+from .._checks import finite_number, frame_rate, one_of, positive_int
 from ..errors import InputError, ModelError, NoFaceError, OptionError
 from ..model.files import resolve_landmarker
 from .frames import Frame, FrameReader, open_frames
@@ -90,7 +90,7 @@ class TrackOptions:
                               value=self.min_confidence)
         object.__setattr__(self, "min_confidence", confidence)
         if self.fps is not None:
-            object.__setattr__(self, "fps", positive_number(self.fps, "fps"))
+            object.__setattr__(self, "fps", frame_rate(self.fps, "fps"))
 
 
 @dataclass(frozen=True, eq=False)
