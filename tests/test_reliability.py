@@ -459,3 +459,57 @@ def test_bad_input_is_one_line_and_exit_2(case, tmp_path, candide, candide_path,
     assert says in line, line
     assert len(line) < 400
     assert set(tmp_path.iterdir()) == before
+
+
+# -- the matrix: every command that reads an input, every kind of bad input ----------------
+def _bad_input(kind: str, folder: Path, suffix: str) -> Path:
+    path = folder / f"bad_{kind}{suffix}"
+    if kind == "missing":
+        return path
+    if kind == "zero-bytes":
+        path.write_bytes(b"")
+    elif kind == "wrong-type":
+        path.write_text("this is not what the name says\n" * 20)
+    elif kind == "truncated":
+        source = shared_file("data", "videos", "grid", "bbaf2n.mpg") if suffix != ".json" \
+            else None
+        data = source.read_bytes()[:600] if source else b'{"format": "facemime.perf'
+        path.write_bytes(data)
+    elif kind == "folder":
+        path.mkdir()
+    return path
+
+
+#: Each command that reads an input, and the suffix its input has.
+READERS = {
+    "track": (".mp4", lambda i, o: ["track", str(i), "-o", str(o / "t.npz")]),
+    "overlay": (".mp4", lambda i, o: ["overlay", str(i), "-o", str(o / "o.png")]),
+    "fit": (".mp4", lambda i, o: ["fit", str(i), "-o", str(o / "p.json")]),
+    "fit-track": (".npz", lambda i, o: ["fit", str(i), "-o", str(o / "p.json")]),
+    "animate": (".mp4", lambda i, o: ["animate", str(i), "--target", "self",
+                                      "-o", str(o / "a.mp4")]),
+    "animate-perf": (".json", lambda i, o: ["animate", str(i), "--target", "self",
+                                            "-o", str(o / "a.mp4")]),
+    "export": (".json", lambda i, o: ["export", str(i), "-o", str(o / "x.glb")]),
+    "view": (".json", lambda i, o: ["view", str(i), "-o", str(o / "site"), "--no-browser"]),
+}
+
+
+@pytest.mark.parametrize("kind", ["missing", "zero-bytes", "wrong-type", "truncated", "folder"])
+@pytest.mark.parametrize("command", sorted(READERS))
+def test_every_command_refuses_a_bad_input(command, kind, tmp_path, capsys):
+    from conftest import one_error_line
+    from facemime.cli import main
+
+    suffix, argv = READERS[command]
+    inputs, outputs = tmp_path / "in", tmp_path / "out"
+    inputs.mkdir()
+    outputs.mkdir()
+    source = _bad_input(kind, inputs, suffix)
+    code = main(argv(source, outputs))
+    err = capsys.readouterr().err
+    if command == "view" and "viewer JavaScript" in err:
+        pytest.skip("the viewer's bundle is not built here (make viewer)")
+    one_error_line(err)
+    assert code in (2, 3), err  # 3: a truncated video that decodes to frames without a face
+    assert list(outputs.iterdir()) == [], f"{command} left {list(outputs.iterdir())}"
