@@ -513,3 +513,26 @@ def test_every_command_refuses_a_bad_input(command, kind, tmp_path, capsys):
     one_error_line(err)
     assert code in (2, 3), err  # 3: a truncated video that decodes to frames without a face
     assert list(outputs.iterdir()) == [], f"{command} left {list(outputs.iterdir())}"
+
+
+def test_masks_made_in_chunks_are_the_masks_made_at_once(candide):
+    """Animation makes a target's masks a chunk of frames at a time (memory flat in the
+    video's length): every frame's mask is exactly the one made for all frames at once."""
+    from facemime.performance.series import ease_low_confidence
+    from facemime.retarget import animate
+    from facemime.retarget.target import Target
+
+    performance = ease_low_confidence(animate.demo_performance(candide))
+    assert performance.n_frames > animate.MASK_CHUNK  # two chunks, the second part-full
+    rng = np.random.default_rng(3)
+    sigma = rng.uniform(-0.5, 0.5, candide.n_shape_units)
+    g = candide.deform(sigma=sigma)
+    target = Target(name="noise.png", image=rng.integers(0, 255, (300, 260, 3), np.uint8),
+                    shape_units=sigma, scale=80.0, rotation=np.zeros(3),
+                    translation=np.array([130.0, 150.0]),
+                    uv=np.column_stack([130 + 80 * g[:, 0], 150 - 80 * g[:, 1]]),
+                    rest_alpha=np.zeros(candide.n_action_units))
+    whole = animate.target_meshes(performance, candide, target)
+    chunks = animate._MaskChunks(performance, candide, target,
+                                 animate.driver_motion(performance), True)
+    np.testing.assert_array_equal(np.stack([chunks[i] for i in range(len(whole))]), whole)

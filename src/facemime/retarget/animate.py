@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import threading
 from collections import deque
 from collections.abc import Iterable, Iterator
 from concurrent.futures import ThreadPoolExecutor
@@ -110,7 +111,7 @@ class AnimationOptions:
 
 
 def target_meshes(performance: Performance, model: CandideModel, target: Target, *,
-                  contacts: bool = True) -> np.ndarray:
+                  contacts: bool = True, frames: slice | None = None) -> np.ndarray:
     """Per-frame target masks (Eq. 5), with the contacts carried over.
 
     Parameters
@@ -122,6 +123,9 @@ def target_meshes(performance: Performance, model: CandideModel, target: Target,
         Transfer the eyes' closure fractions, the lips' touching and the corners' lift
         in proportion to the mouth (:func:`facemime.retarget.contacts.contact_alpha`) instead of
         the bare displacements.
+    frames : slice, optional
+        Only these frames (each frame's mask depends on the others only through the
+        filled gaps, which are filled over the whole performance first).
 
     Returns
     -------
@@ -131,8 +135,20 @@ def target_meshes(performance: Performance, model: CandideModel, target: Target,
         frames without a face hold the last expression for a second, then ease back to
         neutral.
     """
-    actions = fill_missing(relative_actions(performance), performance.success,
-                           performance.time)
+    actions = driver_motion(performance)
+    return _masks(performance, model, target, actions if frames is None else actions[frames],
+                  contacts)
+
+
+def driver_motion(performance: Performance) -> np.ndarray:
+    """(n, K) the driver's action units relative to its neutral, gaps filled
+    (:func:`~facemime.performance.series.fill_missing`): what a target adds to its face."""
+    return fill_missing(relative_actions(performance), performance.success, performance.time)
+
+
+def _masks(performance: Performance, model: CandideModel, target: Target,
+           actions: np.ndarray, contacts: bool) -> np.ndarray:
+    """The target's masks for frames whose driver motion is ``actions`` (m, K)."""
     alpha = target.rest_alpha + model.full_alpha(performance.action_unit_ids, actions)
     g = model.deform(sigma=target.shape_units, alpha=alpha)
     if not contacts or not performance.success.any():
@@ -147,6 +163,34 @@ def target_meshes(performance: Performance, model: CandideModel, target: Target,
     alpha = alpha + contact_alpha(model, g, rest, driver, driver_rest,
                                   target_lids=target.lid_ratio)
     return model.deform(sigma=target.shape_units, alpha=alpha)
+
+
+class _MaskChunks:
+    """A target's masks, made :data:`MASK_CHUNK` frames at a time as the frames are drawn:
+    a long video keeps a few chunks of masks, not one for every frame."""
+
+    def __init__(self, performance: Performance, model: CandideModel, target: Target,
+                 motion: np.ndarray, contacts: bool):
+        self._args = (performance, model, target)
+        self._motion, self._contacts = motion, contacts
+        self._held: dict[int, np.ndarray] = {}
+        self._lock = threading.Lock()
+
+    def __getitem__(self, i: int) -> np.ndarray:
+        k = i // MASK_CHUNK
+        with self._lock:
+            chunk = self._held.get(k)
+            if chunk is None:
+                rows = slice(k * MASK_CHUNK, (k + 1) * MASK_CHUNK)
+                chunk = _masks(*self._args, self._motion[rows], self._contacts)
+                self._held[k] = chunk
+                for old in [c for c in self._held if c < k - 1]:
+                    del self._held[old]  # frames are drawn in order, a few at a time
+        return chunk[i - k * MASK_CHUNK]
+
+
+#: Frames of masks made at a time (:class:`_MaskChunks`).
+MASK_CHUNK = 128
 
 
 def _driver_vertices(performance: Performance, model: CandideModel) -> np.ndarray:
@@ -219,7 +263,8 @@ def animation_frames(
     settings = options.settings
     triangles = model.oriented_triangles()
     performance = ease_low_confidence(performance)
-    meshes = [target_meshes(performance, model, t, contacts=options.contacts) for t in targets]
+    motion = driver_motion(performance)
+    meshes = [_MaskChunks(performance, model, t, motion, options.contacts) for t in targets]
     rests = [model.deform(sigma=t.shape_units, alpha=t.rest_alpha) for t in targets]
     framing = [profile_frame(rest, settings.yaw, settings.size,
                              triangles=triangles if settings.head else None) for rest in rests]

@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from .._arrays import FrameStack
-from .._checks import finite_number, frame_rate, one_of, positive_int
+from .._checks import at_most, finite_number, frame_rate, one_of, positive_int
 from ..errors import InputError, ModelError, NoFaceError, OptionError
 from ..model.files import resolve_landmarker
 from .frames import Frame, FrameReader, open_frames
@@ -51,6 +51,10 @@ ProgressCallback = Callable[[int, "int | None"], None]
 #: The landmarker's running modes: ``auto`` (IMAGE for one still, VIDEO otherwise),
 #: ``video`` or ``image`` (every frame on its own).
 TRACKER_MODES = ("auto", "video", "image")
+
+
+#: Most faces the landmarker looks for in a frame (each costs its landmarks' network).
+MAX_FACES = 16
 
 
 @dataclass(frozen=True)
@@ -83,7 +87,9 @@ class TrackOptions:
 
     def __post_init__(self) -> None:
         one_of(self.mode, TRACKER_MODES, "mode")
-        object.__setattr__(self, "max_faces", positive_int(self.max_faces, "max_faces"))
+        faces = positive_int(self.max_faces, "max_faces")
+        object.__setattr__(self, "max_faces", at_most(faces, MAX_FACES, "max_faces",
+                                                      "faces the landmarker looks for"))
         confidence = finite_number(self.min_confidence, "min_confidence")
         if not 0 <= confidence <= 1:
             raise OptionError("{0} must be in [0, 1], got {value!r}", "min_confidence",
