@@ -31,7 +31,7 @@ def inside_fraction(points: np.ndarray, width: int, height: int) -> np.ndarray:
 
     All ones when the frame size is unknown (0).
     """
-    p = np.asarray(points, dtype=np.float64)
+    p = np.asarray(points)  # comparisons: exact in the points' own precision
     if width <= 0 or height <= 0:
         return np.ones(p.shape[0])
     inside = ((p[..., 0] >= 0) & (p[..., 0] <= width) & (p[..., 1] >= 0)

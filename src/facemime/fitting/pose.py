@@ -498,7 +498,7 @@ def reprojection_residual(observed: np.ndarray, problem: PoseProblem, rotation: 
     Parameters as :class:`PoseFit`'s; ``observed`` and ``point_weight`` as
     :func:`solve_pose`'s.
     """
-    obs = np.asarray(observed, dtype=np.float64)
+    obs = np.asarray(observed)  # read as float64 a chunk at a time
     rotation = np.asarray(rotation, dtype=np.float64)
     scale = np.asarray(scale, dtype=np.float64)
     actions = np.asarray(actions, dtype=np.float64)
@@ -510,7 +510,8 @@ def reprojection_residual(observed: np.ndarray, problem: PoseProblem, rotation: 
         weight = pw[c] if pw.ndim == 2 else pw
         state = _State(problem, rotation[c], scale[c], actions[c] * scale[c, None],
                        translation[c])
-        out[c] = _rms(obs[c] - state.pred, _weights(problem, rotation[c], weight))
+        out[c] = _rms(np.asarray(obs[c], dtype=np.float64) - state.pred,
+                      _weights(problem, rotation[c], weight))
     return out
 
 
@@ -549,7 +550,7 @@ def solve_pose(
     ValueError
         If the shapes disagree, or a point or a starting rotation is not finite.
     """
-    obs = np.asarray(observed, dtype=np.float64)
+    obs = np.asarray(observed)  # read as float64 a chunk at a time
     rot = np.asarray(rotation, dtype=np.float64)
     n_points = len(problem.base)
     n = len(obs)
@@ -564,7 +565,8 @@ def solve_pose(
            np.empty(n), np.empty(n, dtype=np.int64)]
     for start in range(0, n, _CHUNK):
         chunk = slice(start, start + _CHUNK)
-        for array, value in zip(out, _solve_chunk(problem, obs[chunk], rot[chunk], pw[chunk],
+        points = np.asarray(obs[chunk], dtype=np.float64)
+        for array, value in zip(out, _solve_chunk(problem, points, rot[chunk], pw[chunk],
                                                   iterations, tolerance), strict=True):
             array[chunk] = value
     return PoseFit(*out)

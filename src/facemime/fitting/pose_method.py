@@ -64,8 +64,12 @@ def pose_observations(landmarks: np.ndarray, table: Correspondences) -> np.ndarr
 
     ``x, y`` pixels as tracked; depth ``-z`` (MediaPipe's z grows away from the camera).
     """
-    points = np.asarray(np.asarray(landmarks)[:, table.landmarks], dtype=np.float64)
-    return points * np.array([1.0, 1.0, -1.0])
+    points = np.asarray(landmarks)[:, table.landmarks]
+    if not np.issubdtype(points.dtype, np.floating):
+        points = points.astype(np.float64)
+    # In the track's own precision (float32): the fit reads it as float64 a chunk at a
+    # time, and the values are the same (the conversion, like the sign, is exact).
+    return points * np.array([1.0, 1.0, -1.0], dtype=points.dtype)
 
 
 def mediapipe_rotation(transform: np.ndarray) -> np.ndarray:
@@ -294,7 +298,9 @@ def fit_pose_points(
     """
     table = (correspondences if correspondences is not None
              else load_correspondences("mediapipe_candide_dense"))
-    obs = np.asarray(observed, dtype=np.float64)
+    obs = np.asarray(observed)
+    if not np.issubdtype(obs.dtype, np.floating):
+        obs = obs.astype(np.float64)
     if obs.ndim != 3 or obs.shape[1:] != (len(table), 3):
         raise ValueError(f"observed must be (n, {len(table)}, 3), got {obs.shape}")
     n = len(obs)

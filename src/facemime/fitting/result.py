@@ -260,7 +260,8 @@ def outer_eye_distance(points: np.ndarray, table: Correspondences, ok: np.ndarra
         left, right = table.rows_of(OUTER_EYE_CORNERS)
     except KeyError as exc:
         raise UsageError(f"fitting needs the outer eye corners: {exc.args[0]}") from None
-    distance = np.linalg.norm(points[:, left, :2] - points[:, right, :2], axis=-1)
+    a = np.asarray(points[:, left, :2], dtype=np.float64)
+    distance = np.linalg.norm(a - np.asarray(points[:, right, :2], dtype=np.float64), axis=-1)
     return np.where(ok, distance, np.nan)
 
 
