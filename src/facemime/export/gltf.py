@@ -432,24 +432,67 @@ def build_gltf(performance: Performance, model: CandideModel, *, target: Target 
     sigma = target.shape_units if target is not None else np.zeros(model.n_shape_units)
     base = model.deform(sigma=sigma)
     triangles = model.oriented_triangles()
-    normals = vertex_normals(base, triangles)
-
+    # The buffer's views and accessors are made in this order: the face, its morph
+    # targets, the mouth, the animation, and the photo last.
     pack = _Packer()
+    face, texture = _face_primitive(pack, base, triangles, target)
+    morphs, names, looks = _face_morphs(pack, performance, model, units, base, triangles)
+    mouth = _mouth_primitive(pack, base, model.action_units[units], looks, target)
+    if morphs:
+        face["targets"], mouth["targets"] = morphs, mouth.pop("moved")
+    else:
+        mouth.pop("moved")
+    doc = _document(performance, target, [face, mouth], names, looks, mouth.pop("image"),
+                    textured=texture is not None)
+    animation = _animation(pack, performance, times, base, bool(morphs), looks is not None,
+                           head_motion=head_motion, relative=relative)
+    if animation is not None:
+        doc["animations"] = [animation]
+    texture_view = None
+    if texture is not None:
+        texture_view = pack.view(texture)  # the last view: a .gltf cuts it off the buffer
+        doc["images"][1]["bufferView"] = texture_view
+    blob = pack.blob()
+    doc["bufferViews"] = pack.views
+    doc["accessors"] = pack.accessors
+    doc["buffers"] = [{"byteLength": len(blob)}]
+    doc["asset"]["extras"] = {
+        "source": {k: portable_source(performance.source).get(k)
+                   for k in ("path", "frames", "fps")},
+        "units": "CANDIDE-3 model units; the mask is about 2 units tall",
+        "head_motion": bool(head_motion),
+        "weights": "relative to the neutral frame" if relative else "as fitted",
+    }
+    return GltfScene(document=doc, blob=blob, texture=texture, texture_view=texture_view)
+
+
+def _face_primitive(pack: _Packer, base: np.ndarray, triangles: np.ndarray,
+                    target: Target | None) -> tuple[dict, bytes | None]:
+    """The face's primitive (positions, normals, the photo's coordinates, the lips two
+    -sided) and the photo's JPEG bytes (None untextured)."""
     attributes = {
         "POSITION": pack.accessor(base.astype(np.float32), "VEC3", target=_ARRAY_BUFFER,
                                   bounds=True),
-        "NORMAL": pack.accessor(normals, "VEC3", target=_ARRAY_BUFFER),
+        "NORMAL": pack.accessor(vertex_normals(base, triangles), "VEC3",
+                                target=_ARRAY_BUFFER),
     }
-    texture = texture_view = None
+    texture = None
     if target is not None:
         texture, uv = texture_image(target)
         attributes["TEXCOORD_0"] = pack.accessor(uv, "VEC2", target=_ARRAY_BUFFER)
-    index_type = np.uint16 if model.n_vertices < 65536 else np.uint32
+    index_type = np.uint16 if len(base) < 65536 else np.uint32
     # The lips two-sided (their backs after the mask's own triangles): a corner that
     # folds over must not open a window onto the background.
     drawn = np.concatenate([triangles, lip_backs(triangles)])
-    indices = pack.accessor(drawn.astype(index_type), "SCALAR",
-                            target=_ELEMENT_ARRAY_BUFFER)
+    indices = pack.accessor(drawn.astype(index_type), "SCALAR", target=_ELEMENT_ARRAY_BUFFER)
+    return {"attributes": attributes, "indices": indices, "material": 0, "mode": 4}, texture
+
+
+def _face_morphs(pack: _Packer, performance: Performance, model: CandideModel,
+                 units: list[int], base: np.ndarray, triangles: np.ndarray
+                 ) -> tuple[list[dict], list[str], np.ndarray | None]:
+    """One morph target an action unit (and four for the gaze, where the performance has
+    one), their names, and the gaze's displacements (None without gaze)."""
     with np.errstate(all="ignore"):  # a unit that never fits gives NaN: the fallback
         typical = np.nanpercentile(np.where(performance.success[:, None],
                                             performance.actions, np.nan), 90, axis=0)
@@ -470,24 +513,37 @@ def build_gltf(performance: Performance, model: CandideModel, *, target: Target 
                                             target=_ARRAY_BUFFER)}
                    for name, d in zip(GAZE_TARGETS, looks, strict=True)]
         names += list(GAZE_TARGETS)
-    m_vertices, m_triangles, m_uv, m_moved = mouth_primitive(base, model.action_units[units])
+    return morphs, names, looks
+
+
+def _mouth_primitive(pack: _Packer, base: np.ndarray, units: np.ndarray,
+                     looks: np.ndarray | None, target: Target | None) -> dict:
+    """The mouth's primitive; its morph targets under ``moved`` (the same as the face's,
+    the gaze's still) and its atlas's buffer view under ``image``."""
+    m_vertices, m_triangles, m_uv, m_moved = mouth_primitive(base, units)
     if looks is not None:  # the mouth does not move with the eyes
         m_moved = np.concatenate([m_moved, np.zeros((len(GAZE_TARGETS), *m_vertices.shape))])
-    mouth_attributes = {
+    attributes = {
         "POSITION": pack.accessor(m_vertices.astype(np.float32), "VEC3",
                                   target=_ARRAY_BUFFER, bounds=True),
         "NORMAL": pack.accessor(vertex_normals(m_vertices, m_triangles), "VEC3",
                                 target=_ARRAY_BUFFER),
         "TEXCOORD_0": pack.accessor(m_uv.astype(np.float32), "VEC2", target=_ARRAY_BUFFER),
     }
-    mouth_indices = pack.accessor(m_triangles.astype(np.uint16), "SCALAR",
-                                  target=_ELEMENT_ARRAY_BUFFER)
-    mouth_morphs = [{"POSITION": pack.accessor(d.astype(np.float32), "VEC3",
-                                               target=_ARRAY_BUFFER, bounds=True)}
-                    for d in m_moved]
+    indices = pack.accessor(m_triangles.astype(np.uint16), "SCALAR",
+                            target=_ELEMENT_ARRAY_BUFFER)
+    moved = [{"POSITION": pack.accessor(d.astype(np.float32), "VEC3", target=_ARRAY_BUFFER,
+                                        bounds=True)} for d in m_moved]
     tone = photo_tone(target.image, target.uv) if target is not None else 1.0
-    mouth_view = pack.view(mouth_image(tone))
+    return {"attributes": attributes, "indices": indices, "material": 1, "mode": 4,
+            "moved": moved, "image": pack.view(mouth_image(tone))}
 
+
+def _document(performance: Performance, target: Target | None, primitives: list[dict],
+              names: list[str], looks: np.ndarray | None, mouth_view: int, *,
+              textured: bool) -> dict:
+    """The glTF document around the mesh: scene, node, materials, images, samplers."""
+    morphed = "targets" in primitives[0]
     material: dict = {"name": "face", "pbrMetallicRoughness": {
         "metallicFactor": 0.0, "roughnessFactor": 0.85}}
     doc: dict = {
@@ -497,12 +553,8 @@ def build_gltf(performance: Performance, model: CandideModel, *, target: Target 
         "nodes": [{"name": "face", "mesh": 0}],
         "meshes": [{
             "name": "CANDIDE-3" if target is None else f"CANDIDE-3 on {target.name}",
-            "primitives": [{"attributes": attributes, "indices": indices, "material": 0,
-                            "mode": 4, **({"targets": morphs} if morphs else {})},
-                           {"attributes": mouth_attributes, "indices": mouth_indices,
-                            "material": 1, "mode": 4,
-                            **({"targets": mouth_morphs} if morphs else {})}],
-            **({"weights": [0.0] * len(morphs)} if morphs else {}),
+            "primitives": primitives,
+            **({"weights": [0.0] * len(primitives[0]["targets"])} if morphed else {}),
             "extras": {"targetNames": names,
                        "facemime": {"action_units": list(performance.action_unit_ids),
                                     **({"gaze": list(GAZE_TARGETS)} if looks is not None
@@ -516,13 +568,20 @@ def build_gltf(performance: Performance, model: CandideModel, *, target: Target 
         "samplers": [{"magFilter": 9729, "minFilter": 9987, "wrapS": 33071, "wrapT": 33071}],
         "textures": [{"sampler": 0, "source": 0}],
     }
-    if texture is not None and target is not None:
+    if textured and target is not None:
         doc["images"].append({"mimeType": "image/jpeg", "name": target.name})
         doc["textures"].append({"sampler": 0, "source": 1})
         material["pbrMetallicRoughness"]["baseColorTexture"] = {"index": 1}
     else:
         material["pbrMetallicRoughness"]["baseColorFactor"] = list(MASK_COLOUR)
+    return doc
 
+
+def _animation(pack: _Packer, performance: Performance, times: np.ndarray, base: np.ndarray,
+               morphed: bool, gaze: bool, *, head_motion: bool, relative: bool
+               ) -> dict | None:
+    """The animation: the morph weights (and the gaze's), and the head's motion with
+    ``head_motion``; None where there is nothing to animate."""
     samplers: list[dict] = []
     channels: list[dict] = []
     time_accessor = pack.accessor(times, "SCALAR", bounds=True, name="time")
@@ -532,9 +591,9 @@ def build_gltf(performance: Performance, model: CandideModel, *, target: Target 
                          "output": pack.accessor(values.astype(np.float32), kind)})
         channels.append({"sampler": len(samplers) - 1, "target": {"node": 0, "path": path}})
 
-    if morphs:
+    if morphed:
         weights = weight_track(performance, relative=relative)
-        if looks is not None:
+        if gaze:
             weights = np.concatenate([weights, gaze_weights(performance, base)], axis=1)
         channel(weights, "SCALAR", "weights")
     if head_motion:
@@ -544,24 +603,9 @@ def build_gltf(performance: Performance, model: CandideModel, *, target: Target 
         channel(rotation32 / np.linalg.norm(rotation32, axis=1, keepdims=True), "VEC4",
                 "rotation")
         channel(scale, "VEC3", "scale")
-    if channels:
-        doc["animations"] = [{"name": "performance", "samplers": samplers,
-                              "channels": channels}]
-    if texture is not None:
-        texture_view = pack.view(texture)  # the last view: a .gltf cuts it off the buffer
-        doc["images"][1]["bufferView"] = texture_view
-    blob = pack.blob()
-    doc["bufferViews"] = pack.views
-    doc["accessors"] = pack.accessors
-    doc["buffers"] = [{"byteLength": len(blob)}]
-    doc["asset"]["extras"] = {
-        "source": {k: portable_source(performance.source).get(k)
-                   for k in ("path", "frames", "fps")},
-        "units": "CANDIDE-3 model units; the mask is about 2 units tall",
-        "head_motion": bool(head_motion),
-        "weights": "relative to the neutral frame" if relative else "as fitted",
-    }
-    return GltfScene(document=doc, blob=blob, texture=texture, texture_view=texture_view)
+    if not channels:
+        return None
+    return {"name": "performance", "samplers": samplers, "channels": channels}
 
 
 def _generator() -> str:
