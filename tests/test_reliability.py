@@ -536,3 +536,25 @@ def test_masks_made_in_chunks_are_the_masks_made_at_once(candide):
     chunks = animate._MaskChunks(performance, candide, target,
                                  animate.driver_motion(performance), True)
     np.testing.assert_array_equal(np.stack([chunks[i] for i in range(len(whole))]), whole)
+
+
+def test_perf_json_written_row_by_row_is_json_dump_of_the_document(tmp_path, candide):
+    """save() streams the frames (memory flat in length); its bytes are exactly
+    json.dump's of to_dict(), NaN as null, with depth, gaze, vertices and failed frames."""
+    import json
+
+    import factories
+
+    n = 7
+    rng = np.random.default_rng(11)
+    success = np.array([True, True, False, True, True, False, True])
+    fill = lambda shape: np.where(success.reshape(-1, *[1] * (len(shape) - 1)),  # noqa: E731
+                                  rng.normal(size=shape), np.nan)
+    perf = factories.performance(
+        candide, n, units=("AUV0", "AUV11"), success=success, actions=fill((n, 2)),
+        rotation=fill((n, 3)), translation=fill((n, 2)), scale=np.where(success, 90.0, np.nan),
+        depth_mm=np.where(success, 600.0, np.nan), gaze=fill((n, 2, 2)),
+        vertices_2d=fill((n, candide.n_vertices, 2)), confidence=np.linspace(0, 1, n))
+    text = perf.save(tmp_path / "p.json").read_text()
+    assert text == json.dumps(perf.to_dict(), separators=(",", ":"), allow_nan=False) + "\n"
+    assert "NaN" not in text and json.loads(text)["frames"]["scale"][2] is None

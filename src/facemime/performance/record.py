@@ -30,6 +30,7 @@ import math
 import os
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import TextIO
 
 import numpy as np
 
@@ -100,6 +101,22 @@ def _check_fitted(arrays: dict[str, np.ndarray], where: str) -> None:
                              f"beyond {limit:g})")
     if not np.isfinite(arrays["time"]).all():
         raise InputError(f"{where}: a frame time is not a finite number")
+
+
+#: Where :meth:`Performance.save` splices in the frames.
+_FRAMES_HERE = "\u0000frames\u0000"
+
+
+def _write_frames(f: TextIO, frames: dict[str, np.ndarray]) -> None:
+    """Write ``{"key":[row,...],...}`` as ``json.dump`` writes the rows, row by row."""
+    f.write("{")
+    for k, (name, array) in enumerate(frames.items()):
+        f.write(("," if k else "") + json.dumps(name) + ":[")
+        for i in range(len(array)):
+            f.write(("," if i else "") + json.dumps(_json_values(array[i:i + 1])[0],
+                                                    separators=(",", ":"), allow_nan=False))
+        f.write("]")
+    f.write("}")
 
 
 def _json_values(array: np.ndarray) -> list:
@@ -450,17 +467,24 @@ class Performance:
         return self.actions[:, self.action_unit_ids.index(key)]
 
     # -- files -------------------------------------------------------------------------
+    def frame_arrays(self, *, vertices: bool = True) -> dict[str, np.ndarray]:
+        """The arrays of the document's ``frames``, by key, as the file holds them."""
+        frames = {name: getattr(self, name) for name in _FRAME_ARRAYS}
+        if self.depth_mm is not None:  # the file's third column of translation
+            frames["translation"] = np.column_stack([self.translation, self.depth_mm])
+        frames["confidence"] = np.asarray(self.confidence)
+        if vertices and self.vertices_2d is not None:
+            frames["vertices_2d"] = self.vertices_2d
+        if self.gaze is not None:
+            frames["gaze_deg"] = self.gaze
+        return frames
+
     def to_dict(self, *, vertices: bool = True) -> dict:
         """The JSON document as Python objects (NaN as None)."""
-        frames = {name: _json_values(getattr(self, name)) for name in _FRAME_ARRAYS}
-        if self.depth_mm is not None:  # the file's third column of translation
-            frames["translation"] = _json_values(np.column_stack([self.translation,
-                                                                  self.depth_mm]))
-        frames["confidence"] = _json_values(np.asarray(self.confidence))
-        if vertices and self.vertices_2d is not None:
-            frames["vertices_2d"] = _json_values(self.vertices_2d)
-        if self.gaze is not None:
-            frames["gaze_deg"] = _json_values(self.gaze)
+        return self._document({k: _json_values(v) for k, v in
+                               self.frame_arrays(vertices=vertices).items()})
+
+    def _document(self, frames: object) -> dict:
         doc = {
             "format": PERFORMANCE_FORMAT,
             "source": portable_source(self.source),
@@ -494,9 +518,15 @@ class Performance:
     def save(self, path: str | os.PathLike[str]) -> Path:
         """Write ``PERF.json`` (atomically)."""
         path = Path(path)
+        # The frames are written a row at a time (a long video's rows as Python lists
+        # would cost several times the arrays); the bytes are json.dump's of to_dict().
+        text = json.dumps(self._document(_FRAMES_HERE), separators=(",", ":"),
+                          allow_nan=False)
+        head, tail = text.split(json.dumps(_FRAMES_HERE), 1)
         with atomic_output(path) as tmp, open(tmp, "w", encoding="utf-8") as f:
-            json.dump(self.to_dict(), f, separators=(",", ":"), allow_nan=False)
-            f.write("\n")
+            f.write(head)
+            _write_frames(f, self.frame_arrays())
+            f.write(tail + "\n")
         return path
 
     @classmethod

@@ -358,6 +358,24 @@ def _boxes(faces: list[Face]) -> np.ndarray:
     return face_boxes(np.stack([f.landmarks for f in faces]))
 
 
+class _StillTracker:
+    """IMAGE-mode landmarking of each frame on its own, keeping the largest face."""
+
+    def __init__(self, model_path: Path, max_faces: int, min_confidence: float):
+        self.image = Landmarker(model_path, video=False, num_faces=max_faces,
+                                min_confidence=min_confidence)
+
+    @property
+    def blendshape_names(self) -> tuple[str, ...] | None:
+        return self.image.blendshape_names
+
+    def detect(self, frame: Frame) -> Face | None:
+        return _largest(self.image.detect(frame.image))
+
+    def close(self) -> None:
+        self.image.close()
+
+
 def _largest(faces: list[Face]) -> Face | None:
     if not faces:
         return None
@@ -426,18 +444,11 @@ def track(
                np.full(N_BLENDSHAPES, np.nan, np.float32),
                np.full((4, 4), np.nan, np.float32))
 
-    if video:
-        engine: _SubjectTracker | Landmarker = _SubjectTracker(model.path, max_faces,
-                                                               min_confidence)
-    else:
-        engine = Landmarker(model.path, video=False, num_faces=max_faces,
-                            min_confidence=min_confidence)
+    engine = (_SubjectTracker(model.path, max_faces, min_confidence) if video
+              else _StillTracker(model.path, max_faces, min_confidence))
     try:
         for frame in reader:
-            if isinstance(engine, _SubjectTracker):
-                face = engine.detect(frame)
-            else:
-                face = _largest(engine.detect(frame.image))
+            face = engine.detect(frame)
             names = names or engine.blendshape_names
             times.append(frame.time)
             success.append(face is not None)
