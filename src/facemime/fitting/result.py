@@ -187,19 +187,29 @@ def to_performance(
     )
 
 
-def image_vertices(fits: FrameFits | Performance, model: CandideModel) -> np.ndarray:
+def image_vertices(fits: FrameFits | Performance, model: CandideModel,
+                   frames: slice | None = None) -> np.ndarray:
     """(n, V, 2) every vertex of the fitted mask in the image, pixels; NaN without a face.
 
     The one posing path (:func:`~facemime.model.candide.model_to_image`) for both
-    methods, for the fits and for a performance read back from a file.
+    methods, for the fits and for a performance read back from a file; ``frames``: only
+    those. Made :data:`VERTEX_CHUNK` frames at a time, so that a long video's masks in
+    3D never all exist at once.
     """
-    ok = np.asarray(fits.success, dtype=bool)
-    out = np.full((len(ok), model.n_vertices, 2), np.nan)
-    g = model.deform(sigma=fits.shape_units,
-                     alpha=model.full_alpha(fits.action_unit_ids, fits.actions[ok]))
-    out[ok] = model_to_image(g, fits.scale[ok], fits.rotation[ok],
-                             fits.translation[ok])[..., :2]
+    every = np.arange(len(fits.success))[frames if frames is not None else slice(None)]
+    out = np.full((len(every), model.n_vertices, 2), np.nan)
+    for start in range(0, len(every), VERTEX_CHUNK):
+        rows = every[start:start + VERTEX_CHUNK]
+        ok = rows[np.asarray(fits.success, dtype=bool)[rows]]
+        g = model.deform(sigma=fits.shape_units,
+                         alpha=model.full_alpha(fits.action_unit_ids, fits.actions[ok]))
+        out[np.searchsorted(every, ok)] = \
+            model_to_image(g, fits.scale[ok], fits.rotation[ok], fits.translation[ok])[..., :2]
     return out
+
+
+#: Frames of masks posed at a time (:func:`image_vertices`).
+VERTEX_CHUNK = 256
 
 
 def action_indices(model: CandideModel, units: Sequence[str]) -> list[int]:

@@ -193,11 +193,18 @@ class _MaskChunks:
 MASK_CHUNK = 128
 
 
-def _driver_vertices(performance: Performance, model: CandideModel) -> np.ndarray:
-    """(n, V, 2) the driver's fitted mesh in its frames (NaN without a face)."""
-    if performance.vertices_2d is not None:
-        return performance.vertices_2d
-    return image_vertices(performance, model)
+class _DriverMesh:
+    """The driver's fitted mesh in frame ``i`` (``[i]``: (V, 2) pixels, NaN without a
+    face): the fit's where it kept them, else posed when a frame is drawn."""
+
+    def __init__(self, performance: Performance, model: CandideModel):
+        self._performance, self._model = performance, model
+
+    def __getitem__(self, i: int) -> np.ndarray:
+        kept = self._performance.vertices_2d
+        if kept is not None:
+            return kept[i]
+        return image_vertices(self._performance, self._model, slice(i, i + 1))[0]
 
 
 def _driver_cell(image: np.ndarray, mesh: np.ndarray | None, triangles: np.ndarray,
@@ -271,7 +278,7 @@ def animation_frames(
     gaze = relative_gaze(performance) if options.gaze else None
     show_driver = options.driver and driver_images is not None
     mouths = settings.mouth == "driver" and driver_images is not None
-    driver_mesh = _driver_vertices(performance, model) if (show_driver and options.overlay) \
+    driver_mesh = _DriverMesh(performance, model) if (show_driver and options.overlay) \
         or mouths else None
     wanted = None if frames is None else set(frames)
     images = iter(driver_images) if driver_images is not None and (show_driver or mouths) \

@@ -8,7 +8,6 @@ target names, photos or :data:`SELF` (the driver's own face), into
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 import os
 from collections.abc import Sequence
@@ -74,7 +73,7 @@ def load_driver(
         and beside it), or anything :func:`~facemime.fitting.fit_source` takes.
     model : CandideModel
     options : FitOptions, optional
-        How to fit a driver that is not a ``PERF.json``; every fitted vertex is kept.
+        How to fit a driver that is not a ``PERF.json``.
     tracking : TrackOptions, optional
     landmarker : path-like, optional
     progress : callable, optional
@@ -92,7 +91,7 @@ def load_driver(
         As :meth:`Performance.load <facemime.performance.Performance.load>` and
         :func:`~facemime.fitting.fit_source`.
     """
-    options = dataclasses.replace(options or FitOptions(), vertices=True)
+    options = options or FitOptions()
     if _is_performance(source):
         if options.neutral is not None:
             raise OptionError("{0} calibrates a fit: give the driver video or track, not a "
@@ -135,8 +134,6 @@ def _self_target(driver: Driver, model: CandideModel) -> Target:
     performance = driver.performance
     if driver.frames is None:
         raise OptionError("{0} self needs the driver's frames", "target")
-    if performance.vertices_2d is None:
-        raise OptionError("{0} self needs a driver fitted with {1}", "target", "vertices")
     k = self_frame(performance)
     image = next(f.image for f in open_frames(driver.frames) if f.index == k)
     return Target.from_performance(

@@ -128,17 +128,21 @@ class Target:
                          name: str, model: CandideModel, *,
                          landmarks: np.ndarray | None = None,
                          driver_frame: bool = False) -> Target:
-        """A target from one fitted frame (``vertices_2d`` needed) and its image.
+        """A target from one fitted frame and its image.
 
         ``landmarks`` (478, 2 or 3), MediaPipe's in that frame, give the lids' ratio;
         ``driver_frame``: the performance is the driver's own, and ``frame`` the one its
         head motion is measured from.
         """
-        if performance.vertices_2d is None or not performance.success[frame]:
-            raise ValueError(f"frame {frame} of the performance has no fitted vertices")
+        if not performance.success[frame]:
+            raise ValueError(f"frame {frame} of the performance has no fit")
+        from ..fitting.result import image_vertices
+
+        uv = (performance.vertices_2d[frame] if performance.vertices_2d is not None
+              else image_vertices(performance, model, slice(frame, frame + 1))[0])
         ratio = iris = None
         if landmarks is not None and np.isfinite(landmarks).all():
-            ratio = lid_ratio(landmarks, performance.vertices_2d[frame])
+            ratio = lid_ratio(landmarks, uv)
             if len(landmarks) >= 478:
                 from ..render.gaze import iris_circles
 
@@ -150,7 +154,7 @@ class Target:
             scale=float(performance.scale[frame]),
             rotation=performance.rotation[frame],
             translation=performance.translation[frame],
-            uv=performance.vertices_2d[frame],
+            uv=uv,
             rest_alpha=model.full_alpha(performance.action_unit_ids,
                                         performance.actions[frame]),
             lid_ratio=ratio,
