@@ -41,14 +41,16 @@ class Driver:
     frames : str or None
         The driver's video (or frames), where it is; None for a ``PERF.json`` whose
         source is not there.
-    landmarks : (n, 478, 3) ndarray or None
-        MediaPipe's landmarks of each frame, where the driver was tracked (not read
-        from a ``PERF.json``).
+    self_landmarks : (478, 3) ndarray or None
+        MediaPipe's landmarks in the frame ``--target self`` takes
+        (:func:`~.target.self_frame`), where the driver was tracked (not read from a
+        ``PERF.json``); the track itself is not kept, so that a long video's landmarks
+        do not stay in memory while it is animated.
     """
 
     performance: Performance
     frames: str | None = None
-    landmarks: np.ndarray | None = None
+    self_landmarks: np.ndarray | None = None
 
 
 def _is_performance(source: str | os.PathLike[str]) -> bool:
@@ -106,7 +108,8 @@ def load_driver(
         return Driver(performance, None if found is None else str(found))
     tracked, performance = fit_source(source, model, options, tracking=tracking,
                                       landmarker=landmarker, progress=progress)
-    return Driver(performance, tracked.source, tracked.landmarks)
+    return Driver(performance, tracked.source,
+                  np.array(tracked.landmarks[self_frame(performance)], copy=True))
 
 
 def check_targets(names: Sequence[str]) -> tuple[str, ...]:
@@ -138,7 +141,7 @@ def _self_target(driver: Driver, model: CandideModel) -> Target:
     image = next(f.image for f in open_frames(driver.frames) if f.index == k)
     return Target.from_performance(
         performance, image, k, SELF, model, driver_frame=True,
-        landmarks=None if driver.landmarks is None else driver.landmarks[k])
+        landmarks=driver.self_landmarks)
 
 
 def make_targets(names: Sequence[str], driver: Driver, model: CandideModel, *,
