@@ -129,8 +129,7 @@ def run_animate(args: argparse.Namespace) -> int:
     from ..retarget.animate import check_animation_output, write_animation
     from ..retarget.driver import check_targets, load_driver, make_targets
 
-    fitting = FitOptions(neutral_frame=args.neutral_frame, neutral=args.neutral_from,
-                         vertices=True)
+    fitting = FitOptions(neutral_frame=args.neutral_frame, neutral=args.neutral_from)
     tracking = track_options(args)
     options = animation_options(args, driver=not args.no_driver)
     out = check_animation_output(args.output, still=args.still)

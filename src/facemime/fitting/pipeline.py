@@ -25,6 +25,7 @@ import numpy as np
 from .._checks import one_of
 from ..errors import InputError, NoFaceError, OptionError, UsageError
 from ..io import existing_file
+from ..io.memory import release_free_memory
 from ..model.candide import CandideModel
 from ..performance import Performance
 from ..tracking.track import Track
@@ -446,7 +447,9 @@ def fit_source(
         options = dataclasses.replace(options, neutral=neutral_recording(
             neutral, model, action_units=options.action_units, landmarker=landmarker))
     tracked = load_or_track(source, tracking, landmarker=landmarker, progress=progress)
-    return tracked, fit(tracked, model, options)
+    performance = fit(tracked, model, options)
+    release_free_memory()  # the fit's chunks, freed, before what comes next
+    return tracked, performance
 
 
 #: The gaze's channels, as data/smoothing.toml names them.

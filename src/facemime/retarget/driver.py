@@ -17,6 +17,7 @@ import numpy as np
 
 from ..errors import OptionError
 from ..fitting import AUTO, FitOptions, fit_source
+from ..io.memory import release_free_memory
 from ..model.candide import CandideModel
 from ..performance import Performance, find_source, names_a_video
 from ..performance.series import with_neutral_frame
@@ -108,8 +109,11 @@ def load_driver(
         return Driver(performance, None if found is None else str(found))
     tracked, performance = fit_source(source, model, options, tracking=tracking,
                                       landmarker=landmarker, progress=progress)
-    return Driver(performance, tracked.source,
-                  np.array(tracked.landmarks[self_frame(performance)], copy=True))
+    driver = Driver(performance, tracked.source,
+                    np.array(tracked.landmarks[self_frame(performance)], copy=True))
+    del tracked
+    release_free_memory()  # the track, now let go, before the animation
+    return driver
 
 
 def check_targets(names: Sequence[str]) -> tuple[str, ...]:
