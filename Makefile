@@ -42,12 +42,13 @@ $(VIEWER_JS): node_modules/.installed js/viewer.js
 
 viewer: $(VIEWER_JS)
 
+# The tests run on every core (pytest-xdist); `pytest` alone runs them one at a time.
 test: lint $(if $(HAVE_NPM),viewer)
-	$(PY) -m pytest
+	$(PY) -m pytest -n auto
 
 # The tests that do not run the landmarker over whole videos (pytest -m "not slow").
 test-fast: lint $(if $(HAVE_NPM),viewer)
-	$(PY) -m pytest -m "not slow"
+	$(PY) -m pytest -n auto -m "not slow"
 
 demo: $(VENV)/.installed
 	mkdir -p demo
