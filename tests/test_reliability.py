@@ -178,18 +178,23 @@ def test_a_16_bit_png_face_is_found(tmp_path, landmarker_path):
     assert track(tmp_path / "deep.png", landmarker=landmarker_path).success.all()
 
 
+def _never(*args, **kwargs):
+    raise AssertionError("the landmarker was started: the input was not refused first")
+
+
 def test_an_image_past_the_pixel_limit_is_refused(tmp_path, monkeypatch, capsys):
-    """Past PIL's limit (lowered here: a real one is 89 Mpx): exit 2, one line, fast."""
+    """Past PIL's limit (lowered here: a real one is 89 Mpx): exit 2, one line, and the
+    landmarker never started."""
     from PIL import Image
 
     from conftest import one_error_line
     from facemime.cli import main
+    from facemime.tracking import tracker
 
     photo = shared_file("data", "images", "audrey.jpg")
     monkeypatch.setattr(Image, "MAX_IMAGE_PIXELS", 10_000)
-    start = time.monotonic()
+    monkeypatch.setattr(tracker, "Landmarker", _never)
     assert main(["track", str(photo), "-o", str(tmp_path / "t.npz")]) == 2
-    assert time.monotonic() - start < 1.0
     assert "too large" in one_error_line(capsys.readouterr().err)
     assert list(tmp_path.iterdir()) == []
 
@@ -200,19 +205,20 @@ def test_an_image_past_the_pixel_limit_is_refused(tmp_path, monkeypatch, capsys)
     ("--yaw", "inf", "--yaw must be a finite number"),
     ("--yaw", "nan", "--yaw must be a finite number"),
 ])
-def test_animate_refuses_sizes_it_cannot_draw(tmp_path, candide, capsys, flag, value, says):
-    """Every user-controlled size is bounded: refused with exit 2 in under a second, before
-    any work (no track, no file)."""
+def test_animate_refuses_sizes_it_cannot_draw(tmp_path, candide, capsys, monkeypatch, flag,
+                                              value, says):
+    """Every user-controlled size is bounded: refused with exit 2 before any work (the
+    landmarker never started, no file)."""
     from conftest import one_error_line
     from facemime.cli import main
+    from facemime.tracking import tracker
 
     perf = _long_performance(tmp_path, candide, frames=10)
     photo = shared_file("data", "images", "audrey.jpg")
-    start = time.monotonic()
+    monkeypatch.setattr(tracker, "Landmarker", _never)
     code = main(["animate", str(perf), "--target", str(photo), flag, value,
                  "-o", str(tmp_path / "a.mp4")])
     assert code == 2
-    assert time.monotonic() - start < 1.0
     assert says in one_error_line(capsys.readouterr().err)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["long.json"]
 
