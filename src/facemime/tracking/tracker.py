@@ -20,10 +20,12 @@ from __future__ import annotations
 
 import contextlib
 import dataclasses
+import importlib
 import itertools
 import logging
 import os
 import sys
+import threading
 import zipfile
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -121,12 +123,33 @@ def _import_mediapipe():
     if not log.isEnabledFor(logging.DEBUG):
         os.environ.setdefault("GLOG_minloglevel", "2")
         os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "2")
+    if "mediapipe.tasks.python" not in sys.modules:
+        _import_apart("mediapipe.tasks.python")
     try:
         import mediapipe as mp
         from mediapipe.tasks.python import BaseOptions, vision
     except ImportError as exc:  # pragma: no cover - a broken install
         raise ModelError(f"mediapipe is not installed properly: {exc}") from exc
     return mp, BaseOptions, vision
+
+
+def _import_apart(name: str) -> None:
+    """Import ``name`` on a thread of its own, once.
+
+    Something in MediaPipe's import keeps a frame of it, and through that frame's callers
+    every frame that was running: imported from inside a fit, it would keep that fit's
+    track (and everything else its callers hold) for the rest of the process. Imported
+    on its own thread, the frames kept are that thread's. An import error surfaces at
+    the caller's own import after it.
+    """
+    worker = threading.Thread(target=_try_import, args=(name,), name="facemime-import")
+    worker.start()
+    worker.join()
+
+
+def _try_import(name: str) -> None:
+    with contextlib.suppress(ImportError):
+        importlib.import_module(name)
 
 
 @contextlib.contextmanager
