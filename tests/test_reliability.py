@@ -125,25 +125,21 @@ def test_view_stopped_removes_its_folder(tmp_path, candide):
     perf = _long_performance(tmp_path, candide, frames=50)
     scratch = tmp_path / "tmp"
     scratch.mkdir()
-    env_tmp = {"TMPDIR": str(scratch)}
-    os.environ.update(env_tmp)
+    log = tmp_path / "view.log"
+    with open(log, "wb") as sink:
+        proc = subprocess.Popen([sys.executable, "-m", "facemime", "view", str(perf),
+                                 "--no-browser"], stdout=sink, stderr=sink,
+                                env={**_env(), "TMPDIR": str(scratch)})  # the child's only
     try:
-        log = tmp_path / "view.log"
-        with open(log, "wb") as sink:
-            proc = subprocess.Popen([sys.executable, "-m", "facemime", "view", str(perf),
-                                     "--no-browser"], stdout=sink, stderr=sink, env=_env())
-        try:
-            assert _wait_for(lambda: b"serving at" in log.read_bytes(), START_S, proc), \
-                log.read_text()
-            assert any(scratch.iterdir())  # the folder it serves
-            proc.send_signal(signal.SIGTERM)
-            code = proc.wait(timeout=STOP_S)
-        finally:
-            if proc.poll() is None:
-                proc.kill()
-                proc.wait()
+        assert _wait_for(lambda: b"serving at" in log.read_bytes(), START_S, proc), \
+            log.read_text()
+        assert any(scratch.iterdir())  # the folder it serves
+        proc.send_signal(signal.SIGTERM)
+        code = proc.wait(timeout=STOP_S)
     finally:
-        os.environ.pop("TMPDIR", None)
+        if proc.poll() is None:
+            proc.kill()
+            proc.wait()
     if code != 143 and "viewer JavaScript" in log.read_text():
         pytest.skip("the viewer's bundle is not built here (make viewer)")
     assert code == 143, log.read_text()
