@@ -37,6 +37,7 @@ import numpy as np
 from .._arrays import FrameStack
 from .._checks import at_most, finite_number, frame_rate, one_of, positive_int
 from ..errors import InputError, ModelError, NoFaceError, OptionError
+from ..io.memory import release_free_memory
 from ..model.files import resolve_landmarker
 from .frames import Frame, FrameReader, open_frames
 from .subject import SubjectFollower, face_boxes
@@ -484,6 +485,7 @@ def track(
                 progress(len(times), info.n_frames)
     finally:
         engine.close()
+        release_free_memory()  # the landmarker's graph, freed: room for the fit that follows
 
     if not times:
         raise InputError(f"{info.path!r}: no frame could be decoded")
