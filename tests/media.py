@@ -43,3 +43,12 @@ def corrupt(path: Path, out: Path, *, start: float = 0.3, stop: float = 0.6,
         data[k:k + 40] = rng.integers(0, 256, 40, dtype=np.uint8).tobytes()
     out.write_bytes(bytes(data))
     return out
+
+
+def target_meshes(target, candide, unit: str, amount: float) -> tuple[np.ndarray, np.ndarray]:
+    """A target's mask at rest and with one action unit moved by ``amount`` from its rest
+    (``(V, 3)`` each), for views rendered the way ``animate`` renders them."""
+    rest = candide.deform(sigma=target.shape_units, alpha=target.rest_alpha)
+    alpha = target.rest_alpha.copy()
+    alpha[candide.action_unit_index(unit)] += amount
+    return rest, candide.deform(sigma=target.shape_units, alpha=alpha)

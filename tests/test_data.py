@@ -23,9 +23,9 @@ from facemime.errors import DataError, FacemimeError
 from facemime.model import vertices
 from facemime.model.vertices import named_vertices_from_data
 
-SHIPPED = ("candide_vertices", "dlib68_candide", "mediapipe_candide_dense",
+SHIPPED = ("arkit", "candide_vertices", "dlib68_candide", "mediapipe_candide_dense",
            "mediapipe_candide_paper", "mediapipe_regions", "neutral_regions", "pose_units",
-           "smoothing")
+           "smoothing", "vrm")
 
 
 # -- the loader ---------------------------------------------------------------------
@@ -92,7 +92,8 @@ def test_mediapipe_regions_are_known_and_apart():
 
 # -- every shipped file -------------------------------------------------------------
 def test_every_data_file_loads_through_its_reader():
-    """The eight files are TOML, and each reader accepts its own."""
+    """The shipped files are TOML, and each reader accepts its own."""
+    from facemime.channels import channel_map_from_data, vrm_map_from_data
     from facemime.fitting.correspondence import TABLES, correspondences_from_data
     from facemime.fitting.dense import regions_from_data
     from facemime.fitting.neutral import region_table_from_data
@@ -104,9 +105,10 @@ def test_every_data_file_loads_through_its_reader():
     readers.update(candide_vertices=named_vertices_from_data,
                    mediapipe_regions=regions_from_data,
                    neutral_regions=region_table_from_data, pose_units=unit_set_from_data,
-                   smoothing=groups_from_data)
+                   smoothing=groups_from_data, arkit=channel_map_from_data,
+                   vrm=vrm_map_from_data)
     assert set(readers) == set(SHIPPED)
-    sizes = {"mediapipe_candide_paper": 24, "dlib68_candide": 20}
+    sizes = {"mediapipe_candide_paper": 24, "dlib68_candide": 20, "vrm": 17}
     for name in SHIPPED:
         data = load_data(name)
         assert isinstance(data, dict) and data, name

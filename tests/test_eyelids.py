@@ -41,6 +41,7 @@ from facemime.render.eyes import (
     push_behind,
     shut_lids,
 )
+from media import target_meshes
 
 
 def _mask(candide, **units: float) -> np.ndarray:
@@ -383,10 +384,7 @@ def test_hooded_eyes_read_as_shut(candide, renderer, tmp_path, landmarker_path):
     target = Target.from_photo(shared_file("data", "images", "SeanConnery.jpg"), candide,
                                landmarker=landmarker_path)
     tri = candide.oriented_triangles()
-    rest = candide.deform(sigma=target.shape_units, alpha=target.rest_alpha)
-    alpha = target.rest_alpha.copy()
-    alpha[candide.action_unit_index("AUV6")] += 1.3
-    shut = candide.deform(sigma=target.shape_units, alpha=alpha)
+    rest, shut = target_meshes(target, candide, "AUV6", 1.3)
     assert closure(shut_lids(shut), rest).min() == pytest.approx(1.0)
     settings = ViewSettings(size=512, renderer=renderer)
     views = [front_view(target, g, tri, settings, rest=rest) for g in (rest, shut)]

@@ -371,7 +371,7 @@ def fit(track: Track, model: CandideModel, options: FitOptions | None = None,
             units = load_unit_set().subset(tuple(listed))
         still = track.n_frames == 1 or track.fps <= 0
         mode = options.smoothing or ("none" if still else "offline")
-        return _with_gaze(track, model, mode, _fit_pose_track(
+        return _with_scores(track, _with_gaze(track, model, mode, _fit_pose_track(
             track, model, table, units, chosen, options.neutral, options.neutral_count,
             success=track.success,
             rotation=mediapipe_rotation(track.transform),
@@ -380,9 +380,9 @@ def fit(track: Track, model: CandideModel, options: FitOptions | None = None,
             frame_size=(track.width, track.height),
             vertices=vertices,
             source=source,
-        ))
+        )))
     table = load_correspondences("mediapipe_candide_paper")
-    return _with_gaze(track, model, "none", fit_points(
+    return _with_scores(track, _with_gaze(track, model, "none", fit_points(
         track.landmarks[:, table.landmarks, :2],
         model,
         correspondences=table,
@@ -394,7 +394,7 @@ def fit(track: Track, model: CandideModel, options: FitOptions | None = None,
         vertices=vertices,
         source=source,
         neutral_frame_chosen=how,
-    ))
+    )))
 
 
 
@@ -450,6 +450,18 @@ def fit_source(
     performance = fit(tracked, model, options)
     release_free_memory()  # the fit's chunks, freed, before what comes next
     return tracked, performance
+
+
+#: Decimals kept of MediaPipe's scores in the performance (they are in [0, 1]).
+SCORE_DECIMALS = 5
+
+
+def _with_scores(track: Track, performance: Performance) -> Performance:
+    """The performance with the track's blendshape scores (for :mod:`facemime.channels`)."""
+    scores = np.round(np.asarray(track.blendshapes, dtype=np.float64), SCORE_DECIMALS)
+    scores[~track.success] = np.nan
+    return dataclasses.replace(performance, blendshapes=scores,
+                               blendshape_names=track.blendshape_names)
 
 
 #: The gaze's channels, as data/smoothing.toml names them.

@@ -128,6 +128,13 @@ def _json_values(array: np.ndarray) -> list:
     return out.tolist()
 
 
+def _nan_rows(rows: list, n: int) -> np.ndarray:
+    """(n, C) float array of a JSON table's rows, None as NaN."""
+    table = np.array(rows, dtype=object).reshape(n, -1)
+    table[table == None] = np.nan  # noqa: E711 (elementwise)
+    return table.astype(np.float64)
+
+
 def _finite_or_none(value: float) -> float | None:
     return float(value) if math.isfinite(value) else None
 
@@ -349,6 +356,13 @@ class Performance:
         smooth.
     camera : Camera or None
         The camera the fit assumed (the pose method).
+    blendshapes : (n, B) ndarray or None
+        MediaPipe's blendshape scores of the track the fit came from, in [0, 1], as
+        tracked (not calibrated; :mod:`facemime.channels` calibrates them); NaN on frames
+        without a face; None for fits of points alone (or files written before them).
+    blendshape_names : tuple of str
+        Their names, ARKit's (``eyeBlinkLeft`` ..; MediaPipe adds ``_neutral``); empty
+        without scores.
     """
 
     source: dict
@@ -381,6 +395,8 @@ class Performance:
     low_confidence_threshold: float = 0.0
     smoothing: SmoothingReport | None = None
     camera: Camera | None = None
+    blendshapes: np.ndarray | None = None
+    blendshape_names: tuple[str, ...] = ()
 
     def __post_init__(self) -> None:
         set_ = object.__setattr__
@@ -410,6 +426,14 @@ class Performance:
             if self.depth_mm.shape != (n,):
                 raise ValueError(f"depth_mm must have shape {(n,)}, got {self.depth_mm.shape}")
         set_(self, "neutrality", dict(self.neutrality))
+        set_(self, "blendshape_names", tuple(self.blendshape_names))
+        if self.blendshapes is not None:
+            scores_shape = (n, len(self.blendshape_names))
+            set_(self, "blendshapes", readonly(np.reshape(self.blendshapes, (n, -1)),
+                                               np.float64))
+            if self.blendshapes.shape != scores_shape:
+                raise ValueError(f"blendshapes must have shape {scores_shape} (one column per "
+                                 f"name), got {self.blendshapes.shape}")
         if self.neutral_actions is not None:
             set_(self, "neutral_actions", readonly(self.neutral_actions, np.float64))
             if self.neutral_actions.shape != (k,):
@@ -477,6 +501,8 @@ class Performance:
             frames["vertices_2d"] = self.vertices_2d
         if self.gaze is not None:
             frames["gaze_deg"] = self.gaze
+        if self.blendshapes is not None:
+            frames["blendshapes"] = self.blendshapes
         return frames
 
     def to_dict(self, *, vertices: bool = True) -> dict:
@@ -512,6 +538,8 @@ class Performance:
             doc["camera"] = self.camera.to_dict()
         if self.smoothing is not None:
             doc["smoothing"] = self.smoothing.to_dict()
+        if self.blendshapes is not None:
+            doc["blendshape_names"] = list(self.blendshape_names)
         doc.update({k: v for k, v in self.extra.items() if k not in doc})
         return doc
 
@@ -551,11 +579,12 @@ class Performance:
             confidence = frames.get("confidence")
             vertices = frames.get("vertices_2d")
             gaze = frames.get("gaze_deg")
+            scores = frames.get("blendshapes")
             known = {"format", "source", "model", "method", "neutral_frame",
                      "neutral_frame_chosen", "shape_units", "shape_unit_names",
                      "shape_units_fitted", "action_units", "action_unit_names", "frames",
                      "neutral_actions", "neutrality", "neutral_frames",
-                     "low_confidence_threshold", "camera", "smoothing"}
+                     "low_confidence_threshold", "camera", "smoothing", "blendshape_names"}
             reference = doc.get("neutral_actions")  # absent before: the neutral frame's
             if reference is not None:
                 reference = np.array([np.nan if reference[u] is None else reference[u]
@@ -588,6 +617,9 @@ class Performance:
                 smoothing=None if doc.get("smoothing") is None
                 else SmoothingReport.from_dict(doc["smoothing"]),
                 camera=None if doc.get("camera") is None else Camera.from_dict(doc["camera"]),
+                blendshapes=None if scores is None else _nan_rows(scores, n),
+                blendshape_names=tuple(doc.get("blendshape_names", ())) if scores is not None
+                else (),
                 **arrays,
             )
         except (KeyError, TypeError, ValueError) as exc:
