@@ -15,7 +15,13 @@ from conftest import one_error_line, shared_file
 from facemime.cli import main
 from facemime.errors import InputError, UsageError
 from facemime.export import export
-from facemime.export.csvfile import CSV_POSE_COLUMNS, csv_table, openface_rotation
+from facemime.export.csvfile import (
+    OPENFACE_FRAME_COLUMNS,
+    OPENFACE_POSE_COLUMNS,
+    csv_table,
+    openface_action_units,
+    openface_rotation,
+)
 from facemime.export.gltf import (
     build_gltf,
     head_track,
@@ -358,35 +364,38 @@ def test_validator_catches_a_broken_file(candide, performance, tmp_path):
 
 # -- CSV ----------------------------------------------------------------------------------
 def test_csv_round_trip(candide, performance, tmp_path):
-    """Re-read with the csv module: OpenFace's columns, 1-based frames, the values back."""
+    """Re-read with the csv module (OpenFace's ", " skipped): OpenFace's columns, 1-based
+    frames, the values back, zeros where no face."""
     [out] = export(performance, tmp_path / "p.csv")
     with open(out, newline="") as f:
-        rows = list(csv.reader(f))
-    assert tuple(rows[0]) == CSV_POSE_COLUMNS + UNITS
+        rows = list(csv.reader(f, skipinitialspace=True))
+    au_names, aus = openface_action_units(performance)
+    assert tuple(rows[0]) == OPENFACE_FRAME_COLUMNS + OPENFACE_POSE_COLUMNS + tuple(au_names)
     body = rows[1:]
     assert len(body) == performance.n_frames
     assert [int(r[0]) for r in body] == list(range(1, performance.n_frames + 1))
-    values = np.array([[float(x) if x else np.nan for x in r] for r in body])
-    p = performance
-    assert_allclose(values[:, 1], p.time, atol=1e-6)
-    assert_allclose(values[:, 2], p.success.astype(float))
+    values = np.array([[float(x) for x in r] for r in body])
+    p, ok = performance, performance.success
+    assert_allclose(values[:, 1], 0)
+    assert_allclose(values[:, 2], p.time, atol=1e-6)
     assert_allclose(values[:, 3], p.success.astype(float))
-    assert_allclose(values[:, 4:6], p.translation, rtol=1e-6, equal_nan=True)
-    assert np.isnan(values[:, 6]).all()  # no depth in a 2D fit
-    assert_allclose(values[:, 7:10], openface_rotation(p.rotation), atol=1e-6, equal_nan=True)
-    assert_allclose(values[:, 10:], p.actions, rtol=1e-6, atol=1e-7, equal_nan=True)
-    assert np.isnan(values[list(FAILED), 4:]).all()
+    assert_allclose(values[:, 4], p.success.astype(float))
+    assert_allclose(values[ok, 8:11], openface_rotation(p.rotation)[ok], atol=1e-6)
+    assert_allclose(values[ok, 11:], aus[ok], atol=1e-4)
+    assert (values[list(FAILED), 5:] == 0).all()
 
 
-def test_csv_loads_in_pandas_without_options(performance, tmp_path):
-    """pandas.read_csv with no options: float columns, NaN on failed frames."""
+def test_csv_loads_in_pandas(performance, tmp_path):
+    """pandas.read_csv with skipinitialspace: the names, integer frames and flags, float
+    values, zeros on failed frames."""
     pd = pytest.importorskip("pandas")
     [out] = export(performance, tmp_path / "p.csv")
-    frame = pd.read_csv(out)
-    assert list(frame.columns) == list(CSV_POSE_COLUMNS + UNITS)
+    frame = pd.read_csv(out, skipinitialspace=True)
+    header, _ = csv_table(performance)
+    assert list(frame.columns) == header
     assert frame["frame"].dtype.kind == "i" and frame["success"].dtype.kind == "i"
-    assert frame["AUV11"].isna().sum() == len(FAILED)
-    assert_allclose(frame["AUV11"].to_numpy()[:3], performance.action("AUV11")[:3], rtol=1e-6)
+    assert frame["AU26_r"].dtype.kind == "f" and not frame.isna().any().any()
+    assert (frame.loc[~performance.success, "AU26_r"] == 0).all()
 
 
 def test_openface_rotation_convention():
@@ -415,10 +424,11 @@ def test_csv_uses_confidence_and_depth_when_present(performance):
     p = dataclasses.replace(performance, depth_mm=depth, confidence=np.linspace(0.2, 0.9, n))
     header, table = csv_table(p)
     ok = performance.success
-    assert_allclose(table[ok, 2], p.confidence[ok])
-    assert (table[~ok, 2] == 0).all()
-    assert_allclose(table[ok, 6], depth[ok])
-    assert np.isnan(table[~ok, 6]).all()
+    assert header[3] == "confidence" and header[7] == "pose_Tz"
+    assert_allclose(table[ok, 3], p.confidence[ok])
+    assert (table[~ok, 3] == 0).all()
+    assert_allclose(table[ok, 7], depth[ok])
+    assert (table[~ok, 7] == 0).all()
 
 
 # -- the command line ---------------------------------------------------------------------
@@ -536,17 +546,17 @@ def test_csv_has_openface_gaze_columns(candide, tmp_path):
     p = _looking(candide)
     p = dataclasses.replace(p, rotation=np.zeros_like(p.rotation))
     [out] = export(p, tmp_path / "g.csv", model=candide)
-    df = pd.read_csv(out)
-    assert list(df.columns[4:12]) == ["gaze_0_x", "gaze_0_y", "gaze_0_z", "gaze_1_x",
+    df = pd.read_csv(out, skipinitialspace=True)
+    assert list(df.columns[5:13]) == ["gaze_0_x", "gaze_0_y", "gaze_0_z", "gaze_1_x",
                                       "gaze_1_y", "gaze_1_z", "gaze_angle_x", "gaze_angle_y"]
-    assert df.columns[12] == "pose_Tx"
+    assert df.columns[13] == "pose_Tx"
     assert_allclose(df.loc[5, ["gaze_angle_x", "gaze_angle_y"]].astype(float), 0, atol=1e-6)
     assert_allclose(np.degrees(df.loc[25, "gaze_angle_x"]), 20, atol=1e-4)
     assert np.degrees(df.loc[35, "gaze_angle_y"]) == pytest.approx(-10, abs=1e-4)
     assert (df.loc[p.success, "gaze_0_z"] < 0).all()
-    assert df.loc[~p.success, "gaze_angle_x"].isna().all()
+    assert (df.loc[~p.success, "gaze_angle_x"] == 0).all()
     assert "gaze_0_x" not in pd.read_csv(export(make_performance(candide), tmp_path / "n.csv",
-                                                model=candide)[0]).columns
+                                                model=candide)[0], skipinitialspace=True).columns
 
 
 def test_gltf_gaze_morph_targets(candide, target, tmp_path):
