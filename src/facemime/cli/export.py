@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from ..errors import FacemimeError
+from ..errors import FacemimeError, UsageError
 from .common import EXIT_OK, Stopped
 
 
@@ -18,11 +18,19 @@ def add_parsers(sub, common: argparse.ArgumentParser) -> None:
                        description="Export PERF.json (from 'fit') as glTF 2.0 (.glb, or .gltf "
                                    "with .bin and .jpg beside it): the target's neutral mask, "
                                    "one morph target per action unit, an animation of their "
-                                   "weights; or as an OpenFace-style CSV, one row a frame.")
+                                   "weights; or as CSV, one row a frame: OpenFace 2.2's "
+                                   "table (action units, gaze, head pose) or, with --layout "
+                                   "facemime, the fit's own channels.")
     p.add_argument("input", metavar="PERF.json", help="performance from 'facemime fit'")
     p.add_argument("-o", "--output", required=True,
                    metavar="|".join(f"OUT{s}" for s in EXPORT_SUFFIXES))
     _export_options(p)
+    from ..export.csvfile import CSV_LAYOUTS
+
+    p.add_argument("--layout", choices=CSV_LAYOUTS, default=None,
+                   help="CSV output: 'openface' (default), OpenFace 2.2's FeatureExtraction "
+                        "table with action units AUnn_r/AUnn_c; 'facemime', the "
+                        "performance's own channels (as 'fit --csv')")
     p.set_defaults(run=run_export)
 
     p = sub.add_parser("view", parents=[common],
@@ -70,14 +78,21 @@ def run_export(args: argparse.Namespace) -> int:
 
     out = check_export_path(args.output, target=bool(args.target),
                             head_motion=args.head_motion, relative=args.relative)
+    csv = out.suffix.lower() == ".csv"
+    if args.layout is not None and not csv:
+        raise UsageError(f"--layout applies to CSV output, not to glTF ({out.name})")
     performance = Performance.load(args.input)
     start = time.perf_counter()
-    model = target = None
-    if out.suffix.lower() != ".csv":
+    target = None
+    if csv:
+        from ..export.csvfile import write_csv
+
+        written = [write_csv(out, performance, layout=args.layout or "openface")]
+    else:
         model = load_candide(args.candide)
         target = _target(args, model)
-    written = export(performance, out, model=model, target=target,
-                     head_motion=args.head_motion, relative=args.relative)
+        written = export(performance, out, model=model, target=target,
+                         head_motion=args.head_motion, relative=args.relative)
     elapsed = time.perf_counter() - start
     face = f" on {target.name}" if target is not None else ""
     motion = " with head motion" if args.head_motion else ""
