@@ -24,8 +24,8 @@ from facemime.model import vertices
 from facemime.model.vertices import named_vertices_from_data
 
 SHIPPED = ("candide_vertices", "dlib68_candide", "mediapipe_candide_dense",
-           "mediapipe_candide_paper", "mediapipe_regions", "neutral_regions", "pose_units",
-           "smoothing")
+           "mediapipe_candide_paper", "mediapipe_regions", "neutral_regions", "openface_aus",
+           "pose_units", "smoothing")
 
 
 # -- the loader ---------------------------------------------------------------------
@@ -92,11 +92,12 @@ def test_mediapipe_regions_are_known_and_apart():
 
 # -- every shipped file -------------------------------------------------------------
 def test_every_data_file_loads_through_its_reader():
-    """The eight files are TOML, and each reader accepts its own."""
+    """The nine files are TOML, and each reader accepts its own."""
+    from facemime.export.openface_aus import au_mapping_from_data
     from facemime.fitting.correspondence import TABLES, correspondences_from_data
     from facemime.fitting.dense import regions_from_data
     from facemime.fitting.neutral import region_table_from_data
-    from facemime.fitting.pose import unit_set_from_data
+    from facemime.fitting.pose import load_unit_set, unit_set_from_data
     from facemime.fitting.smoothing import groups_from_data
 
     assert data_names() == SHIPPED
@@ -104,7 +105,9 @@ def test_every_data_file_loads_through_its_reader():
     readers.update(candide_vertices=named_vertices_from_data,
                    mediapipe_regions=regions_from_data,
                    neutral_regions=region_table_from_data, pose_units=unit_set_from_data,
-                   smoothing=groups_from_data)
+                   smoothing=groups_from_data,
+                   openface_aus=lambda data, file: au_mapping_from_data(data, load_unit_set(),
+                                                                        file))
     assert set(readers) == set(SHIPPED)
     sizes = {"mediapipe_candide_paper": 24, "dlib68_candide": 20}
     for name in SHIPPED:
