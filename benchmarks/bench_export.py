@@ -1,9 +1,11 @@
-"""Export speed and size: a 10,000-frame performance as .glb, .gltf and CSV.
+"""Export speed and size: a 10,000-frame performance as .glb, .gltf, CSV and onto a rig.
 
 For each format (bare mask, with and without head motion; a textured .glb with a
 synthetic photo), the seconds to export (best of ``--runs``; goal: under one second)
 and the file size per frame. The performance is synthetic (seeded), with the report's
-six action units and a full yaw/pitch/roll pose, 2% of the frames without a face.
+six action units and a full yaw/pitch/roll pose, 2% of the frames without a face. The
+rig is the tests' ARKit head (``tests/rigs.py``: 52 ARKit-named morph targets and teeth),
+read, animated by ARKit's channels with head motion and written (goal: under one second).
 
 Usage::
 
@@ -22,6 +24,7 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT / "tests"))
+from rigs import arkit_head  # noqa: E402
 from test_export import make_performance, make_target  # noqa: E402
 
 
@@ -57,7 +60,25 @@ def main() -> int:
             goal = "ok" if best < 1.0 else "SLOWER THAN THE 1 s GOAL"
             print(f"  {label:32s} {best:6.3f} s  {size / 1e6:7.3f} MB  "
                   f"{size / args.frames:7.1f} bytes/frame  ({goal})")
+        _rig_case(performance, Path(folder), args.runs, args.frames)
     return 0
+
+
+def _rig_case(performance, folder: Path, runs: int, frames: int) -> None:
+    from facemime.export.rig import animate_rig, read_rig, write_rig
+
+    head = arkit_head(folder / "head.glb")
+    best = np.inf
+    for _ in range(runs):
+        start = time.perf_counter()
+        rig = read_rig(head)
+        animate_rig(rig, performance, head_motion=True)
+        out = write_rig(rig, folder / "animated.glb")
+        best = min(best, time.perf_counter() - start)
+    size = out.stat().st_size - head.stat().st_size
+    goal = "ok" if best < 1.0 else "SLOWER THAN THE 1 s GOAL"
+    print(f"  {'onto a 52-target rig +head':32s} {best:6.3f} s  {size / 1e6:7.3f} MB  "
+          f"{size / frames:7.1f} bytes/frame  ({goal})")
 
 
 if __name__ == "__main__":

@@ -203,3 +203,34 @@ def test_a_gltf_with_its_bin_beside_it(driver, tmp_path):
     out = write_rig(rig, tmp_path / "from_gltf.glb")
     report = validate_gltf(out)[0]
     assert report["issues"]["numErrors"] == 0, describe(report)
+
+
+# -- the command line ---------------------------------------------------------------
+def test_cli_onto_a_rig_and_livelink(driver, tmp_path, capsys):
+    from conftest import one_error_line
+    from facemime.cli import main
+
+    perf = driver.save(tmp_path / "p.json")
+    head = arkit_head(tmp_path / "head.glb")
+    out = tmp_path / "animated.glb"
+    assert main(["export", str(perf), "--rig", str(head), "-o", str(out), "--head-motion",
+                 "--channels", "fit"]) == 0
+    assert "onto head.glb (52 ARKit channels) with head motion" in capsys.readouterr().out
+    rig = read_rig(out)
+    assert [c["target"]["path"] for c in _animation_of(rig)["channels"]] == [
+        "weights", "weights", "rotation"]
+    assert main(["export", str(perf), "-o", str(tmp_path / "take.csv"), "--layout",
+                 "livelink"]) == 0
+    assert (tmp_path / "take.csv").read_text().startswith("Timecode,BlendShapeCount,")
+    for args, message in [
+        (["--rig", str(head), "-o", str(tmp_path / "x.gltf")], "output is .glb or .vrm"),
+        (["--rig", str(head), "-o", str(tmp_path / "x.glb"), "--relative"], "do not apply"),
+        (["--rig", str(tmp_path / "head.fbx"), "-o", str(tmp_path / "x.glb")], "--rig takes"),
+        (["-o", str(tmp_path / "x.csv"), "--channels", "blend"], "--channels applies"),
+        (["-o", str(tmp_path / "x.glb"), "--map", "m.toml"], "goes with --rig"),
+        (["--rig", str(head), "-o", str(tmp_path / "x.glb"), "--channels", "mediapipe"],
+         "no MediaPipe scores"),
+    ]:
+        assert main(["export", str(perf), *args]) == 2, args
+        assert message in one_error_line(capsys.readouterr().err), args
+    assert not (tmp_path / "x.glb").exists() and not (tmp_path / "x.csv").exists()

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from pathlib import Path
 
 from ..errors import FacemimeError, UsageError
 from .common import EXIT_OK, Stopped
@@ -19,18 +20,35 @@ def add_parsers(sub, common: argparse.ArgumentParser) -> None:
                                    "with .bin and .jpg beside it): the target's neutral mask, "
                                    "one morph target per action unit, an animation of their "
                                    "weights; or as CSV, one row a frame: OpenFace 2.2's "
-                                   "table (action units, gaze, head pose) or, with --layout "
-                                   "facemime, the fit's own channels.")
+                                   "table (action units, gaze, head pose); with --layout "
+                                   "facemime, the fit's own channels; with --layout "
+                                   "livelink, Live Link Face's take (ARKit's 52). With --rig, "
+                                   "onto the user's own character: its ARKit-named morph "
+                                   "targets (or VRM 1.0 expressions) animated, all else in "
+                                   "the file kept.")
     p.add_argument("input", metavar="PERF.json", help="performance from 'facemime fit'")
     p.add_argument("-o", "--output", required=True,
                    metavar="|".join(f"OUT{s}" for s in EXPORT_SUFFIXES))
     _export_options(p)
+    from ..channels import CHANNEL_SOURCES
     from ..export.csvfile import CSV_LAYOUTS
 
-    p.add_argument("--layout", choices=CSV_LAYOUTS, default=None,
+    p.add_argument("--layout", choices=(*CSV_LAYOUTS, "livelink"), default=None,
                    help="CSV output: 'openface' (default), OpenFace 2.2's FeatureExtraction "
                         "table with action units AUnn_r/AUnn_c; 'facemime', the "
-                        "performance's own channels (as 'fit --csv')")
+                        "performance's own channels (as 'fit --csv'); 'livelink', Live Link "
+                        "Face's CSV (Unreal, Blender importers): ARKit's 52, head and eyes")
+    p.add_argument("--rig", metavar="AVATAR",
+                   help="the user's character (.glb, .gltf or .vrm) to animate: its morph "
+                        "targets named as ARKit's 52 (case and exporters' prefixes "
+                        "tolerated), or a VRM 1.0 avatar's expressions; -o then .glb or .vrm")
+    p.add_argument("--map", metavar="FILE",
+                   help="with --rig: a TOML file naming the rig's other targets, "
+                        "'\"rig name\" = \"jawOpen\"' a line")
+    p.add_argument("--channels", choices=CHANNEL_SOURCES, default=None,
+                   help="with --rig or --layout livelink: ARKit's channels from the 'fit' "
+                        "(default), from MediaPipe's own scores calibrated to the neutral "
+                        "('mediapipe'), or each from the better of the two ('blend')")
     p.set_defaults(run=run_export)
 
     p = sub.add_parser("view", parents=[common],
@@ -71,30 +89,72 @@ def _target(args: argparse.Namespace, model):
     return Target.from_photo(args.target, model, landmarker=args.landmarker)
 
 
+def _check_rig_options(args: argparse.Namespace) -> None:
+    """Refuse, before any work, what does not go with ``--rig`` (or needs it)."""
+    from ..export.rig import RIG_SUFFIXES
+
+    if args.rig is None:
+        if args.map:
+            raise UsageError("--map names a rig's targets: it goes with --rig")
+        if args.channels and args.layout != "livelink":
+            raise UsageError("--channels applies to --rig and to --layout livelink")
+        return
+    if args.target or args.relative or args.layout:
+        raise UsageError("--rig animates the rig's own face: --target, --relative and "
+                         "--layout do not apply")
+    if Path(args.rig).suffix.lower() not in RIG_SUFFIXES:
+        raise UsageError(f"--rig takes {', '.join(RIG_SUFFIXES)}, got {args.rig!r}")
+    if Path(args.output).suffix.lower() not in (".glb", ".vrm"):
+        raise UsageError(f"with --rig the output is .glb or .vrm, got {args.output!r}")
+
+
+def _export_rig(args: argparse.Namespace, performance) -> tuple[list[Path], str]:
+    from ..export.rig import animate_rig, read_rig, read_target_map, write_rig
+    from ..io import check_writable
+
+    out = check_writable(args.output)
+    rig = read_rig(args.rig)
+    mapping = read_target_map(args.map) if args.map else None
+    binding = animate_rig(rig, performance, source=args.channels or "fit",
+                          target_map=mapping, head_motion=args.head_motion)
+    found = (f"{len(binding.matched)} ARKit channels" if binding.by == "arkit"
+             else f"{len(binding.matched)} VRM expressions")
+    return [write_rig(rig, out)], f" onto {Path(args.rig).name} ({found})"
+
+
 def run_export(args: argparse.Namespace) -> int:
     from ..export import check_export_path, export
     from ..model.files import load_candide
     from ..performance import Performance
 
-    out = check_export_path(args.output, target=bool(args.target),
-                            head_motion=args.head_motion, relative=args.relative)
-    csv = out.suffix.lower() == ".csv"
-    if args.layout is not None and not csv:
-        raise UsageError(f"--layout applies to CSV output, not to glTF ({out.name})")
-    performance = Performance.load(args.input)
+    _check_rig_options(args)
     start = time.perf_counter()
     target = None
-    if csv:
-        from ..export.csvfile import write_csv
-
-        written = [write_csv(out, performance, layout=args.layout or "openface")]
+    if args.rig is not None:
+        performance = Performance.load(args.input)
+        written, face = _export_rig(args, performance)
     else:
-        model = load_candide(args.candide)
-        target = _target(args, model)
-        written = export(performance, out, model=model, target=target,
-                         head_motion=args.head_motion, relative=args.relative)
+        out = check_export_path(args.output, target=bool(args.target),
+                                head_motion=args.head_motion, relative=args.relative)
+        csv = out.suffix.lower() == ".csv"
+        if args.layout is not None and not csv:
+            raise UsageError(f"--layout applies to CSV output, not to glTF ({out.name})")
+        performance = Performance.load(args.input)
+        if args.layout == "livelink":
+            from ..export.livelink import write_livelink
+
+            written = [write_livelink(out, performance, source=args.channels or "fit")]
+        elif csv:
+            from ..export.csvfile import write_csv
+
+            written = [write_csv(out, performance, layout=args.layout or "openface")]
+        else:
+            model = load_candide(args.candide)
+            target = _target(args, model)
+            written = export(performance, out, model=model, target=target,
+                             head_motion=args.head_motion, relative=args.relative)
+        face = f" on {target.name}" if target is not None else ""
     elapsed = time.perf_counter() - start
-    face = f" on {target.name}" if target is not None else ""
     motion = " with head motion" if args.head_motion else ""
     print(f"{args.input}: {performance.n_frames} frames, {len(performance.action_unit_ids)} "
           f"action units{face}{motion}, {elapsed:.1f} s -> "
