@@ -19,9 +19,15 @@ from facemime.export.csvfile import CSV_POSE_COLUMNS, csv_table, openface_rotati
 from facemime.export.gltf import (
     build_gltf,
     head_track,
+    merge_weights,
     normal_deltas,
     quaternions,
+    split_names,
+    split_weights,
+    typical_scales,
+    unit_scales,
     vertex_normals,
+    weight_track,
 )
 from facemime.model.candide import rotation_matrix
 from facemime.performance import Performance
@@ -106,15 +112,34 @@ def sampler_of(gltf, path: str):
     return read_accessor(gltf, sampler.input), read_accessor(gltf, sampler.output)
 
 
+def target_scales(gltf) -> np.ndarray:
+    """(J,) the scale of each signed unit, from the file's ``morph_targets`` records (two a
+    unit, ``+`` then ``-``, with the same scale)."""
+    records = gltf.meshes[0].extras["facemime"]["morph_targets"]
+    assert [r["sign"] for r in records] == [1, -1] * (len(records) // 2)
+    assert [r["scale"] for r in records[::2]] == [r["scale"] for r in records[1::2]]
+    return np.array([r["scale"] for r in records[::2]])
+
+
+def unit_weights(gltf) -> tuple[np.ndarray, np.ndarray]:
+    """(times, (n, J) signed unit weights): the file's keyed split weights, each in [0, 1]
+    and at most one of each pair non-zero, merged back with its scales."""
+    times, keyed = sampler_of(gltf, "weights")
+    keyed = keyed.reshape(len(times), -1)
+    assert keyed.min() >= 0 and keyed.max() <= 1
+    assert (keyed[:, 0::2] * keyed[:, 1::2] == 0).all()
+    return times, merge_weights(keyed, target_scales(gltf))
+
+
 # -- glTF round trips ---------------------------------------------------------------------
 def test_glb_weights_are_the_action_units(candide, performance, tmp_path):
-    """Re-loaded with pygltflib, the morph weights at each fitted frame are its action units."""
+    """Re-loaded with pygltflib, the split morph weights at each fitted frame, merged with
+    their scales, are its action units; every keyed weight is in [0, 1]."""
     [out] = export(performance, tmp_path / "a.glb", model=candide)
     gltf = load_glb(out)
-    times, weights = sampler_of(gltf, "weights")
-    k = len(UNITS)
+    times, weights = unit_weights(gltf)
     assert_allclose(times, performance.time, rtol=0, atol=1e-6)
-    weights = weights.reshape(performance.n_frames, k)
+    assert weights.shape == (performance.n_frames, len(UNITS))
     for i in (0, 1, 7, 25, 39):
         assert_allclose(weights[i], performance.actions[i], rtol=0, atol=1e-6)
     # Frames without a face: held, then eased, exactly as the animation fills them.
@@ -130,14 +155,15 @@ def test_relative_weights_subtract_the_neutral_frame(candide, performance, tmp_p
 
     p = dataclasses.replace(performance, neutral_frame=7)
     [out] = export(p, tmp_path / "r.glb", model=candide, relative=True)
-    _, weights = sampler_of(load_glb(out), "weights")
-    weights = weights.reshape(p.n_frames, len(UNITS))
+    _, weights = unit_weights(load_glb(out))
     assert_allclose(weights[7], 0.0, atol=1e-7)
     assert_allclose(weights[30], p.actions[30] - p.actions[7], atol=1e-6)
 
 
 def test_glb_mesh_and_morph_targets(candide, performance, target, tmp_path):
-    """Base mesh = g0 + S sigma_target, one morph target A_k per unit, named id + name."""
+    """Base mesh = g0 + S sigma_target; two morph targets a unit, +c_k A_k and -c_k A_k,
+    named id+ / id- and the name, c_k the larger bound magnitude of data/pose_units.toml
+    or the largest keyed magnitude where that is more."""
     [out] = export(performance, tmp_path / "a.glb", model=candide, target=target)
     gltf = load_glb(out)
     [mesh] = gltf.meshes
@@ -147,16 +173,27 @@ def test_glb_mesh_and_morph_targets(candide, performance, target, tmp_path):
     accessor = gltf.accessors[prim.attributes.POSITION]
     assert accessor.min == [float(x) for x in base.min(axis=0)]
     assert accessor.max == [float(x) for x in base.max(axis=0)]
-    assert len(prim.targets) == len(UNITS)
-    for unit, morph in zip(UNITS, prim.targets, strict=True):
+    assert len(prim.targets) == 2 * len(UNITS)
+    from facemime.fitting.pose import load_unit_set
+
+    bounds = load_unit_set().subset(UNITS)
+    largest = np.nanmax(np.abs(performance.actions), axis=0)
+    scales = target_scales(gltf)
+    assert_allclose(scales, np.maximum(np.maximum(-bounds.lower, bounds.upper), largest))
+    assert (scales > np.maximum(-bounds.lower, bounds.upper)).sum() >= 2  # 0.8 > AUV3's 0.338
+    for j, morph in enumerate(prim.targets):
+        unit, sign = UNITS[j // 2], (1, -1)[j % 2]
         delta = read_accessor(gltf, morph["POSITION"])
-        assert_allclose(delta, candide.action_units[candide.action_unit_index(unit)], atol=1e-6)
+        unit_move = candide.action_units[candide.action_unit_index(unit)]
+        assert_allclose(delta, sign * scales[j // 2] * unit_move, atol=1e-6)
         acc = gltf.accessors[morph["POSITION"]]
         assert acc.min == [float(x) for x in delta.min(axis=0)]
         assert acc.max == [float(x) for x in delta.max(axis=0)]
+        assert acc.name == unit + "+-"[j % 2]
     names = mesh.extras["targetNames"]
-    assert names[1].startswith("AUV11 ") and "jaw" in names[1].lower()
-    assert mesh.weights == [0.0] * len(UNITS)
+    assert names[:2] == ["AUV0+ Upper lip raiser (AU10)", "AUV0- Upper lip raiser (AU10)"]
+    assert names[2].startswith("AUV11+ ") and "jaw" in names[2].lower()
+    assert mesh.weights == [0.0] * 2 * len(UNITS)
     tri = read_accessor(gltf, prim.indices).reshape(-1, 3)
     mask = candide.oriented_triangles()
     np.testing.assert_array_equal(tri[:len(mask)], mask)
@@ -182,13 +219,16 @@ def test_mouth_primitive_moves_with_the_mask(candide, performance, target, tmp_p
     assert_allclose(vertices, mouth_interior(base, base).vertices, atol=1e-6)
     tri = read_accessor(gltf, mouth.indices).reshape(-1, 3)
     np.testing.assert_array_equal(tri, mouth_interior(base, base).triangles)
-    assert len(mouth.targets) == len(UNITS)
+    assert len(mouth.targets) == 2 * len(UNITS)
     part = mouth_interior(base, base).part
-    for unit, morph in zip(UNITS, mouth.targets, strict=True):
+    scales = target_scales(gltf)
+    for j, morph in enumerate(mouth.targets):
+        unit, sign = UNITS[j // 2], (1, -1)[j % 2]
         delta = read_accessor(gltf, morph["POSITION"])
-        moved = base + 0.7 * candide.action_units[candide.action_unit_index(unit)]
+        unit_move = sign * scales[j // 2] * candide.action_units[candide.action_unit_index(unit)]
+        moved = base + 0.7 * unit_move
         assert_allclose(vertices + 0.7 * delta, mouth_interior(moved, base).vertices, atol=1e-5)
-        if unit == "AUV11":  # jaw drop: lower teeth down, upper teeth still
+        if unit == "AUV11" and sign > 0:  # jaw drop: lower teeth down, upper teeth still
             assert (delta[part == 2, 1] < -0.05).all()
             assert_allclose(delta[part == 1], 0.0, atol=1e-7)
     material = gltf.materials[mouth.material]
@@ -309,8 +349,8 @@ def test_gltf_with_separate_files(candide, performance, target, tmp_path):
     assert (tmp_path / "anim.jpg").read_bytes()[:2] == b"\xff\xd8"
     gltf = pygltflib.GLTF2().load(str(tmp_path / "anim.gltf"))
     gltf.convert_buffers(pygltflib.BufferFormat.BINARYBLOB)
-    _, weights = sampler_of(gltf, "weights")
-    assert_allclose(weights.reshape(-1, len(UNITS))[20], performance.actions[20], atol=1e-6)
+    _, weights = unit_weights(gltf)
+    assert_allclose(weights[20], performance.actions[20], atol=1e-6)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["anim.bin", "anim.gltf", "anim.jpg"]
 
 
@@ -558,14 +598,118 @@ def test_gltf_gaze_morph_targets(candide, target, tmp_path):
     [out] = export(p, tmp_path / "g.glb", model=candide, target=target)
     gltf = load_glb(out)
     face, mouth = gltf.meshes[0].primitives
-    assert len(face.targets) == len(mouth.targets) == len(UNITS) + 4
-    assert gltf.meshes[0].extras["targetNames"][-4:] == list(GAZE_TARGETS)
-    yaw_left = read_accessor(gltf, face.targets[len(UNITS)]["POSITION"])
+    k = 2 * len(UNITS)
+    assert len(face.targets) == len(mouth.targets) == k + 8
+    assert gltf.meshes[0].extras["targetNames"][-8:] == split_names(GAZE_TARGETS)
+    assert gltf.meshes[0].extras["targetNames"][k:k + 2] == ["gaze yaw left+", "gaze yaw left-"]
+    assert_allclose(target_scales(gltf)[-4:], 1.0)
+    yaw_left = read_accessor(gltf, face.targets[k]["POSITION"])
     assert (np.abs(yaw_left).sum(axis=1) > 0).sum() == 4  # the left eyeball's quad
-    _, weights = sampler_of(gltf, "weights")
-    w = weights.reshape(p.n_frames, -1)
+    assert_allclose(read_accessor(gltf, face.targets[k + 1]["POSITION"]), -yaw_left)
+    _, w = unit_weights(gltf)
     assert_allclose(w[5, -4:], 0, atol=1e-6)
     assert 0.5 < w[25, len(UNITS)] <= 1 and abs(w[25, len(UNITS) + 1]) < 1e-6
     [report] = validate_gltf(export(p, tmp_path / "v.glb", model=candide, target=target)[0])
     assert report["issues"]["numErrors"] == 0 and report["issues"]["numWarnings"] == 0, \
         describe(report)
+
+
+# -- the split, scaled morph targets ------------------------------------------------------
+def posed_from_file(gltf, frames) -> np.ndarray:
+    """(len(frames), V, 3) the face primitive at keyed frames: base + sum_j w_j D_j, as
+    any glTF viewer computes it from the file alone."""
+    face = gltf.meshes[0].primitives[0]
+    base = read_accessor(gltf, face.attributes.POSITION).astype(np.float64)
+    targets = np.stack([read_accessor(gltf, t["POSITION"]) for t in face.targets])
+    times, keyed = sampler_of(gltf, "weights")
+    keyed = keyed.reshape(len(times), -1).astype(np.float64)
+    return base + np.einsum("fj,jvc->fvc", keyed[list(frames)], targets)
+
+
+@pytest.mark.parametrize("relative", [False, True], ids=["fitted", "relative"])
+def test_posed_mesh_is_the_models_deform(candide, performance, target, tmp_path, relative):
+    """The mesh the file poses at each sampled frame (its split targets and weights)
+    equals the model's deform() at that frame's action units, within 1e-5 model units:
+    the scales and the split change nothing a viewer shows."""
+    p = dataclasses.replace(performance, neutral_frame=7)
+    [out] = export(p, tmp_path / "d.glb", model=candide, target=target, relative=relative)
+    frames = (0, 3, 7, 11, 16, 25, 39)
+    alpha = weight_track(p, relative=relative)
+    expected = np.stack([candide.deform(sigma=target.shape_units,
+                                        alpha=candide.full_alpha(UNITS, alpha[i]))
+                         for i in frames])
+    assert_allclose(posed_from_file(load_glb(out), frames), expected, rtol=0, atol=1e-5)
+    assert np.abs(alpha[list(frames)]).max() > 0.3  # the frames are not all near neutral
+
+
+def test_split_weights_round_trip():
+    """split_weights: non-negative, one of each pair zero, <= 1 at the scale of the
+    largest magnitude, and merge_weights gives the signed values back exactly."""
+    rng = np.random.default_rng(1832148575)
+    w = rng.uniform(-2, 2, (50, 5))
+    w[3, 1] = 0.0
+    scales = np.abs(w).max(axis=0)
+    split = split_weights(w, scales)
+    assert split.shape == (50, 10) and split.min() >= 0 and split.max() == 1.0
+    assert (split[:, ::2] * split[:, 1::2] == 0).all()
+    assert_allclose(split[:, 1::2], np.maximum(-w, 0) / scales)
+    assert_allclose(merge_weights(split, scales), w, rtol=0, atol=1e-15)
+    assert split_names(["AUV2", "gaze yaw left"], ["Lip stretcher", ""]) == [
+        "AUV2+ Lip stretcher", "AUV2- Lip stretcher", "gaze yaw left+", "gaze yaw left-"]
+
+
+def test_typical_scales_follow_the_stated_rules(candide):
+    """A pose unit: the larger bound magnitude; another AUV: 1; another FAP: the median
+    of the listed FAP units with its FAPU tag, or of all listed FAP units; and the
+    keyed range where it is larger."""
+    from facemime.fitting.pose import load_unit_set
+
+    listed = load_unit_set()
+    bound = dict(zip(listed.ids, np.maximum(-listed.lower, listed.upper), strict=True))
+    mns = [bound[u] for u in listed.ids if u.startswith("FAP")
+           and candide.action_unit_fapu[candide.action_unit_index(u)] == "MNS"]
+    faps = [bound[u] for u in listed.ids if u.startswith("FAP")]
+    assert len(mns) == 4  # FAP59, FAP60, FAP4, FAP5
+    ids = ["AUV2", "FAP31", "AUV7", "FAP3", "FAP37"]  # FAP3 is MNS, FAP37 ES (none listed)
+    assert_allclose(typical_scales(candide, ids),
+                    [1.516, 0.086, 1.0, np.median(mns), np.median(faps)])
+    assert 0.03 < np.median(mns) < 0.05
+    keyed = np.array([[0.1, -0.2, 0.5, 0.0, 0.0], [2.0, 0.01, -0.4, 0.0, 0.0]])
+    assert_allclose(unit_scales(candide, ids, keyed),
+                    [2.0, 0.2, 1.0, np.median(mns), np.median(faps)])
+
+
+def test_weight_one_stays_near_the_face(candide, tmp_path):
+    """Each target at weight 1 moves the mask less than 0.4 model units (the mask is 1.9
+    tall), and the bounding box three.js gives the morphed mesh (the neutral box widened
+    by every target's own min and max, BufferGeometry.computeBoundingBox) grows by less
+    than 0.4 mask heights on any axis; the old raw units (a FAP moves its vertex by 1
+    model unit at weight 1) grow it by more than a mask height: twice as tall."""
+    p = make_performance(candide, units=("AUV0", "AUV11", "FAP59", "FAP31", "FAP19"))
+    actions = np.array(p.actions) * [1, 1, 0.02, 0.05, 0.04]  # a real fit's FAP range
+    p = dataclasses.replace(p, actions=actions)
+    gltf = load_glb(export(p, tmp_path / "s.glb", model=candide)[0])
+    face = gltf.meshes[0].primitives[0]
+    base = read_accessor(gltf, face.attributes.POSITION)
+    height = np.ptp(base[:, 1])
+
+    def growth(moves: np.ndarray) -> float:
+        low = np.minimum(moves.min(axis=(0, 1)), 0)
+        high = np.maximum(moves.max(axis=(0, 1)), 0)
+        return float(np.max(high - low) / height)
+
+    targets = np.stack([read_accessor(gltf, t["POSITION"]) for t in face.targets])
+    assert np.linalg.norm(targets, axis=2).max() < 0.4  # AUV11 at 1.308: 0.365
+    assert growth(targets) < 0.4, growth(targets)
+    raw = candide.action_units[[candide.action_unit_index(u) for u in p.action_unit_ids]]
+    assert growth(raw) > 1.0 and np.linalg.norm(raw, axis=2).max() >= 1.0, growth(raw)
+
+
+def test_scene_extras_hold_the_frame_rate_and_range(candide, performance):
+    """scenes[0].extras.facemime: the source's fps and the first and last frame numbers
+    (time x fps), where Blender's importer puts them on the scene."""
+    start = dataclasses.replace(performance, time=np.asarray(performance.time) + 2.0)
+    for p, first in ((performance, 0), (start, 50)):
+        doc = build_gltf(p, candide).document
+        assert doc["scenes"][0]["extras"]["facemime"] == {
+            "fps": 25.0, "frame_start": first, "frame_end": first + 39, "frames": 40}

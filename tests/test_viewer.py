@@ -39,6 +39,19 @@ def require_viewer() -> None:
         pytest.skip(str(exc))
 
 
+def unit_values(state: dict, glb: Path) -> np.ndarray:
+    """(J,) the signed unit weights the page's mesh shows: its morph influences (two a
+    unit, split and scaled) merged with the scales that ``glb`` records."""
+    import pygltflib
+
+    from facemime.export.gltf import merge_weights
+
+    records = pygltflib.GLTF2().load(str(glb)).meshes[0].extras["facemime"]["morph_targets"]
+    influences = np.array(state["weights"])
+    assert influences.min() >= 0 and len(influences) == len(records)
+    return merge_weights(influences[None], [r["scale"] for r in records[::2]])[0]
+
+
 def grey_of(i: int) -> int:
     """The grey level of frame ``i`` of the test video: it says which frame is shown."""
     return round(20 + 215 * i / (N - 1))
@@ -163,7 +176,7 @@ def test_page_loads_and_shows_the_face(page, tmp_path):
     # Textured: the face has the photo's many colours, not one flat shade.
     assert image[face].std(axis=0).mean() > 20
     state = page.state()
-    assert state["targetNames"][1].startswith("AUV11")
+    assert [n.split()[0] for n in state["targetNames"][:3]] == ["AUV0+", "AUV0-", "AUV11+"]
     assert page.page.locator("#legend .unit").count() == 6
 
 
@@ -186,26 +199,28 @@ def test_two_times_differ_in_the_face(page, performance, tmp_path):
 
 
 @pytest.mark.parametrize("frames", [(5, 30, 17)])
-def test_scrubbing_moves_video_and_mesh_together(page, performance, frames):
+def test_scrubbing_moves_video_and_mesh_together(page, performance, view_folder, frames):
     """The scrub bar sets the video's frame and the mesh's weights to the same frame."""
     for i in frames:
         page.scrub_to(float(performance.time[i]))
         state = page.state()
         assert state["frame"] == i
         assert state["videoTime"] == pytest.approx(performance.time[i], abs=1e-3)
-        assert_allclose(state["weights"], performance.actions[i], atol=1e-5)
+        assert_allclose(unit_values(state, view_folder / "face.glb"), performance.actions[i],
+                        atol=1e-5)
         grey = page.shot("#video")[40:-40, 60:-60].mean()
         assert abs(grey - grey_of(i)) < 3.5, f"video shows grey {grey:.1f}, frame {i} is " \
                                              f"{grey_of(i)}"
 
 
-def test_frame_stepping_and_play(page, performance):
+def test_frame_stepping_and_play(page, performance, view_folder):
     """The step buttons move one frame; play moves time on, pause stops it."""
     page.scrub_to(float(performance.time[20]))
     page.page.click("#next")
     page.settle()
     assert page.state()["frame"] == 21
-    assert_allclose(page.state()["weights"], performance.actions[21], atol=1e-5)
+    assert_allclose(unit_values(page.state(), view_folder / "face.glb"),
+                    performance.actions[21], atol=1e-5)
     page.page.click("#prev")
     page.page.click("#prev")
     page.settle()
@@ -362,8 +377,9 @@ def test_real_driver_and_photo(browser, tmp_path, landmarker_path):
         state = p.state()
         assert state["videoTime"] == pytest.approx(1.0, abs=1e-3)
         k = len(performance.action_unit_ids)  # then the gaze's four (test_export.py)
-        assert_allclose(state["weights"][:k], performance.actions[25], atol=1e-5)
-        assert len(state["weights"]) == k + 4
+        assert_allclose(unit_values(state, folder / "face.glb")[:k], performance.actions[25],
+                        atol=1e-5)
+        assert len(state["weights"]) == 2 * (k + 4)
         p.page.screenshot(path=str(tmp_path / "real.png"))
         face = face_pixels(p.shot("#face"))
         assert face.mean() > 0.08

@@ -3,12 +3,18 @@
 The file holds one mesh, the neutral CANDIDE-3 mask of the face being animated
 (``g0 + S sigma``: the target's fitted shape units, or the model's mean shape without a
 target), with vertex normals and consistently wound triangles, textured from the
-target's photo where there is one. Each action unit of the performance is one morph
-target, ``A_k`` in model units, named ``"<id> <name>"``; an animation plays their
-coefficients as the mesh's morph weights at the driver's timestamps, so that at time
-``t`` the mesh is ``g0 + S sigma + sum_k alpha_k(t) A_k`` (Eq. 5 of the report).
-With head motion a second set of channels moves the node: rotation, translation and
-scale relative to the driver's neutral frame.
+target's photo where there is one. Each action unit ``k`` of the performance is two
+morph targets, ``"<id>+ <name>"`` holding ``c_k A_k`` and ``"<id>- <name>"`` holding
+``-c_k A_k`` (model units), where the scale ``c_k`` (:func:`unit_scales`) is the unit's
+typical largest coefficient, so that weight 1 is its full typical displacement. The
+animation plays ``max(alpha_k, 0) / c_k`` and ``max(-alpha_k, 0) / c_k`` on them
+(:func:`split_weights`) at the driver's timestamps: every weight is in [0, 1], so no
+importer's clamp at 0 or at 1 changes the motion, and at time ``t`` the mesh is still
+``g0 + S sigma + sum_k alpha_k(t) A_k`` (Eq. 5 of the report). The gaze's four signed
+targets are split the same way (scale 1). With head motion a second set of channels
+moves the node: rotation, translation and scale relative to the driver's neutral frame.
+The scene's extras hold the source's frame rate and frame range (:func:`frame_range`),
+which Blender's importer turns into the scene's custom properties.
 
 The mesh has a second primitive, the inside of the mouth (:mod:`facemime.render.mouth`:
 a cavity closed at the back, teeth and a tongue, textured by facemime's own atlas), with
@@ -26,6 +32,7 @@ from __future__ import annotations
 import io
 import json
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -43,7 +50,8 @@ from ..retarget.target import Target
 __all__ = ["GltfScene", "build_gltf", "write_gltf", "vertex_normals", "normal_deltas",
            "quaternions", "weight_track", "head_track", "texture_image", "glb_bytes",
            "to_pygltf", "mouth_image", "mouth_primitive", "gaze_targets", "gaze_weights",
-           "GAZE_TARGETS"]
+           "GAZE_TARGETS", "typical_scales", "unit_scales", "split_weights", "merge_weights",
+           "split_names", "frame_range"]
 
 _FLOAT, _USHORT, _UINT = 5126, 5123, 5125
 _ARRAY_BUFFER, _ELEMENT_ARRAY_BUFFER = 34962, 34963
@@ -312,6 +320,113 @@ def gaze_weights(performance: Performance, base: np.ndarray) -> np.ndarray:
     return np.clip(shift, -1.0, 1.0).reshape(len(moved), 4)
 
 
+def typical_scales(model: CandideModel, unit_ids: tuple[str, ...] | list[str]) -> np.ndarray:
+    """(K,) each action unit's typical largest coefficient, CANDIDE's units: weight 1 of
+    its morph targets.
+
+    A unit of ``data/pose_units.toml`` takes the larger magnitude of its bounds there
+    (measured on the 15 shared clips: their 0.5th to 99.5th percentiles widened by half
+    the range each side, so real faces stay inside). Another AUV unit takes 1, the
+    unit's full displacement as CANDIDE-3 defines it (the file's AUV bounds are 0.3 to
+    1.6). Another FAP unit (its direction in model units: a coefficient is model units
+    of the moved vertex) takes the median of that file's FAP units with the same MPEG-4
+    FAPU tag (``MNS``, ``MW``, ``ENS``, ``ES``, ``IRISD``: units measured against the same
+    facial distance move alike), or of all its FAP units where none shares the tag.
+    """
+    from ..fitting.pose import load_unit_set
+
+    listed = load_unit_set()
+    bound = dict(zip(listed.ids, np.maximum(np.abs(listed.lower), np.abs(listed.upper)),
+                     strict=True))
+    fapu = dict(zip(model.action_unit_ids, model.action_unit_fapu, strict=True))
+    listed_faps = [u for u in listed.ids if u.startswith("FAP")]
+
+    def typical(unit: str) -> float:
+        if unit in bound:
+            return float(bound[unit])
+        if not unit.startswith("FAP"):
+            return 1.0
+        alike = [bound[u] for u in listed_faps if fapu.get(u) == fapu.get(unit)]
+        return float(np.median(alike or [bound[u] for u in listed_faps]))
+
+    return np.array([typical(u) for u in unit_ids], dtype=np.float64)
+
+
+def unit_scales(model: CandideModel, unit_ids: tuple[str, ...] | list[str],
+                weights: np.ndarray) -> np.ndarray:
+    """(K,) morph-target scales ``c_k``: the typical largest coefficient
+    (:func:`typical_scales`), or the largest magnitude the animation keys where that is
+    more (a clip beyond the typical range, or ``--relative`` weights), so that every
+    keyed weight of :func:`split_weights` is at most 1.
+
+    Parameters
+    ----------
+    model : CandideModel
+    unit_ids : sequence of str, length K
+    weights : (n, K) array_like
+        The coefficients the animation keys (finite), CANDIDE's units.
+    """
+    weights = np.asarray(weights, dtype=np.float64).reshape(-1, len(unit_ids))
+    largest = np.abs(weights).max(axis=0, initial=0.0)
+    return np.maximum(typical_scales(model, unit_ids), largest)
+
+
+def split_weights(weights: np.ndarray, scales: np.ndarray) -> np.ndarray:
+    """(n, 2K) the non-negative weights of the split morph targets.
+
+    Column ``2k`` is ``max(w_k, 0) / c_k`` (target ``+``, holding ``c_k A_k``) and column
+    ``2k + 1`` is ``max(-w_k, 0) / c_k`` (target ``-``, holding ``-c_k A_k``), so that
+    ``sum_j split_j D_j = sum_k w_k A_k`` exactly, and each weight is in ``[0, |w_k| /
+    c_k]``.
+
+    Parameters
+    ----------
+    weights : (n, K) array_like
+        Signed coefficients.
+    scales : (K,) array_like
+        Positive.
+    """
+    w = np.asarray(weights, dtype=np.float64) / np.asarray(scales, dtype=np.float64)
+    return np.stack([np.maximum(w, 0.0), np.maximum(-w, 0.0)], axis=-1).reshape(len(w), -1)
+
+
+def merge_weights(split: np.ndarray, scales: np.ndarray) -> np.ndarray:
+    """(n, K) the signed coefficients back from :func:`split_weights`'s (n, 2K)."""
+    pairs = np.asarray(split, dtype=np.float64).reshape(len(split), -1, 2)
+    return (pairs[..., 0] - pairs[..., 1]) * np.asarray(scales, dtype=np.float64)
+
+
+def split_names(ids: Sequence[str], names: Sequence[str] | None = None) -> list[str]:
+    """The split targets' names, two an id: ``"AUV2+ Lip stretcher (AU20)"`` and
+    ``"AUV2- Lip stretcher (AU20)"``; ``"gaze yaw left+"``, ``"gaze yaw left-"`` where
+    there is no name."""
+    names = [""] * len(ids) if names is None else names
+    return [f"{uid}{sign} {name}".strip()
+            for uid, name in zip(ids, names, strict=True) for sign in "+-"]
+
+
+def frame_range(performance: Performance) -> dict:
+    """The source's frame rate and the first and last frame numbers of the animation.
+
+    Frame ``f`` is at ``f / fps`` seconds: Blender's glTF importer keys a time ``t`` at
+    frame ``t * fps`` of the scene's frame rate, so with the scene at ``fps`` the keys
+    land on these frames. The rate is the source's (``source.fps``), else the median of
+    the frame times' steps, else 25.
+
+    Returns
+    -------
+    dict
+        ``fps`` (float), ``frame_start`` and ``frame_end`` (int), ``frames`` (the keys).
+    """
+    t = np.asarray(performance.time, dtype=np.float64)
+    fps = performance.source.get("fps")
+    if not fps or not np.isfinite(fps) or fps <= 0:
+        steps = np.diff(t)
+        fps = 1.0 / float(np.median(steps)) if steps.size else 25.0
+    return {"fps": float(fps), "frame_start": int(np.rint(t[0] * fps)),
+            "frame_end": int(np.rint(t[-1] * fps)), "frames": int(t.size)}
+
+
 def _power_of_two(side: int, largest: int) -> int:
     """The smallest power of two at least ``side`` (no detail lost), at most ``largest``."""
     return int(min(2 ** int(np.ceil(np.log2(max(side, 1)))), 2 ** int(np.log2(largest))))
@@ -434,18 +549,19 @@ def build_gltf(performance: Performance, model: CandideModel, *, target: Target 
     triangles = model.oriented_triangles()
     # The buffer's views and accessors are made in this order: the face, its morph
     # targets, the mouth, the animation, and the photo last.
+    plan = _morph_plan(performance, model, units, base, relative=relative)
     pack = _Packer()
     face, texture = _face_primitive(pack, base, triangles, target)
-    morphs, names, looks = _face_morphs(pack, performance, model, units, base, triangles)
-    mouth = _mouth_primitive(pack, base, model.action_units[units], looks, target)
+    morphs = _face_morphs(pack, plan, base, triangles)
+    mouth = _mouth_primitive(pack, base, plan, target)
     if morphs:
         face["targets"], mouth["targets"] = morphs, mouth.pop("moved")
     else:
         mouth.pop("moved")
-    doc = _document(performance, target, [face, mouth], names, looks, mouth.pop("image"),
+    doc = _document(performance, target, [face, mouth], plan, mouth.pop("image"),
                     textured=texture is not None)
-    animation = _animation(pack, performance, times, base, bool(morphs), looks is not None,
-                           head_motion=head_motion, relative=relative)
+    animation = _animation(pack, performance, times, plan.keyed if morphs else None,
+                           head_motion=head_motion)
     if animation is not None:
         doc["animations"] = [animation]
     texture_view = None
@@ -488,41 +604,85 @@ def _face_primitive(pack: _Packer, base: np.ndarray, triangles: np.ndarray,
     return {"attributes": attributes, "indices": indices, "material": 0, "mode": 4}, texture
 
 
-def _face_morphs(pack: _Packer, performance: Performance, model: CandideModel,
-                 units: list[int], base: np.ndarray, triangles: np.ndarray
-                 ) -> tuple[list[dict], list[str], np.ndarray | None]:
-    """One morph target an action unit (and four for the gaze, where the performance has
-    one), their names, and the gaze's displacements (None without gaze)."""
-    with np.errstate(all="ignore"):  # a unit that never fits gives NaN: the fallback
-        typical = np.nanpercentile(np.where(performance.success[:, None],
-                                            performance.actions, np.nan), 90, axis=0)
-    turns = normal_deltas(base, model.action_units[units], triangles,
-                          reach=typical).astype(np.float32)
-    morphs = [{"POSITION": pack.accessor(model.action_units[j].astype(np.float32), "VEC3",
-                                         target=_ARRAY_BUFFER, bounds=True,
-                                         name=performance.action_unit_ids[i]),
-               "NORMAL": pack.accessor(turns[i], "VEC3", target=_ARRAY_BUFFER)}
-              for i, j in enumerate(units)]
-    names = [f"{uid} {name}".strip() for uid, name in
-             zip(performance.action_unit_ids, performance.action_unit_names, strict=True)]
-    looks = gaze_targets(base) if performance.gaze is not None else None
-    if looks is not None:  # four more targets: each eyeball's quad, across and up
-        morphs += [{"POSITION": pack.accessor(d.astype(np.float32), "VEC3",
-                                              target=_ARRAY_BUFFER, bounds=True, name=name),
-                    "NORMAL": pack.accessor(np.zeros_like(d, np.float32), "VEC3",
-                                            target=_ARRAY_BUFFER)}
-                   for name, d in zip(GAZE_TARGETS, looks, strict=True)]
-        names += list(GAZE_TARGETS)
-    return morphs, names, looks
+@dataclass(frozen=True)
+class _MorphPlan:
+    """The split morph targets of a performance, before they are packed.
+
+    Attributes
+    ----------
+    names : list of str, length 2J
+        ``"<id>+ <name>"``, ``"<id>- <name>"`` a unit (then the gaze's, ``"gaze yaw left+"``..).
+    displacements : (2J, V, 3) ndarray
+        Of the mask, model units: ``+c A`` and ``-c A`` a unit.
+    keyed : (n, 2J) ndarray
+        The weights at each frame, in [0, 1].
+    reach : (2J,) ndarray
+        Each target's typical weight (the 90th percentile of its positive weights on
+        fitted frames; NaN where it is never positive), for :func:`normal_deltas`.
+    records : list of dict, length 2J
+        ``unit``, ``sign`` (+1 or -1) and ``scale`` of each target, for the file's extras.
+    n_units : int
+        K: the first 2K targets are the action units', the rest the gaze's.
+    gaze : bool
+    """
+
+    names: list[str]
+    displacements: np.ndarray
+    keyed: np.ndarray
+    reach: np.ndarray
+    records: list[dict]
+    n_units: int
+    gaze: bool
 
 
-def _mouth_primitive(pack: _Packer, base: np.ndarray, units: np.ndarray,
-                     looks: np.ndarray | None, target: Target | None) -> dict:
+def _morph_plan(performance: Performance, model: CandideModel, units: list[int],
+                base: np.ndarray, *, relative: bool) -> _MorphPlan:
+    """Two targets an action unit, scaled by :func:`unit_scales`, and two a gaze target."""
+    ids = list(performance.action_unit_ids)
+    signed = weight_track(performance, relative=relative)
+    scales = unit_scales(model, ids, np.where(np.isfinite(signed), signed, 0.0))
+    labels = list(performance.action_unit_names)
+    moves = model.action_units[units]
+    gaze = performance.gaze is not None
+    if gaze:  # four more signed targets, each eyeball's quad across and up; scale 1
+        signed = np.concatenate([signed, gaze_weights(performance, base)], axis=1)
+        scales = np.concatenate([scales, np.ones(len(GAZE_TARGETS))])
+        moves = np.concatenate([moves, gaze_targets(base)])
+        labels += [""] * len(GAZE_TARGETS)
+        ids += list(GAZE_TARGETS)
+    keyed = split_weights(signed, scales)
+    scaled = moves * scales[:, None, None]
+    displacements = np.stack([scaled, -scaled], axis=1).reshape(-1, *np.shape(base))
+    used = performance.success[:, None] & (keyed > 0)  # a target never used: NaN, the fallback
+    reach = np.array([np.percentile(w[u], 90) if u.any() else np.nan
+                      for w, u in zip(keyed.T, used.T, strict=True)])
+    records = [{"unit": uid, "sign": sign, "scale": float(c)}
+               for uid, c in zip(ids, scales, strict=True) for sign in (1, -1)]
+    return _MorphPlan(names=split_names(ids, labels), displacements=displacements, keyed=keyed,
+                      reach=reach, records=records, n_units=len(units), gaze=gaze)
+
+
+def _face_morphs(pack: _Packer, plan: _MorphPlan, base: np.ndarray,
+                 triangles: np.ndarray) -> list[dict]:
+    """The face's morph targets: positions and normal deltas (none for the gaze's)."""
+    k = 2 * plan.n_units
+    turns = np.zeros(plan.displacements.shape, np.float32)
+    turns[:k] = normal_deltas(base, plan.displacements[:k], triangles, reach=plan.reach[:k])
+    names = [f"{r['unit']}{'+' if r['sign'] > 0 else '-'}" for r in plan.records]
+    return [{"POSITION": pack.accessor(d.astype(np.float32), "VEC3", target=_ARRAY_BUFFER,
+                                       bounds=True, name=name),
+             "NORMAL": pack.accessor(turn, "VEC3", target=_ARRAY_BUFFER)}
+            for name, d, turn in zip(names, plan.displacements, turns, strict=True)]
+
+
+def _mouth_primitive(pack: _Packer, base: np.ndarray, plan: _MorphPlan,
+                     target: Target | None) -> dict:
     """The mouth's primitive; its morph targets under ``moved`` (the same as the face's,
     the gaze's still) and its atlas's buffer view under ``image``."""
-    m_vertices, m_triangles, m_uv, m_moved = mouth_primitive(base, units)
-    if looks is not None:  # the mouth does not move with the eyes
-        m_moved = np.concatenate([m_moved, np.zeros((len(GAZE_TARGETS), *m_vertices.shape))])
+    k = 2 * plan.n_units
+    m_vertices, m_triangles, m_uv, m_moved = mouth_primitive(base, plan.displacements[:k])
+    # the mouth does not move with the eyes
+    m_moved = np.concatenate([m_moved, np.zeros((len(plan.names) - k, *m_vertices.shape))])
     attributes = {
         "POSITION": pack.accessor(m_vertices.astype(np.float32), "VEC3",
                                   target=_ARRAY_BUFFER, bounds=True),
@@ -540,8 +700,7 @@ def _mouth_primitive(pack: _Packer, base: np.ndarray, units: np.ndarray,
 
 
 def _document(performance: Performance, target: Target | None, primitives: list[dict],
-              names: list[str], looks: np.ndarray | None, mouth_view: int, *,
-              textured: bool) -> dict:
+              plan: _MorphPlan, mouth_view: int, *, textured: bool) -> dict:
     """The glTF document around the mesh: scene, node, materials, images, samplers."""
     morphed = "targets" in primitives[0]
     material: dict = {"name": "face", "pbrMetallicRoughness": {
@@ -549,16 +708,18 @@ def _document(performance: Performance, target: Target | None, primitives: list[
     doc: dict = {
         "asset": {"version": "2.0", "generator": _generator()},
         "scene": 0,
-        "scenes": [{"name": "facemime", "nodes": [0]}],
+        # Blender's importer makes a scene's extras the scene's custom properties.
+        "scenes": [{"name": "facemime", "nodes": [0],
+                    "extras": {"facemime": frame_range(performance)}}],
         "nodes": [{"name": "face", "mesh": 0}],
         "meshes": [{
             "name": "CANDIDE-3" if target is None else f"CANDIDE-3 on {target.name}",
             "primitives": primitives,
             **({"weights": [0.0] * len(primitives[0]["targets"])} if morphed else {}),
-            "extras": {"targetNames": names,
+            "extras": {"targetNames": plan.names,
                        "facemime": {"action_units": list(performance.action_unit_ids),
-                                    **({"gaze": list(GAZE_TARGETS)} if looks is not None
-                                       else {})}},
+                                    **({"gaze": list(GAZE_TARGETS)} if plan.gaze else {}),
+                                    "morph_targets": plan.records}},
         }],
         "materials": [material, {"name": "mouth", "pbrMetallicRoughness": {
             "metallicFactor": 0.0, "roughnessFactor": 0.6,
@@ -577,11 +738,10 @@ def _document(performance: Performance, target: Target | None, primitives: list[
     return doc
 
 
-def _animation(pack: _Packer, performance: Performance, times: np.ndarray, base: np.ndarray,
-               morphed: bool, gaze: bool, *, head_motion: bool, relative: bool
-               ) -> dict | None:
-    """The animation: the morph weights (and the gaze's), and the head's motion with
-    ``head_motion``; None where there is nothing to animate."""
+def _animation(pack: _Packer, performance: Performance, times: np.ndarray,
+               keyed: np.ndarray | None, *, head_motion: bool) -> dict | None:
+    """The animation: the morph weights ``keyed`` (None: no morph targets), and the
+    head's motion with ``head_motion``; None where there is nothing to animate."""
     samplers: list[dict] = []
     channels: list[dict] = []
     time_accessor = pack.accessor(times, "SCALAR", bounds=True, name="time")
@@ -591,11 +751,8 @@ def _animation(pack: _Packer, performance: Performance, times: np.ndarray, base:
                          "output": pack.accessor(values.astype(np.float32), kind)})
         channels.append({"sampler": len(samplers) - 1, "target": {"node": 0, "path": path}})
 
-    if morphed:
-        weights = weight_track(performance, relative=relative)
-        if gaze:
-            weights = np.concatenate([weights, gaze_weights(performance, base)], axis=1)
-        channel(weights, "SCALAR", "weights")
+    if keyed is not None:
+        channel(keyed, "SCALAR", "weights")
     if head_motion:
         translation, rotation, scale = head_track(performance)
         channel(translation, "VEC3", "translation")
