@@ -168,3 +168,27 @@ def test_real_fit_plays_exactly_in_blender(candide, tmp_path, landmarker_path):
     report = probe(glb)
     assert (report["fps"], report["frame_start"], report["frame_end"]) == (30, 0, 71)
     assert_plays_the_performance(report, p, glb, np.arange(72))
+
+
+def test_a_rig_plays_its_channels_in_blender(candide, performance, tmp_path):
+    """The tests' skinned ARKit head with facemime's animation, imported with the recipe:
+    the scene at the source's rate and range, and each of the face's 52 shape keys (named
+    as ARKit's) plays its channel within 1e-3 on every frame, the teeth's jawOpen too."""
+    from facemime.channels import ARKIT_NAMES, arkit_channels
+    from facemime.export.rig import animate_rig, read_rig, write_rig
+    from rigs import arkit_head
+
+    rig = read_rig(arkit_head(tmp_path / "head.glb"))
+    animate_rig(rig, performance)
+    glb = write_rig(rig, tmp_path / "animated.glb")
+    report = probe(glb)
+    assert (report["fps"], report["frame_start"], report["frame_end"]) == (30, 0, 39)
+    expected = arkit_channels(performance).filled()
+    assert expected.max() > 0.3
+    assert len(report["objects"]) == 2  # the face and the teeth (both have jawOpen)
+    keys = report["samples"]
+    for frame, sample in enumerate(keys):
+        played = np.array([sample["keys"][n] for n in ARKIT_NAMES])
+        np.testing.assert_allclose(played, expected[frame], atol=1e-3)
+        assert sample["keys"]["customBite"] == 0.0
+    assert all(slider == [0.0, 1.0] for slider in report["sliders"].values())

@@ -74,13 +74,16 @@ def test_onto_an_arkit_head(driver, tmp_path):
     after = read_rig(out)
     # what was there is there, unchanged
     old, new = before.document, after.document
-    for key in ("nodes", "meshes", "materials", "skins", "scenes", "extensionsUsed", "asset"):
+    for key in ("nodes", "meshes", "materials", "skins", "extensionsUsed", "asset"):
         assert new[key] == old[key], key
+    assert new["scenes"][0].pop("extras") == {"facemime": {
+        "fps": 30.0, "frame_start": 0, "frame_end": 29, "frames": 30}}
+    assert new["scenes"] == old["scenes"]
     assert new["accessors"][:len(old["accessors"])] == old["accessors"]
     assert new["bufferViews"][:len(old["bufferViews"])] == old["bufferViews"]
     assert bytes(after.blob[:len(before.blob)]) == bytes(before.blob)
-    assert [a["name"] for a in new["animations"]] == ["idle", "facemime"]
-    assert new["animations"][0] == old["animations"][0]
+    assert [a["name"] for a in new["animations"]] == ["facemime", "idle"]
+    assert new["animations"][1] == old["animations"][0]
     # the weights
     animation = _animation_of(after)
     targets = {c["target"]["node"]: animation["samplers"][c["sampler"]]

@@ -3,7 +3,10 @@
 One module per format, chosen from a plain table by the output's suffix:
 
 - ``.glb``, ``.gltf``: glTF 2.0 morph-target animation (:mod:`facemime.export.gltf`);
-- ``.csv``: an OpenFace-style table, one row a frame (:mod:`facemime.export.csvfile`).
+- ``.csv``: OpenFace 2.2's table, one row a frame (:mod:`facemime.export.csvfile`), or
+  the fit's own channels, or a Live Link Face take (:mod:`facemime.export.livelink`).
+
+Onto the user's own character (``--rig``): :mod:`facemime.export.rig`.
 """
 
 from __future__ import annotations
@@ -21,7 +24,7 @@ __all__ = ["export", "check_export_path", "EXPORT_SUFFIXES"]
 
 #: Output suffixes and the format each writes.
 EXPORT_SUFFIXES = {".glb": "glTF 2.0 binary", ".gltf": "glTF 2.0 with .bin (and .jpg) beside it",
-                   ".csv": "OpenFace-style CSV"}
+                   ".csv": "CSV (OpenFace 2.2, facemime or Live Link Face)"}
 
 
 def export(performance: Performance, path: str | os.PathLike[str], *,

@@ -2,11 +2,12 @@
 
 ``facemime export PERF.json --rig avatar.glb -o animated.glb`` reads the user's glTF
 (``.glb``, ``.gltf`` or ``.vrm``), finds its morph targets by ARKit name, or by VRM 1.0
-expression where it has none, and writes the file back with one animation more: the
-weights of those targets at the driver's timestamps (and the head's rotation with
-``head_motion``). Nothing else in the file changes: meshes, materials, skins, other
-animations and extensions are written back as they were read, and the new data is
-appended to the binary chunk.
+expression where it has none, and writes the file back with one animation more, first
+among its animations: the weights of those targets at the driver's timestamps (and the
+head's rotation with ``head_motion``). Nothing else in the file changes: meshes,
+materials, skins, other animations and extensions are written back as they were read,
+and the new data is appended to the binary chunk; the scene's ``extras`` gain
+``facemime``, the source's frame rate and range, for Blender (``docs/blender.md``).
 
 Names are matched loosely (:func:`canonical_name`): case, separators and the common
 prefixes of exporters (``blendShape1.``, ``Face:``, ``BS_``, ``ARKit_``) do not count,
@@ -468,9 +469,26 @@ def animate_rig(rig: Rig, performance: Performance, *, source: str = "fit",
                          "interpolation": "LINEAR"})
         targets.append({"node": head, "path": "rotation"})
     channel_list = [{"sampler": k, "target": t} for k, t in enumerate(targets)]
-    doc.setdefault("animations", []).append(
-        {"name": name, "samplers": samplers, "channels": channel_list})
+    # First: the animation players and Blender's importer play (Blender makes the first
+    # one each object has its active action and stashes the others).
+    doc.setdefault("animations", []).insert(
+        0, {"name": name, "samplers": samplers, "channels": channel_list})
+    _mark_frames(doc, performance)
     return binding
+
+
+def _mark_frames(doc: dict, performance: Performance) -> None:
+    """The source's frame rate and range in the scene's ``extras.facemime``, where
+    docs/blender.md's import reads them (the scene's other extras kept)."""
+    from .gltf import frame_range
+
+    scenes = doc.get("scenes") or []
+    index = doc.get("scene", 0)
+    if not 0 <= index < len(scenes):
+        return
+    extras = scenes[index].setdefault("extras", {})
+    if isinstance(extras, dict):
+        extras["facemime"] = frame_range(performance)
 
 
 def write_rig(rig: Rig, path: str | os.PathLike[str]) -> Path:
