@@ -108,7 +108,28 @@ function makeScene(canvas, gltf) {
 }
 
 // -- the action-unit curves ---------------------------------------------------------------
+// The curves come in groups (data.groups: the mouth, the eyes, the brows, ...), one panel
+// each with its own scale and its name, so that a unit of small range is not flattened by
+// one of large range. Within a group each curve has its own colour, the legend's.
+function groupsOf(data) {
+  if (Array.isArray(data.groups) && data.groups.length) return data.groups;
+  return [{ name: "", units: data.units.map((_, k) => k) }];
+}
+
+function unitColours(data) {
+  const colours = new Array(data.units.length).fill(COLOURS[0]);
+  for (const group of groupsOf(data)) {
+    group.units.forEach((k, j) => {
+      colours[k] = group.units.length <= COLOURS.length ? COLOURS[j]
+        : `hsl(${Math.round((360 * j) / group.units.length)}, 75%, ${j % 2 ? 70 : 55}%)`;
+    });
+  }
+  return colours;
+}
+
 function drawPlot(canvas, data, time) {
+  const groups = groupsOf(data);
+  const colours = unitColours(data);
   const ctx = canvas.getContext("2d");
   const ratio = window.devicePixelRatio || 1;
   const w = canvas.clientWidth, h = canvas.clientHeight;
@@ -118,24 +139,41 @@ function drawPlot(canvas, data, time) {
   ctx.fillStyle = "#15181c";
   ctx.fillRect(0, 0, w, h);
   const t0 = data.time[0], t1 = data.time[data.time.length - 1];
-  let lo = 0, hi = 0;
-  for (const row of data.weights) for (const v of row) { lo = Math.min(lo, v); hi = Math.max(hi, v); }
-  if (hi - lo < 1e-6) hi = lo + 1;
   const pad = 6;
   const x = (t) => pad + (w - 2 * pad) * (t1 > t0 ? (t - t0) / (t1 - t0) : 0);
-  const y = (v) => h - pad - (h - 2 * pad) * (v - lo) / (hi - lo);
-  ctx.strokeStyle = "#3a3f46";
-  ctx.beginPath(); ctx.moveTo(pad, y(0)); ctx.lineTo(w - pad, y(0)); ctx.stroke();
+  const band = (h - 2 * pad) / groups.length;
   const step = Math.max(1, Math.floor(data.time.length / (2 * w)));
-  data.units.forEach((unit, k) => {
-    ctx.strokeStyle = COLOURS[k % COLOURS.length];
-    ctx.lineWidth = 1.3;
-    ctx.beginPath();
-    for (let i = 0; i < data.time.length; i += step) {
-      const px = x(data.time[i]), py = y(data.weights[i][k]);
-      if (i === 0) ctx.moveTo(px, py); else ctx.lineTo(px, py);
+  groups.forEach((group, g) => {
+    let lo = 0, hi = 0;
+    for (const row of data.weights) {
+      for (const k of group.units) {
+        if (Number.isFinite(row[k])) { lo = Math.min(lo, row[k]); hi = Math.max(hi, row[k]); }
+      }
     }
-    ctx.stroke();
+    if (hi - lo < 1e-6) hi = lo + 1;
+    const top = pad + g * band, bottom = top + band - 2;
+    const y = (v) => bottom - (bottom - top - 2) * (v - lo) / (hi - lo);
+    ctx.strokeStyle = "#3a3f46";
+    ctx.beginPath(); ctx.moveTo(pad, y(0)); ctx.lineTo(w - pad, y(0)); ctx.stroke();
+    if (g > 0) {
+      ctx.strokeStyle = "#2a2e34";
+      ctx.beginPath(); ctx.moveTo(0, top - 1); ctx.lineTo(w, top - 1); ctx.stroke();
+    }
+    for (const k of group.units) {
+      ctx.strokeStyle = colours[k];
+      ctx.lineWidth = 1.3;
+      ctx.beginPath();
+      for (let i = 0; i < data.time.length; i += step) {
+        const px = x(data.time[i]), py = y(data.weights[i][k]);
+        if (i === 0) ctx.moveTo(px, py); else ctx.lineTo(px, py);
+      }
+      ctx.stroke();
+    }
+    if (group.name) {
+      ctx.fillStyle = "#9aa3ad";
+      ctx.font = "11px sans-serif";
+      ctx.fillText(`${group.name} (${lo.toFixed(2)} to ${hi.toFixed(2)})`, pad + 2, top + 11);
+    }
   });
   ctx.strokeStyle = "#ffffff";
   ctx.lineWidth = 1.5;
@@ -145,13 +183,23 @@ function drawPlot(canvas, data, time) {
 
 function legend(data) {
   const box = $("legend");
-  data.units.forEach((unit, k) => {
-    const item = document.createElement("span");
-    item.className = "unit";
-    item.innerHTML = `<i style="background:${COLOURS[k % COLOURS.length]}"></i>`;
-    item.appendChild(document.createTextNode(`${unit.id} ${unit.name}`));
-    box.appendChild(item);
-  });
+  const colours = unitColours(data);
+  for (const group of groupsOf(data)) {
+    if (group.name) {
+      const head = document.createElement("span");
+      head.className = "group";
+      head.textContent = `${group.name}:`;
+      box.appendChild(head);
+    }
+    for (const k of group.units) {
+      const unit = data.units[k];
+      const item = document.createElement("span");
+      item.className = "unit";
+      item.innerHTML = `<i style="background:${colours[k]}"></i>`;
+      item.appendChild(document.createTextNode(unit.name ? `${unit.id} ${unit.name}` : unit.id));
+      box.appendChild(item);
+    }
+  }
 }
 
 // -- the player ---------------------------------------------------------------------------
@@ -284,6 +332,8 @@ async function main() {
       videoReady: data.video ? video.readyState : null,
       weights: Array.from(view.mesh.morphTargetInfluences || []),
       targetNames: Object.keys(view.mesh.morphTargetDictionary || {}),
+      groups: groupsOf(data).map((g) => g.name),
+      colours: unitColours(data),
     }),
   };
   show(t0);

@@ -104,6 +104,7 @@ def _primitive(b: _Builder, positions, normals, tris, targets, material: int,
 def _document(target_names: list[str], vrm: bool) -> tuple[dict, bytes]:
     b = _Builder()
     positions, normals, tris = _sphere()
+    positions = positions + [0, 1.6, 0]  # bound to the head joint, where it stands at rest
     head = _primitive(b, positions, normals, tris,
                       _targets(positions, normals, len(target_names), 1), 0, skinned=True)
     small, small_n, small_t = _sphere(4, 8, 0.02)

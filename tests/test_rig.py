@@ -237,3 +237,10 @@ def test_cli_onto_a_rig_and_livelink(driver, tmp_path, capsys):
         assert main(["export", str(perf), *args]) == 2, args
         assert message in one_error_line(capsys.readouterr().err), args
     assert not (tmp_path / "x.glb").exists() and not (tmp_path / "x.csv").exists()
+    for args, message in [
+        (["--rig", str(head), "--target", str(head)], "do not apply"),
+        (["--map", "m.toml"], "go with --rig"),
+        (["--rig", str(tmp_path / "none.glb")], "none.glb"),
+    ]:
+        assert main(["view", str(perf), "--no-browser", *args]) == 2, args
+        assert message in one_error_line(capsys.readouterr().err), args

@@ -441,3 +441,53 @@ def test_no_background_through_the_open_mouth(browser, candide, tmp_path, yaw):
             tmp_path / f"{name.replace(' ', '_')}.png")
     assert seen["mouth"] == 0, seen
     assert seen["no mouth"] > 100, seen
+
+
+# -- a rig ---------------------------------------------------------------------------
+def test_a_rig_plays_its_channels(browser, candide, tmp_path):
+    """`view --rig`: the page shows the user's head (the tests' 52-target rig) and its
+    morph influences at a frame are the ARKit channels there; the curves are the 52
+    channels in four labelled panels, each curve its own colour within its panel."""
+    from facemime.channels import ARKIT_NAMES, arkit_channels
+    from rigs import arkit_head
+
+    require_viewer()
+    rng = np.random.default_rng(7)
+    units = ("AUV11", "AUV6", "AUV14", "AUV2", "FAP19")
+    actions = rng.uniform(-0.2, 0.8, (N, len(units)))
+    actions[0] = 0
+    perf = make_performance(candide, n=N, fps=FPS, units=units)
+    import dataclasses
+
+    perf = dataclasses.replace(perf, actions=actions, success=np.ones(N, bool),
+                               method="pose")
+    rig = arkit_head(tmp_path / "head.glb")
+    folder = build_view(tmp_path / "view", perf, candide, rig=rig)
+    data = json.loads((folder / "data.json").read_text())
+    assert [u["id"] for u in data["units"]] == list(ARKIT_NAMES)
+    assert [g["name"] for g in data["groups"]] == ["mouth", "eyes", "brows", "cheeks and nose"]
+    assert sorted(k for g in data["groups"] for k in g["units"]) == list(range(52))
+    expected = arkit_channels(perf).filled()
+    with serve(folder) as server:
+        page = Page(browser, server.url)
+        try:
+            assert page.errors() == [], page.console
+            frame = int(np.argmax(expected[:, ARKIT_NAMES.index("jawOpen")]))
+            page.page.evaluate("(t) => facemimeViewer.seek(t)", float(perf.time[frame]))
+            state = page.state()
+            assert state["targetNames"] == list(ARKIT_NAMES)
+            assert_allclose(state["weights"], expected[frame], atol=2e-3)
+            assert state["groups"] == ["mouth", "eyes", "brows", "cheeks and nose"]
+            for group in data["groups"]:
+                colours = [state["colours"][k] for k in group["units"]]
+                assert len(set(colours)) == len(colours), group["name"]
+            assert page.page.locator("#legend .unit").count() == 52
+            assert page.page.locator("#legend .group").count() == 4
+            from PIL import Image
+
+            image, plot = page.shot("#face"), page.shot("#plot")
+            Image.fromarray(plot.astype(np.uint8)).save(tmp_path / "plot.png")
+            Image.fromarray(image.astype(np.uint8)).save(tmp_path / "rig.png")
+            assert face_pixels(image).mean() > 0.02  # the head is in view
+        finally:
+            page.close()

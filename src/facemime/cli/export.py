@@ -30,7 +30,6 @@ def add_parsers(sub, common: argparse.ArgumentParser) -> None:
     p.add_argument("-o", "--output", required=True,
                    metavar="|".join(f"OUT{s}" for s in EXPORT_SUFFIXES))
     _export_options(p)
-    from ..channels import CHANNEL_SOURCES
     from ..export.csvfile import CSV_LAYOUTS
 
     p.add_argument("--layout", choices=(*CSV_LAYOUTS, "livelink"), default=None,
@@ -38,17 +37,7 @@ def add_parsers(sub, common: argparse.ArgumentParser) -> None:
                         "table with action units AUnn_r/AUnn_c; 'facemime', the "
                         "performance's own channels (as 'fit --csv'); 'livelink', Live Link "
                         "Face's CSV (Unreal, Blender importers): ARKit's 52, head and eyes")
-    p.add_argument("--rig", metavar="AVATAR",
-                   help="the user's character (.glb, .gltf or .vrm) to animate: its morph "
-                        "targets named as ARKit's 52 (case and exporters' prefixes "
-                        "tolerated), or a VRM 1.0 avatar's expressions; -o then .glb or .vrm")
-    p.add_argument("--map", metavar="FILE",
-                   help="with --rig: a TOML file naming the rig's other targets, "
-                        "'\"rig name\" = \"jawOpen\"' a line")
-    p.add_argument("--channels", choices=CHANNEL_SOURCES, default=None,
-                   help="with --rig or --layout livelink: ARKit's channels from the 'fit' "
-                        "(default), from MediaPipe's own scores calibrated to the neutral "
-                        "('mediapipe'), or each from the better of the two ('blend')")
+    _rig_options(p)
     p.set_defaults(run=run_export)
 
     p = sub.add_parser("view", parents=[common],
@@ -66,7 +55,24 @@ def add_parsers(sub, common: argparse.ArgumentParser) -> None:
     p.add_argument("--port", type=int, default=0, metavar="N",
                    help="port on 127.0.0.1 (default: a free one)")
     p.add_argument("--no-browser", action="store_true", help="do not open a browser")
+    _rig_options(p)
     p.set_defaults(run=run_view)
+
+
+def _rig_options(p: argparse.ArgumentParser) -> None:
+    from ..channels import CHANNEL_SOURCES
+
+    p.add_argument("--rig", metavar="AVATAR",
+                   help="the user's character (.glb, .gltf or .vrm) to animate: its morph "
+                        "targets named as ARKit's 52 (case and exporters' prefixes "
+                        "tolerated), or a VRM 1.0 avatar's expressions; -o then .glb or .vrm")
+    p.add_argument("--map", metavar="FILE",
+                   help="with --rig: a TOML file naming the rig's other targets, "
+                        "'\"rig name\" = \"jawOpen\"' a line")
+    p.add_argument("--channels", choices=CHANNEL_SOURCES, default=None,
+                   help="with --rig or --layout livelink: ARKit's channels from the 'fit' "
+                        "(default), from MediaPipe's own scores calibrated to the neutral "
+                        "('mediapipe'), or each from the better of the two ('blend')")
 
 
 def _export_options(p: argparse.ArgumentParser) -> None:
@@ -166,12 +172,20 @@ def run_view(args: argparse.Namespace) -> int:
     import shutil
     import webbrowser
 
+    from ..io import existing_file
     from ..model.files import load_candide
     from ..performance import Performance
     from ..retarget.target import target_photo
     from ..viewer import ViewServer, build_view, driver_video, find_driver, viewer_script
 
     viewer_script()  # fail first if the page's JavaScript was never built
+    if args.rig is not None:
+        if args.target or args.relative:
+            raise UsageError("--rig shows the rig's own face: --target and --relative do not "
+                             "apply")
+        existing_file(args.rig, "rig")
+    elif args.map or args.channels:
+        raise UsageError("--map and --channels go with --rig")
     if args.driver:
         driver_video(args.driver)
     if args.target:
@@ -186,9 +200,15 @@ def run_view(args: argparse.Namespace) -> int:
     folder = None
     try:
         model = load_candide(args.candide)
+        mapping = None
+        if args.map:
+            from ..export.rig import read_target_map
+
+            mapping = read_target_map(args.map)
         folder = build_view(args.output, performance, model, target=_target(args, model),
                             driver=driver, head_motion=args.head_motion,
-                            relative=args.relative)
+                            relative=args.relative, rig=args.rig, target_map=mapping,
+                            channels=args.channels or "fit")
         server.folder = folder
         server.start()
         print(f"{args.input}: {performance.n_frames} frames -> {folder}, serving at "

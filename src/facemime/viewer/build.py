@@ -123,12 +123,51 @@ def _transcode(source: Path, out: Path, fps: float) -> None:
             video.write(frame.image)
 
 
+#: The panels of the page's plot for ARKit's channels, by the start of their names.
+ARKIT_GROUPS = (("mouth", ("jaw", "mouth", "tongue")), ("eyes", ("eye",)),
+                ("brows", ("brow",)), ("cheeks and nose", ("cheek", "nose")))
+
+
+def unit_groups(unit_ids: tuple[str, ...]) -> list[dict]:
+    """The plot's panels for CANDIDE units: the face regions of
+    ``data/neutral_regions.toml`` (mouth, eyes, brows), then any other."""
+    from ..fitting.neutral import load_region_table
+
+    table = load_region_table()
+    regions: dict[str, list[int]] = {}
+    for k, unit in enumerate(unit_ids):
+        regions.setdefault(table.unit_region(unit) or "other", []).append(k)
+    return [{"name": name, "units": units} for name, units in regions.items()]
+
+
+def channel_groups(names: tuple[str, ...]) -> list[dict]:
+    """The plot's panels for ARKit's channels (:data:`ARKIT_GROUPS`)."""
+    out = []
+    for group, starts in ARKIT_GROUPS:
+        units = [k for k, n in enumerate(names) if n.startswith(starts)]
+        if units:
+            out.append({"name": group, "units": units})
+    return out
+
+
 def view_data(performance: Performance, *, video: str | None, title: str,
-              relative: bool = False) -> dict:
-    """The ``data.json`` of the page: times, the morph weights and the unit names."""
+              relative: bool = False, channels=None) -> dict:
+    """The ``data.json`` of the page: times, the curves, their names and their panels.
+
+    The curves are the morph weights of the mask's units, or with ``channels``
+    (:class:`~facemime.channels.Channels`, a rig's) those channels, gaps filled.
+    """
     from ..export.gltf import weight_track
 
-    weights = np.round(weight_track(performance, relative=relative), 5) + 0.0
+    if channels is None:
+        weights = weight_track(performance, relative=relative)
+        units = [{"id": u, "name": n} for u, n in
+                 zip(performance.action_unit_ids, performance.action_unit_names, strict=True)]
+        groups = unit_groups(performance.action_unit_ids)
+    else:
+        weights = channels.filled()
+        units = [{"id": n, "name": ""} for n in channels.names]
+        groups = channel_groups(channels.names)
     return {
         "format": VIEW_FORMAT,
         "title": title,
@@ -136,18 +175,32 @@ def view_data(performance: Performance, *, video: str | None, title: str,
         "time": np.round(performance.time, 6).tolist(),
         "offset": float(performance.time[0]),
         "success": np.asarray(performance.success, bool).tolist(),
-        "units": [{"id": u, "name": n} for u, n in
-                  zip(performance.action_unit_ids, performance.action_unit_names, strict=True)],
-        "weights": weights.tolist(),
+        "units": units,
+        "groups": groups,
+        "weights": (np.round(weights, 5) + 0.0).tolist(),
         "glb": "face.glb",
         "video": video,
     }
 
 
+def _write_rig(path: Path, performance: Performance, rig: str | os.PathLike[str],
+               target_map: dict[str, str] | None, source: str, head_motion: bool):
+    """Write the animated rig as ``face.glb``; its channels, for the curves."""
+    from ..channels import arkit_channels
+    from ..export.rig import animate_rig, read_rig, write_rig
+
+    found = read_rig(rig)
+    animate_rig(found, performance, source=source, target_map=target_map,
+                head_motion=head_motion)
+    write_rig(found, path)
+    return arkit_channels(performance, source)
+
+
 def build_view(folder: str | os.PathLike[str] | None, performance: Performance,
                model: CandideModel, *, target: Target | None = None,
                driver: str | os.PathLike[str] | None = None, head_motion: bool = False,
-               relative: bool = False) -> Path:
+               relative: bool = False, rig: str | os.PathLike[str] | None = None,
+               target_map: dict[str, str] | None = None, channels: str = "fit") -> Path:
     """Write the viewer's folder for a performance.
 
     Parameters
@@ -166,6 +219,14 @@ def build_view(folder: str | os.PathLike[str] | None, performance: Performance,
         Move the face's head as the driver's moves.
     relative : bool, default False
         Action units relative to the driver's neutral frame, as ``animate`` uses them.
+    rig : path-like, optional
+        The user's character (``.glb``, ``.gltf``, ``.vrm``) to show instead of the mask,
+        animated as ``facemime export --rig`` animates it (:mod:`facemime.export.rig`);
+        the curves are then its ARKit channels.
+    target_map : dict, optional
+        With ``rig``: rig target names to ARKit channels.
+    channels : {'fit', 'mediapipe', 'blend'}
+        With ``rig``: where the channels come from.
 
     Returns
     -------
@@ -205,8 +266,13 @@ def build_view(folder: str | os.PathLike[str] | None, performance: Performance,
         legal = script.with_name("viewer.js.LEGAL.txt")
         if legal.is_file():  # the licences of what the bundle holds (three.js)
             shutil.copyfile(legal, work / "viewer.js.LEGAL.txt")
-        write_gltf(work / "face.glb", performance, model, target=target,
-                   head_motion=head_motion, relative=relative)
+        driven = None
+        if rig is None:
+            write_gltf(work / "face.glb", performance, model, target=target,
+                       head_motion=head_motion, relative=relative)
+        else:
+            driven = _write_rig(work / "face.glb", performance, rig, target_map, channels,
+                                head_motion)
         video = None
         if driver is not None:
             video = "driver.mp4"
@@ -217,10 +283,11 @@ def build_view(folder: str | os.PathLike[str] | None, performance: Performance,
                 _transcode(Path(driver), work / video,
                            float(performance.source.get("fps") or 25.0))
         name = Path(str(performance.source.get("path") or "performance")).name
-        title = name + (f" \u2192 {target.name}" if target is not None else "")
+        face = target.name if target is not None else Path(rig).name if rig else None
+        title = name + (f" \u2192 {face}" if face else "")
         with open(work / "data.json", "w", encoding="utf-8") as f:
-            json.dump(view_data(performance, video=video, title=title, relative=relative), f,
-                      separators=(",", ":"), allow_nan=False)
+            json.dump(view_data(performance, video=video, title=title, relative=relative,
+                                channels=driven), f, separators=(",", ":"), allow_nan=False)
         (work / MARKER).write_text("made by facemime view; may be replaced by it\n")
         os.chmod(work, 0o777 & ~_umask())  # mkdtemp made it private
         if final is None:
