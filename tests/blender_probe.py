@@ -11,7 +11,7 @@ frame rate set before the import, the frame range after it); with ``--plain`` it
 imported as File > Import does with Blender's defaults (24 fps, frames 1-250). The JSON
 holds the scene's range and rate, its ``facemime`` custom property, each shape key's
 slider range, and at every frame asked (default: the scene's range) each shape key's
-value and each mesh object's world matrix (Blender's axes, Z up), for
+value, each mesh object's world matrix and each pose bone's (Blender's axes, Z up), for
 tests/test_blender.py to compare.
 """
 
@@ -63,6 +63,7 @@ def main() -> None:
         recipe()(args.gltf, shading=args.shading)
     facemime = scene.get("facemime")
     meshes = [o for o in scene.objects if o.type == "MESH"]
+    armatures = [o for o in scene.objects if o.type == "ARMATURE"]
     keyed = [o for o in meshes if o.data.shape_keys is not None]
     blocks = [kb for o in keyed for kb in o.data.shape_keys.key_blocks[1:]]  # not Basis
     frames = ([float(f) for f in args.frames.split(",")] if args.frames
@@ -75,6 +76,8 @@ def main() -> None:
             "frame": frame,
             "keys": {kb.name: kb.value for kb in blocks},
             "matrix_world": {o.name: [list(row) for row in o.matrix_world] for o in meshes},
+            "bones": {f"{a.name}/{b.name}": [list(row) for row in a.matrix_world @ b.matrix]
+                      for a in armatures for b in a.pose.bones},
         })
     report = {
         "blender": bpy.app.version_string,

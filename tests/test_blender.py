@@ -118,6 +118,30 @@ def test_shape_keys_frames_and_rate_in_blender(candide, performance, tmp_path):
     assert all(slider == [0.0, 1.0] for slider in report["sliders"].values())
 
 
+def test_a_rigs_head_bone_turns_in_blender(candide, performance, tmp_path):
+    """With head motion, the rig's head bone turns in Blender by the driver's rotation
+    relative to its neutral frame (in Blender's axes), within 1e-3, whatever way Blender
+    points the bone itself."""
+    from facemime.export.rig import animate_rig, read_rig, write_rig
+    from facemime.model.candide import rotation_matrix
+    from rigs import arkit_head
+
+    rig = read_rig(arkit_head(tmp_path / "head.glb"))
+    animate_rig(rig, performance, head_motion=True)
+    glb = write_rig(rig, tmp_path / "moving.glb")
+    report = probe(glb)
+    [head] = [k for k in report["samples"][0]["bones"] if k.endswith("/Head")]
+    world = np.array([np.array(s["bones"][head])[:3, :3] for s in report["samples"]])
+    ok = performance.success
+    r = rotation_matrix(*np.radians(performance.rotation).T)
+    ref = performance.neutral_frame
+    for f in np.flatnonzero(ok)[::5]:
+        turned = world[f] @ world[ref].T
+        expected = AXES @ (r[f] @ r[ref].T) @ AXES.T
+        np.testing.assert_allclose(turned, expected, atol=1e-3)
+    assert np.abs(world[np.flatnonzero(ok)[-1]] - world[ref]).max() > 0.05  # it moved
+
+
 def test_head_motion_in_blender(candide, performance, tmp_path):
     """With --head-motion the object's world matrix at sampled frames is the
     performance's pose relative to its neutral frame (rotation R_i R_k^T, the image
