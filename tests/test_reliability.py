@@ -560,3 +560,21 @@ def test_perf_json_written_row_by_row_is_json_dump_of_the_document(tmp_path, can
     text = perf.save(tmp_path / "p.json").read_text()
     assert text == json.dumps(perf.to_dict(), separators=(",", ":"), allow_nan=False) + "\n"
     assert "NaN" not in text and json.loads(text)["frames"]["scale"][2] is None
+
+
+def test_pending_files_are_known_until_committed_or_discarded(tmp_path):
+    """A temporary file is registered from the moment it exists (signals held while it is
+    made), so that a stop signal arriving before the code that would remove it is inside
+    its try still leaves nothing: the command line's handler discards what is pending."""
+    from facemime.io.files import PendingFile, discard_pending
+
+    kept, dropped, lost = (PendingFile(tmp_path / f"{n}.mp4") for n in ("kept", "dropped",
+                                                                          "lost"))
+    Path(kept.tmp).write_bytes(b"x")
+    kept.commit()
+    dropped.discard()
+    assert Path(lost.tmp).exists()
+    discard_pending()
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["kept.mp4"]
+    discard_pending()  # idempotent
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["kept.mp4"]

@@ -44,8 +44,9 @@ from .performance import Performance
 from .performance.series import fill_missing, rest_gaze
 
 __all__ = ["ARKIT_NAMES", "VRM_PRESETS", "CHANNEL_SOURCES", "Channels", "ChannelMap",
-           "load_channel_map", "arkit_channels", "calibrate", "fit_channels", "mediapipe_channels",
-           "vrm_expressions", "load_vrm_map", "VrmMap"]
+           "load_channel_map", "arkit_channels", "calibrate", "channel_rests", "apply_rests",
+           "raw_fit_channels", "smoothed_scores", "scores_in_arkit_order", "fit_channels",
+           "mediapipe_channels", "vrm_expressions", "load_vrm_map", "VrmMap"]
 
 #: Where the channels come from: ``--channels``.
 CHANNEL_SOURCES = ("fit", "mediapipe", "blend")
@@ -220,12 +221,29 @@ class Channels:
         return np.clip(fill_missing(self.values, ok, self.time), 0.0, 1.0)
 
 
-def _gaze_channels(performance: Performance, table: ChannelMap) -> dict[str, np.ndarray]:
-    if performance.gaze is None:
-        return {}
-    relative = performance.gaze - rest_gaze(performance)  # (n, 2, 2) degrees
-    return {name: np.clip(row.sign * relative[:, row.eye, row.angle] / row.full_deg, 0, 1)
-            for name, row in table.gaze.items()}
+def raw_fit_channels(relative: np.ndarray, unit_ids: tuple[str, ...],
+                     gaze: np.ndarray | None, table: ChannelMap | None = None) -> np.ndarray:
+    """(n, 52) the fit's channels before calibration: the map's sums, clipped to [0, 1].
+
+    Parameters
+    ----------
+    relative : (n, K) array_like
+        Action units less their neutral reference (NaN reads as 0).
+    unit_ids : tuple of str, length K
+    gaze : (n, 2, 2) array_like or None
+        Each eye's gaze relative to its rest, degrees (:attr:`Performance.gaze` less
+        :func:`~facemime.performance.series.rest_gaze`).
+    table : ChannelMap, optional
+    """
+    table = table or load_channel_map()
+    weights = table.weights(tuple(unit_ids))
+    values = np.clip(np.nan_to_num(np.asarray(relative, dtype=np.float64)) @ weights.T, 0, 1)
+    if gaze is not None:
+        g = np.asarray(gaze, dtype=np.float64)
+        for name, row in table.gaze.items():
+            values[:, table.names.index(name)] = np.nan_to_num(
+                np.clip(row.sign * g[:, row.eye, row.angle] / row.full_deg, 0, 1))
+    return values
 
 
 def fit_channels(performance: Performance, table: ChannelMap | None = None) -> np.ndarray:
@@ -238,11 +256,9 @@ def fit_channels(performance: Performance, table: ChannelMap | None = None) -> n
     without a face.
     """
     table = table or load_channel_map()
-    relative = performance.actions - performance.reference_actions
-    weights = table.weights(performance.action_unit_ids)
-    values = np.clip(np.nan_to_num(relative) @ weights.T, 0.0, 1.0)
-    for name, column in _gaze_channels(performance, table).items():
-        values[:, table.names.index(name)] = np.nan_to_num(column)
+    gaze = None if performance.gaze is None else performance.gaze - rest_gaze(performance)
+    values = raw_fit_channels(performance.actions - performance.reference_actions,
+                              performance.action_unit_ids, gaze, table)
     values[~performance.success] = np.nan
     return calibrate(values, performance, table.names)
 
@@ -251,14 +267,46 @@ def fit_channels(performance: Performance, table: ChannelMap | None = None) -> n
 MAX_REST = 0.9
 
 
+def channel_rests(values: np.ndarray, performance: Performance, names: tuple[str, ...]
+                  ) -> np.ndarray:
+    """(C,) each channel's rest: its most over the performance's neutral frames and the
+    frames where its region of the face rests (``Performance.neutrality``; regions as
+    ``data/neutral_regions.toml`` names MediaPipe's scores), at most :data:`MAX_REST`.
+
+    Parameters
+    ----------
+    values : (n, C) array_like
+        Raw weights of the performance's frames, NaN on frames without a face.
+    performance : Performance
+    names : tuple of str, length C
+    """
+    values = np.asarray(values, dtype=np.float64)
+    ok = np.isfinite(values).all(axis=1)
+    rests = np.zeros(values.shape[1])
+    if not ok.any():
+        return rests
+    neutral = _usable(performance, performance.neutral_frames or ())
+    for c, region in enumerate(_score_regions(names)):
+        found = performance.neutrality.get(region) if region else None
+        frames = sorted(set(neutral) | set(_usable(performance, found.frames if found else ())))
+        frames = [f for f in frames if ok[f]] or list(np.flatnonzero(ok))
+        rests[c] = float(np.clip(np.max(values[frames, c]), 0.0, MAX_REST))
+    return rests
+
+
+def apply_rests(values: np.ndarray, rests: np.ndarray) -> np.ndarray:
+    """``(v - r) / (1 - r)`` clipped to [0, 1], each channel ``v`` by its rest ``r``; NaN
+    stays NaN."""
+    rests = np.asarray(rests, dtype=np.float64)
+    with np.errstate(invalid="ignore"):
+        return np.clip((np.asarray(values, dtype=np.float64) - rests) / (1.0 - rests), 0, 1)
+
+
 def calibrate(values: np.ndarray, performance: Performance, names: tuple[str, ...]
               ) -> np.ndarray:
-    """(n, C) channels whose neutral is 0: each ``(v - r) / (1 - r)`` clipped to [0, 1].
+    """(n, C) channels whose neutral is 0: :func:`apply_rests` of :func:`channel_rests`.
 
-    ``r`` is the channel's most over the performance's neutral frames and the frames
-    where its region of the face rests (``Performance.neutrality``; regions as
-    ``data/neutral_regions.toml`` names MediaPipe's scores), at most :data:`MAX_REST`:
-    so the neutral frames give 0 on every channel and 1 stays 1, as a live tracker's
+    So the neutral frames give 0 on every channel and 1 stays 1, as a live tracker's
     calibration on a neutral face does.
 
     Parameters
@@ -268,18 +316,7 @@ def calibrate(values: np.ndarray, performance: Performance, names: tuple[str, ..
     performance : Performance
     names : tuple of str, length C
     """
-    values = np.array(values, dtype=np.float64)
-    ok = np.isfinite(values).all(axis=1)
-    if not ok.any():
-        return values
-    neutral = _usable(performance, performance.neutral_frames or ())
-    for c, region in enumerate(_score_regions(names)):
-        found = performance.neutrality.get(region) if region else None
-        frames = sorted(set(neutral) | set(_usable(performance, found.frames if found else ())))
-        frames = [f for f in frames if ok[f]] or list(np.flatnonzero(ok))
-        rest = float(np.clip(np.max(values[frames, c]), 0.0, MAX_REST))
-        values[ok, c] = np.clip((values[ok, c] - rest) / (1.0 - rest), 0.0, 1.0)
-    return values
+    return apply_rests(values, channel_rests(values, performance, names))
 
 
 def _usable(performance: Performance, frames) -> list[int]:
@@ -313,24 +350,42 @@ def mediapipe_channels(performance: Performance, *, smoothing: str = "offline"
         If the performance has no MediaPipe scores (a fit of points, or a file written
         before facemime kept them: fit the video again).
     """
+    return calibrate(smoothed_scores(performance, smoothing=smoothing), performance,
+                     ARKIT_NAMES)
+
+
+def smoothed_scores(performance: Performance, *, smoothing: str = "offline") -> np.ndarray:
+    """(n, 52) MediaPipe's scores in ARKit's order, smoothed, before calibration (0 for
+    ``tongueOut``, NaN on frames without a face); see :func:`mediapipe_channels`."""
     from .fitting.smoothing import channel_parameters, smooth
 
     if performance.blendshapes is None:
         raise UsageError("this performance has no MediaPipe scores (fitted from points, or "
                          "written by an older facemime): fit the video again, or use "
                          "--channels fit")
-    names = performance.blendshape_names
-    if not any(n in names for n in ARKIT_NAMES):  # MediaPipe's 52 lack tongueOut: 0
-        raise UsageError("the performance's scores are not ARKit's blendshapes")
-    scores = np.column_stack([np.asarray(performance.blendshapes)[:, names.index(n)]
-                              if n in names else np.zeros(performance.n_frames)
-                              for n in ARKIT_NAMES])
+    scores = scores_in_arkit_order(performance.blendshapes, performance.blendshape_names)
     ok = performance.success & np.isfinite(scores).all(axis=1)
     scores[~ok] = np.nan
     if smoothing != "none" and ok.sum() > 1:
         scores[ok] = smooth(scores[ok], performance.time[ok],
                             channel_parameters(["score"] * len(ARKIT_NAMES)), smoothing)
-    return calibrate(np.clip(scores, 0.0, 1.0), performance, ARKIT_NAMES)
+    return np.clip(scores, 0.0, 1.0)
+
+
+def scores_in_arkit_order(scores: np.ndarray, names: tuple[str, ...]) -> np.ndarray:
+    """(n, 52) MediaPipe's scores (n, B) named ``names``, in ARKit's order (0 where a name
+    is missing: MediaPipe has no ``tongueOut``).
+
+    Raises
+    ------
+    UsageError
+        If no name is ARKit's.
+    """
+    if not any(n in names for n in ARKIT_NAMES):
+        raise UsageError("the performance's scores are not ARKit's blendshapes")
+    table = np.asarray(scores, dtype=np.float64).reshape(-1, len(names))
+    return np.column_stack([table[:, names.index(n)] if n in names
+                            else np.zeros(len(table)) for n in ARKIT_NAMES])
 
 
 def arkit_channels(performance: Performance, source: str = "fit", *,

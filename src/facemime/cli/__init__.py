@@ -6,7 +6,8 @@ Every error is one line on stderr, ``facemime: error: ...``; exit codes are 0 (d
 is removed on the way out).
 
 One module a group of commands (:mod:`.track`: track and overlay, :mod:`.fit`,
-:mod:`.animate`: animate and demo, :mod:`.export`: export and view, :mod:`.models`),
+:mod:`.animate`: animate and demo, :mod:`.export`: export and view, :mod:`.models`,
+:mod:`.live`),
 each with ``add_parsers(sub, common)``; what they share is in :mod:`.common`.
 """
 
@@ -19,7 +20,8 @@ from collections.abc import Callable, Sequence
 
 from .. import __version__
 from ..errors import FacemimeError
-from . import animate, export, fit, models, track
+from ..io.files import discard_pending
+from . import animate, export, fit, live, models, track
 from .common import (
     EXIT_INTERNAL,
     EXIT_INTERRUPTED,
@@ -38,7 +40,7 @@ from .common import (
 __all__ = ["main", "build_parser"]
 
 #: The modules of the commands, in the order ``--help`` lists them.
-COMMANDS = (track, fit, animate, models, export)
+COMMANDS = (track, fit, animate, models, export, live)
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -64,6 +66,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         with stop_signals_as_interrupts():
             return _run(parser, argv)
     except Stopped as stop:  # a signal during the clean-up of another error
+        discard_pending()
         sys.stderr.write(f"facemime: stopped by {signal.Signals(stop.signum).name}\n")
         return 128 + stop.signum
 
@@ -88,9 +91,11 @@ def _run(parser: argparse.ArgumentParser, argv: Sequence[str] | None) -> int:
         sys.stderr.write(f"facemime: error: {error_message(exc)}\n")
         return exc.exit_code
     except Stopped as stop:
+        discard_pending()  # a file a signal came too early for the code to discard
         sys.stderr.write(f"facemime: stopped by {signal.Signals(stop.signum).name}\n")
         return 128 + stop.signum
     except KeyboardInterrupt:
+        discard_pending()
         sys.stderr.write("facemime: interrupted\n")
         return EXIT_INTERRUPTED
     except BrokenPipeError:

@@ -130,8 +130,49 @@ def channel_parameters(channels: tuple[str, ...] | list[str], *,
     return SmoothingParameters(fc, b, dc)
 
 
-def _alpha(cutoff: np.ndarray, dt: np.ndarray) -> np.ndarray:
+def _alpha(cutoff: np.ndarray, dt: np.ndarray | float) -> np.ndarray:
     return 1.0 / (1.0 + 1.0 / (2.0 * np.pi * cutoff * dt))
+
+
+class OneEuro:
+    """The causal One-Euro filter, one sample of every channel at a time (live use).
+
+    Parameters
+    ----------
+    params : SmoothingParameters
+        One value per channel (or one for all).
+    channels : int
+        C, the samples' length.
+
+    ``step(x, t)`` gives what :func:`one_euro` gives for the same sequence: a NaN channel
+    gives NaN and starts afresh at its next sample.
+    """
+
+    def __init__(self, params: SmoothingParameters, channels: int) -> None:
+        self.fc0, self.beta, self.dcut = (np.broadcast_to(a, (channels,)).astype(np.float64)
+                                          for a in (params.min_cutoff, params.beta,
+                                                    params.d_cutoff))
+        self.hat = np.full(channels, np.nan)
+        self.dhat = np.zeros(channels)
+        self.last: float | None = None
+
+    def step(self, values: np.ndarray, time: float) -> np.ndarray:
+        """(C,) the filtered sample at ``time`` (seconds, increasing)."""
+        x = np.asarray(values, dtype=np.float64)
+        ok = np.isfinite(x)
+        if self.last is None:
+            self.hat = np.where(ok, x, np.nan)
+            self.last = float(time)
+            return self.hat.copy()
+        dt = max(float(time) - self.last, 1e-9)
+        self.last = float(time)
+        fresh = ok & ~np.isfinite(self.hat)  # first sample after a gap: start afresh
+        run = ok & ~fresh
+        dx = np.where(run, (x - np.where(run, self.hat, 0.0)) / dt, 0.0)
+        self.dhat = np.where(run, self.dhat + _alpha(self.dcut, dt) * (dx - self.dhat), 0.0)
+        a = _alpha(self.fc0 + self.beta * np.abs(self.dhat), dt)
+        self.hat = np.where(run, self.hat + a * (x - self.hat), np.where(fresh, x, np.nan))
+        return self.hat.copy()
 
 
 def one_euro(values: np.ndarray, time: np.ndarray, params: SmoothingParameters
@@ -157,25 +198,9 @@ def one_euro(values: np.ndarray, time: np.ndarray, params: SmoothingParameters
     if x.ndim != 2 or t.shape != (len(x),):
         raise ValueError(f"values must be (n, C) and time (n,), got {x.shape} and {t.shape}")
     out = np.full_like(x, np.nan)
-    if not len(x):
-        return out
-    fc0, beta, dcut = (np.broadcast_to(a, x.shape[1:]) for a in
-                       (params.min_cutoff, params.beta, params.d_cutoff))
-    dt_all = np.diff(t, prepend=t[0])
-    good = np.isfinite(x)
-    hat = np.where(good[0], x[0], np.nan)
-    dhat = np.zeros(x.shape[1])
-    out[0] = hat
-    for i in range(1, len(x)):
-        xi, ok = x[i], good[i]
-        dt = max(dt_all[i], 1e-9)
-        fresh = ok & ~np.isfinite(hat)  # first sample after a gap: start afresh
-        run = ok & ~fresh
-        dx = np.where(run, (xi - np.where(run, hat, 0.0)) / dt, 0.0)
-        dhat = np.where(run, dhat + _alpha(dcut, dt) * (dx - dhat), 0.0)
-        a = _alpha(fc0 + beta * np.abs(dhat), dt)
-        hat = np.where(run, hat + a * (xi - hat), np.where(fresh, xi, np.nan))
-        out[i] = hat
+    f = OneEuro(params, x.shape[1])
+    for i in range(len(x)):
+        out[i] = f.step(x[i], t[i])
     return out
 
 

@@ -9,7 +9,9 @@ from __future__ import annotations
 import contextlib
 import errno
 import os
+import signal
 import tempfile
+import threading
 import zipfile
 from collections.abc import Iterator, Mapping
 from pathlib import Path
@@ -20,6 +22,7 @@ import numpy as np
 from ..errors import InputError, OutputError
 
 __all__ = ["atomic_output", "check_writable", "existing_file", "write_npz", "PendingFile",
+           "discard_pending",
            "disk_full", "full_disk_is_an_error", "FULL"]
 
 
@@ -72,6 +75,36 @@ def _umask() -> int:
     return mask
 
 
+#: The temporary files made and neither committed nor discarded yet.
+_PENDING: set[str] = set()
+_HELD = tuple(getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP")
+              if hasattr(signal, name))
+
+
+@contextlib.contextmanager
+def _signals_held() -> Iterator[None]:
+    """Hold Ctrl-C, SIGTERM and SIGHUP (POSIX, main thread) until the block is done, so
+    that a temporary file is never made without being known to :func:`discard_pending`."""
+    if not hasattr(signal, "pthread_sigmask") or \
+            threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    before = signal.pthread_sigmask(signal.SIG_BLOCK, _HELD)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, before)
+
+
+def discard_pending() -> None:
+    """Delete every temporary file not yet committed or discarded: what a stop signal
+    (which may arrive between making one and the code that would discard it) leaves."""
+    for tmp in list(_PENDING):
+        with contextlib.suppress(OSError):
+            os.unlink(tmp)
+        _PENDING.discard(tmp)
+
+
 class PendingFile:
     """A temporary file beside ``path`` that becomes ``path`` on :meth:`commit`.
 
@@ -94,20 +127,25 @@ class PendingFile:
     def __init__(self, path: str | os.PathLike[str]):
         self.path = check_writable(path)
         folder = self.path.parent if str(self.path.parent) else Path(".")
-        fd, self.tmp = tempfile.mkstemp(prefix=f".{self.path.stem}.",
-                                        suffix=f".part{self.path.suffix}", dir=folder)
-        os.close(fd)
+        with _signals_held():
+            fd, tmp = tempfile.mkstemp(prefix=f".{self.path.stem}.",
+                                       suffix=f".part{self.path.suffix}", dir=folder)
+            _PENDING.add(tmp)
+            os.close(fd)
+        self.tmp = tmp
 
     def commit(self) -> Path:
         """Move the temporary file to the final name."""
         os.chmod(self.tmp, 0o666 & ~_umask())
         os.replace(self.tmp, self.path)
+        _PENDING.discard(self.tmp)
         return self.path
 
     def discard(self) -> None:
         """Delete the temporary file (idempotent)."""
         with contextlib.suppress(OSError):
             os.unlink(self.tmp)
+        _PENDING.discard(self.tmp)
 
 
 @contextlib.contextmanager

@@ -1,0 +1,172 @@
+"""``facemime live``: a camera, a stream or a file played in real time, to avatar apps."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+from ..errors import UsageError
+from .common import EXIT_OK, Stopped
+
+
+def add_parsers(sub, common: argparse.ArgumentParser) -> None:
+    """Register ``live``."""
+    from ..channels import CHANNEL_SOURCES
+
+    p = sub.add_parser(
+        "live", parents=[common],
+        help="track a camera or stream live and send ARKit/VRM channels to avatar apps",
+        description="Track a camera (--camera N), a network stream or a video file played "
+                    "at its own pace (--input VIDEO --realtime), fit every frame and send "
+                    "it to avatar apps over VMC (VSeeFace, VNyan, Warudo), Live Link Face "
+                    "(Unreal) or iFacialMocap, and/or record it as a performance. Only "
+                    "the newest frame is tracked: frames there was no time for are "
+                    "dropped and counted. Ctrl-C stops (the recording is kept).")
+    source = p.add_mutually_exclusive_group(required=True)
+    source.add_argument("--camera", metavar="N",
+                        help="camera index (Linux /dev/videoN, macOS AVFoundation; on "
+                             "Windows the DirectShow device name)")
+    source.add_argument("--input", metavar="VIDEO|URL",
+                        help="a video file, or an rtsp:// or http:// stream")
+    p.add_argument("--realtime", action="store_true",
+                   help="with --input FILE: play it at its own pace, as a camera would "
+                        "(default: as fast as it is fitted, every frame)")
+    calibration = p.add_mutually_exclusive_group()
+    calibration.add_argument("--neutral-from", metavar="PERF.json|PHOTO",
+                             help="the identity and the neutral from a recording or photo")
+    calibration.add_argument("--calibrate", type=float, default=3.0, metavar="S",
+                             help="calibrate on the first S seconds with a face: hold a "
+                                  "neutral face (default 3)")
+    p.add_argument("--channels", choices=CHANNEL_SOURCES, default="fit",
+                   help="ARKit's channels from the fit (default), MediaPipe's scores, or "
+                        "each from the better")
+    p.add_argument("--vmc", nargs="?", const="127.0.0.1:39539", metavar="HOST:PORT",
+                   help="send the VMC protocol (OSC) to HOST:PORT (default 127.0.0.1:39539)")
+    p.add_argument("--vmc-names", choices=("arkit", "vrm"), default="arkit",
+                   help="VMC blendshape names: ARKit's 52 (Perfect Sync, default) or VRM's "
+                        "presets")
+    p.add_argument("--livelink", nargs="?", const="127.0.0.1:11111", metavar="HOST:PORT",
+                   help="send Live Link Face packets (Unreal) to HOST:PORT "
+                        "(default 127.0.0.1:11111)")
+    p.add_argument("--ifm", nargs="?", const="127.0.0.1:49983", metavar="HOST:PORT",
+                   help="send iFacialMocap's protocol to HOST:PORT (default "
+                        "127.0.0.1:49983)")
+    p.add_argument("--record", metavar="PERF.json",
+                   help="save the session as a performance (also on Ctrl-C)")
+    p.add_argument("--duration", type=float, metavar="S",
+                   help="stop after S seconds of the source")
+    p.set_defaults(run=run_live)
+
+
+def _outputs(args: argparse.Namespace, fps: float) -> list:
+    from ..live.outputs import IfmOutput, LiveLinkOutput, VmcOutput, parse_address
+
+    outputs: list = []
+    if args.vmc:
+        outputs.append(VmcOutput(parse_address(args.vmc, "vmc"), args.vmc_names))
+    if args.livelink:
+        outputs.append(LiveLinkOutput(parse_address(args.livelink, "livelink"), fps))
+    if args.ifm:
+        outputs.append(IfmOutput(parse_address(args.ifm, "ifm")))
+    return outputs
+
+
+def _check(args: argparse.Namespace) -> None:
+    """Refuse, before any work, options that cannot go together."""
+    from ..live.outputs import parse_address
+
+    if not (args.vmc or args.livelink or args.ifm or args.record):
+        raise UsageError("name an output: --vmc, --livelink, --ifm and/or --record")
+    if args.realtime and not args.input:
+        raise UsageError("--realtime plays a file (--input) at its pace")
+    if args.calibrate is not None and not args.calibrate > 0:
+        raise UsageError(f"--calibrate must be > 0 seconds, got {args.calibrate}")
+    if args.duration is not None and not args.duration > 0:
+        raise UsageError(f"--duration must be > 0 seconds, got {args.duration}")
+    for name in ("vmc", "livelink", "ifm"):
+        if getattr(args, name):
+            parse_address(getattr(args, name), name)
+
+
+def _status_writer(args: argparse.Namespace):
+    if args.quiet:
+        return None
+    tty = sys.stderr.isatty()
+    state = {"last": 0.0}
+
+    def write(line: str) -> None:
+        if tty:
+            sys.stderr.write("\r\x1b[K" + line)
+            sys.stderr.flush()
+        elif time.perf_counter() - state["last"] >= 5.0:
+            state["last"] = time.perf_counter()
+            sys.stderr.write(line + "\n")
+
+    return write
+
+
+def run_live(args: argparse.Namespace) -> int:
+    from ..fitting.pipeline import neutral_recording
+    from ..io.files import check_writable
+    from ..live.fitter import Calibration, LiveFitter
+    from ..live.outputs import Recorder
+    from ..live.session import LiveStats, calibrate_on_stream, run_live
+    from ..live.source import LiveSource, camera_input, input_of
+    from ..model.files import load_candide, resolve_landmarker
+    from ..tracking.tracker import Landmarker
+
+    _check(args)
+    record = check_writable(args.record) if args.record else None
+    if record is not None and record.suffix.lower() != ".json":
+        raise UsageError(f"--record writes a PERF.json, got {args.record!r}")
+    model = load_candide(args.candide)
+    landmarker_path = resolve_landmarker(args.landmarker).path
+    calibration = None
+    if args.neutral_from:
+        recording = neutral_recording(args.neutral_from, model, landmarker=args.landmarker)
+        calibration = Calibration.from_performance(recording, Path(args.neutral_from).name)
+    live_input = (camera_input(args.camera) if args.camera is not None
+                  else input_of(args.input, realtime=args.realtime))
+    source = LiveSource(live_input)
+    status = _status_writer(args)
+    outputs = _outputs(args, source.fps)
+    recorder = Recorder() if record is not None else None
+    stats = LiveStats()
+    fitter = None
+    landmarker = Landmarker(landmarker_path, video=True, num_faces=1)
+    try:
+        if calibration is None:
+            calibration = calibrate_on_stream(iter(source), landmarker, model,
+                                              args.calibrate, status)
+        fitter = LiveFitter(model, calibration, (source.width, source.height), args.channels)
+        sinks = [*outputs, *([recorder] if recorder is not None else [])]
+        run_live(source, landmarker, fitter, sinks, duration_s=args.duration, status=status,
+                 stats=stats)
+    except (KeyboardInterrupt, Stopped):
+        if status is not None:
+            sys.stderr.write("\n")
+        _save(recorder, record, fitter, source, live_input, landmarker)
+        raise
+    finally:
+        source.close()
+        landmarker.close()
+        for output in outputs:
+            output.close()
+    if status is not None:
+        sys.stderr.write("\n")
+    saved = _save(recorder, record, fitter, source, live_input, landmarker)
+    print(f"{live_input.label}: {stats.summary()}" + (f" -> {saved}" if saved else ""))
+    return EXIT_OK
+
+
+def _save(recorder, record, fitter, source, live_input, landmarker):
+    """Write the recording, if there is one and anything was recorded."""
+    if recorder is None or record is None or fitter is None or not len(recorder):
+        return None
+    performance = recorder.performance(
+        fitter, {"path": live_input.url, "frames": len(recorder), "fps": source.fps,
+                 "width": source.width, "height": source.height, "live": True},
+        tuple(landmarker.blendshape_names or ()))
+    return performance.save(record)
