@@ -222,7 +222,8 @@ class Channels:
 
 
 def raw_fit_channels(relative: np.ndarray, unit_ids: tuple[str, ...],
-                     gaze: np.ndarray | None, table: ChannelMap | None = None) -> np.ndarray:
+                     gaze: np.ndarray | None, table: ChannelMap | None = None, *,
+                     weights: np.ndarray | None = None) -> np.ndarray:
     """(n, 52) the fit's channels before calibration: the map's sums, clipped to [0, 1].
 
     Parameters
@@ -234,9 +235,11 @@ def raw_fit_channels(relative: np.ndarray, unit_ids: tuple[str, ...],
         Each eye's gaze relative to its rest, degrees (:attr:`Performance.gaze` less
         :func:`~facemime.performance.series.rest_gaze`).
     table : ChannelMap, optional
+    weights : (52, K) array_like, optional
+        ``table.weights(unit_ids)``, computed once by a caller that calls often.
     """
     table = table or load_channel_map()
-    weights = table.weights(tuple(unit_ids))
+    weights = table.weights(tuple(unit_ids)) if weights is None else weights
     values = np.clip(np.nan_to_num(np.asarray(relative, dtype=np.float64)) @ weights.T, 0, 1)
     if gaze is not None:
         g = np.asarray(gaze, dtype=np.float64)
@@ -263,15 +266,19 @@ def fit_channels(performance: Performance, table: ChannelMap | None = None) -> n
     return calibrate(values, performance, table.names)
 
 
+#: Without a neutral frame with a face, a channel's rest is this percentile of its frames.
+FALLBACK_PERCENTILE = 10.0
 #: The most a channel may show on the neutral frames and still be calibrated away.
 MAX_REST = 0.9
 
 
 def channel_rests(values: np.ndarray, performance: Performance, names: tuple[str, ...]
                   ) -> np.ndarray:
-    """(C,) each channel's rest: its most over the performance's neutral frames and the
-    frames where its region of the face rests (``Performance.neutrality``; regions as
-    ``data/neutral_regions.toml`` names MediaPipe's scores), at most :data:`MAX_REST`.
+    """(C,) each channel's rest: its most over the performance's neutral frames (its
+    neutral frame where it lists none) and the frames where its region of the face rests
+    (``Performance.neutrality``; regions as ``data/neutral_regions.toml`` names
+    MediaPipe's scores), at most :data:`MAX_REST`; where none of them has a face, the
+    :data:`FALLBACK_PERCENTILE` th percentile of its frames.
 
     Parameters
     ----------
@@ -285,12 +292,14 @@ def channel_rests(values: np.ndarray, performance: Performance, names: tuple[str
     rests = np.zeros(values.shape[1])
     if not ok.any():
         return rests
-    neutral = _usable(performance, performance.neutral_frames or ())
+    neutral = _usable(performance, performance.neutral_frames or (performance.neutral_frame,))
     for c, region in enumerate(_score_regions(names)):
         found = performance.neutrality.get(region) if region else None
         frames = sorted(set(neutral) | set(_usable(performance, found.frames if found else ())))
-        frames = [f for f in frames if ok[f]] or list(np.flatnonzero(ok))
-        rests[c] = float(np.clip(np.max(values[frames, c]), 0.0, MAX_REST))
+        frames = [f for f in frames if ok[f]]
+        rest = (np.max(values[frames, c]) if frames  # else the clip's usual low
+                else np.percentile(values[ok, c], FALLBACK_PERCENTILE))
+        rests[c] = float(np.clip(rest, 0.0, MAX_REST))
     return rests
 
 

@@ -8,7 +8,7 @@ import time
 from pathlib import Path
 
 from ..errors import UsageError
-from .common import EXIT_OK, Stopped
+from .common import EXIT_OK
 
 
 def add_parsers(sub, common: argparse.ArgumentParser) -> None:
@@ -57,6 +57,9 @@ def add_parsers(sub, common: argparse.ArgumentParser) -> None:
                    help="save the session as a performance (also on Ctrl-C)")
     p.add_argument("--duration", type=float, metavar="S",
                    help="stop after S seconds of the source")
+    p.add_argument("--timeout", type=float, default=5.0, metavar="S",
+                   help="a source that delivers no frame for S seconds has stalled: stop, "
+                        "keeping the recording (default 5)")
     p.set_defaults(run=run_live)
 
 
@@ -83,6 +86,8 @@ def _check(args: argparse.Namespace) -> None:
         raise UsageError("--realtime plays a file (--input) at its pace")
     if args.calibrate is not None and not args.calibrate > 0:
         raise UsageError(f"--calibrate must be > 0 seconds, got {args.calibrate}")
+    if not args.timeout > 0:
+        raise UsageError(f"--timeout must be > 0 seconds, got {args.timeout}")
     if args.duration is not None and not args.duration > 0:
         raise UsageError(f"--duration must be > 0 seconds, got {args.duration}")
     for name in ("vmc", "livelink", "ifm"):
@@ -129,7 +134,7 @@ def run_live(args: argparse.Namespace) -> int:
         calibration = Calibration.from_performance(recording, Path(args.neutral_from).name)
     live_input = (camera_input(args.camera) if args.camera is not None
                   else input_of(args.input, realtime=args.realtime))
-    source = LiveSource(live_input)
+    source = LiveSource(live_input, stall_s=args.timeout)
     status = _status_writer(args)
     outputs = _outputs(args, source.fps)
     recorder = Recorder() if record is not None else None
@@ -144,10 +149,12 @@ def run_live(args: argparse.Namespace) -> int:
         sinks = [*outputs, *([recorder] if recorder is not None else [])]
         run_live(source, landmarker, fitter, sinks, duration_s=args.duration, status=status,
                  stats=stats)
-    except (KeyboardInterrupt, Stopped):
+    except BaseException:  # Ctrl-C, a signal, a stream that stalled or broke: keep it
         if status is not None:
             sys.stderr.write("\n")
-        _save(recorder, record, fitter, source, live_input, landmarker)
+        saved = _save(recorder, record, fitter, source, live_input, landmarker)
+        if saved is not None:
+            sys.stderr.write(f"facemime: {stats.summary()}; recorded -> {saved}\n")
         raise
     finally:
         source.close()

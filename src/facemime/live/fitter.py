@@ -201,7 +201,9 @@ class LiveFitter:
                                          calibration.shape_units, units)
         self.weights = row_weights(self.table)
         self.axes = corner_axes(model.deform(sigma=calibration.shape_units))
-        self.fitted = load_channel_map().fitted()
+        channel_map = load_channel_map()
+        self.fitted = channel_map.fitted()
+        self.channel_weights = channel_map.weights(calibration.unit_ids)
         channels = (*POSE_CHANNELS, *calibration.unit_ids)
         self._pose = OneEuro(channel_parameters(channels), len(channels))
         self._gaze = OneEuro(channel_parameters(GAZE_CHANNELS), 4)
@@ -244,8 +246,9 @@ class LiveFitter:
                 inside_fraction(obs[..., :2], *self.frame_size))[0])
         gaze = self._gaze.step(
             gaze_angles(landmarks, rotation[None], self.axes).reshape(4), time).reshape(2, 2)
-        scores = scores_in_arkit_order(np.asarray(face.blendshapes)[None],
-                                       self._names(face))[0]
+        names = self._names(face)
+        scores = (scores_in_arkit_order(np.asarray(face.blendshapes)[None], names)[0]
+                  if names else np.full(52, np.nan))
         channels = self._channels(actions, gaze, scores, time)
         frame = LiveFrame(time=time, found=True, rotation=rotation, translation=position[:2],
                           scale=scale, depth_mm=float(self.focal * MM_PER_UNIT / scale),
@@ -266,7 +269,7 @@ class LiveFitter:
                   time: float) -> np.ndarray:
         c = self.calibration
         raw = raw_fit_channels((actions - c.reference)[None], c.unit_ids,
-                               (gaze - c.gaze_rest)[None])[0]
+                               (gaze - c.gaze_rest)[None], weights=self.channel_weights)[0]
         fit = apply_rests(raw, c.fit_rests)
         if self.source == "fit":
             return fit

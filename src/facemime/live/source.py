@@ -45,12 +45,16 @@ class LiveInput:
         Pace a file to its timestamps (a camera or stream is paced by itself).
     label : str
         For messages.
+    every_frame : bool
+        A file not paced: every frame is fitted, the decoder waiting for the fit (no
+        frame is dropped; it runs as fast as the fit).
     """
 
     url: str
     format: str | None = None
     realtime: bool = False
     label: str = ""
+    every_frame: bool = False
 
 
 def camera_input(index: str) -> LiveInput:
@@ -95,8 +99,13 @@ class NewestFrame:
         self.dropped = 0
         self.put_count = 0
 
-    def put(self, frame: LiveFrameIn) -> None:
+    def put(self, frame: LiveFrameIn, *, wait: bool = False,
+            stop: threading.Event | None = None) -> None:
+        """Put ``frame`` in the slot, replacing (and counting as dropped) one not taken;
+        with ``wait``, first wait until the last one is taken (or ``stop`` is set)."""
         with self._cond:
+            while wait and self._frame is not None and not (stop and stop.is_set()):
+                self._cond.wait(0.1)
             if self._frame is not None:
                 self.dropped += 1  # never taken: replaced by a newer one
             self._frame = frame
@@ -128,6 +137,7 @@ class NewestFrame:
                     raise StreamStalled(f"no frame for {timeout:g} s: the source stalled")
                 self._cond.wait(left)
             frame, self._frame = self._frame, None
+            self._cond.notify_all()
             if frame is None and self._error is not None:
                 raise self._error
             return frame
@@ -210,20 +220,23 @@ class LiveSource:
 
     def _decode(self, container, stream) -> None:
         start_wall: float | None = None
-        first = 0.0
+        first: float | None = None
         index = 0
         for frame in container.decode(stream):
             if self._stop.is_set():
                 return
-            t = float(frame.time) if frame.time is not None else index / (self.fps or 30)
+            stamp = float(frame.time) if frame.time is not None else index / (self.fps or 30)
+            first = stamp if first is None else first
+            t = stamp - first  # from the first frame, as facemime's tracks count time
             if self.source.realtime:
                 if start_wall is None:
-                    start_wall, first = time.perf_counter(), t
-                delay = start_wall + (t - first) - time.perf_counter()
+                    start_wall = time.perf_counter()
+                delay = start_wall + t - time.perf_counter()
                 if delay > 0 and self._stop.wait(delay):
                     return
             image = frame.to_ndarray(format="rgb24")
-            self.slot.put(LiveFrameIn(index, t, image, time.perf_counter()))
+            self.slot.put(LiveFrameIn(index, t, image, time.perf_counter()),
+                          wait=self.source.every_frame, stop=self._stop)
             index += 1
 
     def __iter__(self) -> Iterator[LiveFrameIn]:
@@ -244,6 +257,6 @@ def input_of(path_or_url: str, *, realtime: bool) -> LiveInput:
     if "://" in path_or_url:
         return LiveInput(path_or_url, label=path_or_url)
     path = Path(path_or_url)
-    if not path.is_file():
+    if not path.exists() or path.is_dir():  # a file, or a pipe another program writes
         raise InputError(f"no such video: {path_or_url!r}")
-    return LiveInput(str(path), realtime=realtime, label=path.name)
+    return LiveInput(str(path), realtime=realtime, label=path.name, every_frame=not realtime)

@@ -1,0 +1,416 @@
+"""Live use (facemime.live, facemime live): packets decoded by receivers on loopback."""
+
+from __future__ import annotations
+
+import signal
+import socket
+import struct
+import subprocess
+import sys
+import threading
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from conftest import one_error_line, shared_file
+from facemime.channels import ARKIT_NAMES, VRM_PRESETS
+from facemime.cli import main
+from facemime.live.outputs import parse_address, vmc_names
+from facemime.live.protocols import ifm_name, ifm_packet, livelink_packet, vmc_bundle
+from facemime.live.source import LiveFrameIn, NewestFrame, StreamStalled
+
+# -- the packets, decoded independently -----------------------------------------------
+
+
+def decode_vmc(data: bytes) -> list[tuple[str, list]]:
+    """(address, arguments) of every message of an OSC bundle, by python-osc."""
+    from pythonosc.osc_packet import OscPacket
+
+    return [(m.message.address, list(m.message.params)) for m in OscPacket(data).messages]
+
+
+def osc_types(data: bytes) -> list[str]:
+    """Each message's OSC type tags, read from the bundle's bytes."""
+    from pythonosc.osc_bundle import OscBundle
+
+    return [m.dgram.split(b",", 1)[1].split(b"\0", 1)[0].decode()
+            for m in OscBundle(data)]
+
+
+def decode_livelink(data: bytes) -> dict:
+    """A Live Link Face packet, read as Unreal's receivers read version 6 (big-endian)."""
+    at = 0
+
+    def take(fmt):
+        nonlocal at
+        values = struct.unpack_from(fmt, data, at)
+        at += struct.calcsize(fmt)
+        return values
+
+    (version,) = take(">B")
+    strings = []
+    for _ in range(2):
+        (length,) = take(">I")
+        strings.append(data[at:at + length].decode())
+        at += length
+    frame, subframe, fps, denominator = take(">IfII")
+    (count,) = take(">B")
+    values = take(f">{count}f")
+    assert at == len(data)
+    return {"version": version, "device": strings[0], "subject": strings[1], "frame": frame,
+            "subframe": subframe, "fps": fps, "denominator": denominator, "count": count,
+            "values": np.array(values)}
+
+
+def decode_ifm(data: bytes) -> tuple[dict, dict]:
+    """iFacialMocap's text: the channels (0-100) and the angle groups."""
+    text = data.decode("ascii")
+    weights, angles = {}, {}
+    for part in filter(None, text.split("|")):
+        if "#" in part:
+            name, values = part.lstrip("=").split("#")
+            angles[name] = [float(v) for v in values.split(",")]
+        else:
+            name, value = part.rsplit("-", 1)
+            weights[name] = int(value)
+    return weights, angles
+
+
+def test_vmc_bundle_decodes_in_python_osc():
+    values = np.linspace(0, 1, 52)
+    data = vmc_bundle(ARKIT_NAMES, values, np.array([20.0, -10.0, 5.0]), 1.25)
+    messages = decode_vmc(data)
+    addresses = [a for a, _ in messages]
+    assert addresses[:3] == ["/VMC/Ext/OK", "/VMC/Ext/T", "/VMC/Ext/Bone/Pos"]
+    assert addresses[3:-1] == ["/VMC/Ext/Blend/Val"] * 52
+    assert addresses[-1] == "/VMC/Ext/Blend/Apply"
+    assert messages[0][1] == [1] and messages[1][1][0] == pytest.approx(1.25)
+    name, *pose = messages[2][1]
+    assert name == "Head" and len(pose) == 7 and pose[:3] == [0.0, 0.0, 0.0]
+    assert np.linalg.norm(pose[3:]) == pytest.approx(1, abs=1e-6)
+    assert [m[1][0] for m in messages[3:-1]] == list(ARKIT_NAMES)
+    np.testing.assert_allclose([m[1][1] for m in messages[3:-1]], values, atol=1e-6)
+    types = osc_types(data)
+    assert types[:3] == ["i", "f", "sfffffff"] and set(types[3:-1]) == {"sf"}
+    assert types[-1] == ""
+
+
+def test_vmc_head_is_in_unitys_axes():
+    """A turn to the subject's left (facemime yaw > 0, about +y in right-handed glTF axes)
+    is about -y in Unity's mirrored axes: the quaternion's y flips; a nod's x stays."""
+    [*_, (_, turn)] = [m for m in decode_vmc(vmc_bundle((), np.zeros(0), np.array(
+        [30.0, 0, 0]), 0.0)) if m[0] == "/VMC/Ext/Bone/Pos"]
+    assert turn[0] == "Head"
+    assert turn[5] == pytest.approx(-np.sin(np.radians(15)), abs=1e-6)  # y of x, y, z, w
+    [(_, nod)] = [m for m in decode_vmc(vmc_bundle((), np.zeros(0), np.array(
+        [0, 20.0, 0]), 0.0)) if m[0] == "/VMC/Ext/Bone/Pos"]
+    assert abs(nod[4]) == pytest.approx(np.sin(np.radians(10)), abs=1e-6)
+    assert nod[5] == pytest.approx(0, abs=1e-9)
+
+
+def test_livelink_packet_reads_as_version_6():
+    values = np.arange(61) / 100.0
+    got = decode_livelink(livelink_packet(values, frame=123, subframe=0.25, fps=30))
+    assert (got["version"], got["count"], got["fps"], got["denominator"]) == (6, 61, 30, 1)
+    assert (got["frame"], got["subframe"]) == (123, 0.25)
+    assert got["subject"] == "facemime" and got["device"] == "facemime"
+    np.testing.assert_allclose(got["values"], values, atol=1e-7)
+
+
+def test_ifm_names_values_and_angles():
+    values = np.zeros(52)
+    values[ARKIT_NAMES.index("eyeBlinkLeft")] = 0.756
+    values[ARKIT_NAMES.index("mouthLeft")] = 0.3
+    gaze = np.array([[5.0, -2.0], [6.0, -3.0]])
+    weights, angles = decode_ifm(ifm_packet(values, np.array([10.0, -4.0, 2.0]), gaze))
+    assert len(weights) == 52 and weights["eyeBlink_L"] == 76 and weights["eyeBlink_R"] == 0
+    assert weights["mouthLeft"] == 30 and "jawLeft" in weights and "mouthSmile_R" in weights
+    assert angles["head"] == [-4.0, 10.0, 2.0, 0, 0, 0]
+    assert angles["leftEye"] == [-2.0, 5.0, 0] and angles["rightEye"] == [-3.0, 6.0, 0]
+    assert ifm_name("browInnerUp") == "browInnerUp" and ifm_name("jawRight") == "jawRight"
+
+
+def test_addresses_and_names():
+    assert parse_address("127.0.0.1:4000", "vmc") == ("127.0.0.1", 4000)
+    assert parse_address(":4000", "vmc") == ("127.0.0.1", 4000)
+    assert parse_address("example.org", "livelink") == ("example.org", 11111)
+    from facemime.errors import UsageError
+
+    with pytest.raises(UsageError, match="1-65535"):
+        parse_address("127.0.0.1:70000", "ifm")
+    assert vmc_names("arkit") == ARKIT_NAMES
+    assert len(vmc_names("vrm")) == len(VRM_PRESETS) and "Blink_L" in vmc_names("vrm")
+
+
+# -- the newest frame ----------------------------------------------------------------
+def _frame(i: int) -> LiveFrameIn:
+    return LiveFrameIn(i, i / 30, np.zeros((2, 2, 3), np.uint8), time.perf_counter())
+
+
+def test_only_the_newest_frame_is_taken():
+    slot = NewestFrame()
+    for i in range(5):
+        slot.put(_frame(i))
+    assert slot.take(1.0).index == 4 and slot.dropped == 4
+    with pytest.raises(StreamStalled, match="stalled"):
+        slot.take(0.05)
+    slot.close()
+    assert slot.take(1.0) is None
+
+
+def test_every_frame_waits_for_the_consumer():
+    slot = NewestFrame()
+    taken = []
+
+    def consume():
+        for _ in range(5):
+            taken.append(slot.take(2.0).index)
+            time.sleep(0.01)
+
+    worker = threading.Thread(target=consume)
+    worker.start()
+    for i in range(5):
+        slot.put(_frame(i), wait=True)
+    worker.join(5)
+    assert taken == [0, 1, 2, 3, 4] and slot.dropped == 0
+
+
+# -- the command, with receivers on loopback -------------------------------------------
+class Receiver:
+    """A UDP socket on 127.0.0.1, port 0, collecting datagrams on a thread."""
+
+    def __init__(self) -> None:
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.2)
+        self.port = self.sock.getsockname()[1]
+        self.packets: list[bytes] = []
+        self._stop = threading.Event()
+        self._thread = threading.Thread(target=self._run, daemon=True)
+        self._thread.start()
+
+    def _run(self) -> None:
+        while not self._stop.is_set():
+            try:
+                self.packets.append(self.sock.recvfrom(65536)[0])
+            except TimeoutError:
+                continue
+            except OSError:
+                return
+
+    def close(self) -> None:
+        time.sleep(0.2)
+        self._stop.set()
+        self._thread.join(2)
+        self.sock.close()
+
+
+@pytest.fixture(scope="module")
+def wink_video(tmp_path_factory, candide, landmarker_path):
+    """audrey.jpg at rest for 3 s, then winking her own left eye for 1.5 s, 10 fps."""
+    from facemime.render.compose import ViewSettings, front_view
+    from facemime.retarget.target import Target
+    from media import target_meshes, write_video
+
+    target = Target.from_photo(shared_file("data", "images", "audrey.jpg"), candide,
+                               landmarker=landmarker_path)
+    rest, wink = target_meshes(target, candide, "FAP19", 0.12)
+    tri = candide.oriented_triangles()
+    images = [front_view(target, g, tri, ViewSettings(size=320, renderer="cpu"), rest=rest)
+              for g in (rest, wink)]
+    return write_video(tmp_path_factory.mktemp("wink") / "wink.mp4",
+                       [images[0]] * 30 + [images[1]] * 15, fps=10)
+
+
+def test_a_left_wink_arrives_on_the_left_in_every_protocol(wink_video, tmp_path, capsys):
+    """Calibrated on the first second, then every protocol's receiver sees the left
+    blink far above the right one in the last frames; VMC with VRM names too."""
+    receivers = {k: Receiver() for k in ("vmc", "vrm", "livelink", "ifm")}
+    try:
+        code = main(["live", "--input", str(wink_video), "--calibrate", "1",
+                     "--vmc", f"127.0.0.1:{receivers['vmc'].port}",
+                     "--livelink", f"127.0.0.1:{receivers['livelink'].port}",
+                     "--ifm", f"127.0.0.1:{receivers['ifm'].port}", "-q",
+                     "--record", str(tmp_path / "live.json")])
+        assert code == 0, capsys.readouterr().err
+        vrm_code = main(["live", "--input", str(wink_video), "--calibrate", "1", "-q",
+                         "--vmc", f"127.0.0.1:{receivers['vrm'].port}", "--vmc-names", "vrm"])
+        assert vrm_code == 0
+    finally:
+        for r in receivers.values():
+            r.close()
+    out = capsys.readouterr().out
+    assert "frames sent" in out and "0 of 45 decoded frames dropped" in out
+    counts = {k: len(r.packets) for k, r in receivers.items()}
+    assert counts["vmc"] == counts["livelink"] == counts["ifm"] >= 30, counts
+    # VMC, ARKit names
+    last = [dict(m[1] for m in decode_vmc(p) if m[0] == "/VMC/Ext/Blend/Val")
+            for p in receivers["vmc"].packets[-5:]]
+    for frame in last:
+        assert frame["eyeBlinkLeft"] > 0.3 and frame["eyeBlinkRight"] < 0.5 * frame[
+            "eyeBlinkLeft"], frame
+    early = dict(m[1] for m in decode_vmc(receivers["vmc"].packets[0])
+                 if m[0] == "/VMC/Ext/Blend/Val")
+    assert early["eyeBlinkLeft"] < 0.1
+    # VMC, VRM's names
+    vrm = dict(m[1] for m in decode_vmc(receivers["vrm"].packets[-1])
+               if m[0] == "/VMC/Ext/Blend/Val")
+    assert set(vrm) == set(vmc_names("vrm")) and vrm["Blink_L"] > vrm["Blink_R"] + 0.2
+    # Live Link: Apple's order, eyeBlinkLeft at 0 and eyeBlinkRight at 7
+    for packet in receivers["livelink"].packets[-5:]:
+        values = decode_livelink(packet)["values"]
+        assert values[0] > 0.3 and values[7] < 0.5 * values[0]
+    # iFacialMocap
+    for packet in receivers["ifm"].packets[-5:]:
+        weights, _ = decode_ifm(packet)
+        assert weights["eyeBlink_L"] > 30 and weights["eyeBlink_R"] < weights["eyeBlink_L"] / 2
+    # the recording: a performance every command takes
+    from facemime.channels import arkit_channels
+    from facemime.performance import Performance
+
+    p = Performance.load(tmp_path / "live.json")
+    assert p.method == "pose" and p.n_frames == counts["vmc"]
+    assert p.neutral_frame_chosen == "from:first 1 s"
+    assert arkit_channels(p, "mediapipe").channel("eyeBlinkLeft")[-3:].min() > 0.2
+
+
+def test_real_time_recording_matches_an_offline_causal_fit(tmp_path, candide, shared_track,
+                                                          capsys):
+    """default.wmv played in real time, calibrated from its own offline fit: every frame
+    sent (15 fps is within reach), and the recorded units match an offline fit of the
+    same track with causal smoothing: observed, the largest unit's median difference
+    1.8e-5 and 95th percentile 7.3e-5 (the FAP units range over 0.01-0.05, the AUVs
+    0.1-1), the rotation's median 0.003 degrees."""
+    from facemime.fitting import FitOptions, fit
+    from facemime.performance import Performance
+
+    track = shared_track("default.wmv")
+    offline = fit(track, candide)
+    offline.save(tmp_path / "offline.json")
+    causal = fit(track, candide, FitOptions(smoothing="causal",
+                                            neutral=tmp_path / "offline.json"))
+    code = main(["live", "--input", str(shared_file("data", "videos", "default.wmv")),
+                 "--realtime", "--neutral-from", str(tmp_path / "offline.json"), "-q",
+                 "--record", str(tmp_path / "live.json")])
+    assert code == 0, capsys.readouterr().err
+    live = Performance.load(tmp_path / "live.json")
+    assert live.n_frames >= 0.9 * track.n_frames
+    index = np.searchsorted(causal.time, live.time)
+    assert np.allclose(causal.time[index], live.time, atol=1e-6)
+    ok = live.success & causal.success[index]
+    # the live loop's One-Euro starts with its first frame: let it settle a second
+    ok &= live.time > live.time[0] + 1.0
+    diff = np.abs(live.actions[ok] - causal.actions[index][ok])
+    assert np.median(diff, axis=0).max() < 2e-4, np.median(diff, axis=0)
+    assert np.percentile(diff, 95, axis=0).max() < 5e-4, np.percentile(diff, 95, axis=0)
+    rot = np.abs(live.rotation[ok] - causal.rotation[index][ok])
+    assert np.median(rot) < 0.05
+
+
+def test_unreachable_destinations_warn_and_go_on(tmp_path, capsys):
+    """A port nobody listens on and a host that does not resolve: a warning each, once;
+    the loop goes on and the recording is complete."""
+    free = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    free.bind(("127.0.0.1", 0))
+    port = free.getsockname()[1]
+    free.close()
+    video = shared_file("data", "videos", "grid", "bbaf2n.mpg")
+    code = main(["live", "--input", str(video), "--calibrate", "1", "-q",
+                 "--vmc", f"127.0.0.1:{port}", "--ifm", "no-such-host.invalid:49983",
+                 "--record", str(tmp_path / "r.json")])
+    err = capsys.readouterr().err
+    assert code == 0, err
+    assert err.count("iFacialMocap to no-such-host.invalid") == 1, err
+    from facemime.performance import Performance
+
+    assert Performance.load(tmp_path / "r.json").n_frames >= 45
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--input", "x.mp4"], "name an output"),
+    (["--camera", "0", "--realtime", "--record", "r.json"], "--realtime plays a file"),
+    (["--input", "nothere.mp4", "--record", "r.json"], "no such video"),
+    (["--input", "x.mp4", "--vmc", "h:99999"], "1-65535"),
+    (["--input", "x.mp4", "--vmc", "--calibrate", "0"], "--calibrate must be > 0"),
+])
+def test_refusals(args, message, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert main(["live", *args]) == 2
+    assert message in one_error_line(capsys.readouterr().err)
+
+
+def test_ctrl_c_keeps_the_recording(tmp_path):
+    """SIGINT mid-run: exit 130 and a complete recording of what was sent."""
+    from facemime.performance import Performance
+
+    video = shared_file("data", "videos", "default.wmv")
+    out = tmp_path / "r.json"
+    proc = subprocess.Popen([sys.executable, "-m", "facemime", "live", "--input", str(video),
+                             "--realtime", "--calibrate", "1", "--record", str(out)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline and proc.poll() is None:
+            time.sleep(0.5)
+            if time.monotonic() > deadline - 52:  # about 8 s in: calibrated and sending
+                break
+        proc.send_signal(signal.SIGINT)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 130, err
+    assert "recorded ->" in err
+    p = Performance.load(out)
+    assert 10 <= p.n_frames < 288
+    assert not list(Path(tmp_path).glob(".*part*"))
+
+
+def test_a_stalled_stream_stops_with_the_recording_kept(tmp_path, capsys):
+    """A pipe that delivers two seconds of video and then nothing (its writer still
+    there): after --timeout the session stops with one clear line (exit 2), and what was
+    sent is recorded."""
+    import io
+    import os
+
+    import av
+
+    from facemime.performance import Performance
+
+    clip = shared_file("data", "videos", "grid", "bbaf2n.mpg")
+    stream = io.BytesIO()
+    with av.open(str(clip)) as src, av.open(stream, "w", format="mpegts") as dst:
+        out = dst.add_stream("mpeg2video", rate=25)
+        out.width, out.height, out.pix_fmt = 360, 288, "yuv420p"
+        for frame in src.decode(video=0):
+            for packet in out.encode(frame):
+                dst.mux(packet)
+        for packet in out.encode():
+            dst.mux(packet)
+    data = stream.getvalue()
+    fifo = tmp_path / "camera.ts"
+    os.mkfifo(fifo)
+    done = threading.Event()
+
+    def write() -> None:
+        with open(fifo, "wb") as f:
+            f.write(data[: len(data) * 2 // 3])  # about two seconds of the three
+            f.flush()
+            done.wait(30)  # open but silent: a stalled camera
+
+    writer = threading.Thread(target=write, daemon=True)
+    writer.start()
+    try:
+        code = main(["live", "--input", str(fifo), "--calibrate", "0.5", "--timeout", "2",
+                     "-q", "--record", str(tmp_path / "r.json")])
+    finally:
+        done.set()
+        writer.join(5)
+    err = capsys.readouterr().err
+    assert code == 2, err
+    lines = err.strip().splitlines()
+    assert lines[-1] == "facemime: error: no frame for 2 s: the source stalled", err
+    assert len(lines) == 2 and "recorded ->" in lines[0], err
+    assert Performance.load(tmp_path / "r.json").n_frames >= 20
