@@ -37,7 +37,7 @@ npm: node_modules/.installed
 
 # The viewer's JavaScript: js/viewer.js and three.js from node_modules, bundled by
 # esbuild into the package's static files (git-ignored; a wheel built after it has it).
-$(VIEWER_JS): node_modules/.installed js/viewer.js
+$(VIEWER_JS): node_modules/.installed js/viewer.js js/preview.js
 	$(NPM) run build
 
 viewer: $(VIEWER_JS)

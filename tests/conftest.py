@@ -138,3 +138,25 @@ def renderer(request):
     if request.param not in available_renderers():
         pytest.skip("no OpenGL context here; .ci/run installs Mesa's EGL")
     return request.param
+
+
+CHROMIUM = Path("/usr/bin/chromium")
+#: How the viewer and preview tests start Debian's Chromium: headless, and nothing that
+#: would reach for the network this machine does not have.
+FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+         "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+
+
+@pytest.fixture(scope="module")
+def browser(tmp_path_factory):
+    """A persistent Chromium context with a fresh profile (Playwright), or skip."""
+    if not CHROMIUM.is_file():
+        pytest.skip(f"{CHROMIUM} missing: apt-get install chromium (.ci/run does)")
+    sync_api = pytest.importorskip("playwright.sync_api", reason="pip install playwright")
+    profile = tmp_path_factory.mktemp("chromium-profile")
+    with sync_api.sync_playwright() as pw:
+        context = pw.chromium.launch_persistent_context(
+            str(profile), executable_path=str(CHROMIUM), headless=True, args=FLAGS,
+            viewport={"width": 1100, "height": 800})
+        yield context
+        context.close()

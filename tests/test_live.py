@@ -303,8 +303,11 @@ def test_real_time_recording_matches_an_offline_causal_fit(tmp_path, candide, sh
     # the live loop's One-Euro starts with its first frame: let it settle a second
     ok &= live.time > live.time[0] + 1.0
     diff = np.abs(live.actions[ok] - causal.actions[index][ok])
-    assert np.median(diff, axis=0).max() < 2e-4, np.median(diff, axis=0)
-    assert np.percentile(diff, 95, axis=0).max() < 5e-4, np.percentile(diff, 95, axis=0)
+    # Frames dropped on a loaded machine feed the causal filter other samples than the
+    # offline one's: then the agreement is looser (measured under load: 1.2e-3, AUV6).
+    loose = 1.0 if live.n_frames == track.n_frames else 10.0
+    assert np.median(diff, axis=0).max() < 2e-4 * loose, np.median(diff, axis=0)
+    assert np.percentile(diff, 95, axis=0).max() < 5e-4 * loose, np.percentile(diff, 95, 0)
     rot = np.abs(live.rotation[ok] - causal.rotation[index][ok])
     assert np.median(rot) < 0.05
 
@@ -414,3 +417,81 @@ def test_a_stalled_stream_stops_with_the_recording_kept(tmp_path, capsys):
     assert lines[-1] == "facemime: error: no frame for 2 s: the source stalled", err
     assert len(lines) == 2 and "recorded ->" in lines[0], err
     assert Performance.load(tmp_path / "r.json").n_frames >= 20
+
+
+# -- the preview page ------------------------------------------------------------------
+from test_viewer import require_viewer  # noqa: E402
+
+
+def _preview_page(browser, args, tmp_path):
+    """Start ``facemime live ... --preview 0 --no-browser``; its page once frames come."""
+    proc = subprocess.Popen([sys.executable, "-m", "facemime", "live", *args, "--preview",
+                             "--no-browser"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True)
+    url = None
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline and url is None:
+        line = proc.stderr.readline()
+        if not line:
+            break
+        if "preview at " in line:
+            url = line.split("preview at ", 1)[1].strip()
+    assert url, proc.stderr.read()
+    page = browser.new_page()
+    page.goto(url)
+    page.wait_for_function("window.facemimePreview && facemimePreview.state().images > 15",
+                           timeout=60_000)
+    return proc, page
+
+
+def _shot(page, selector):
+    from io import BytesIO
+
+    from PIL import Image
+
+    return np.asarray(Image.open(BytesIO(page.locator(selector).screenshot())).convert("RGB"))
+
+
+@pytest.mark.parametrize("with_rig", [False, True], ids=["mask", "rig"])
+def test_preview_shows_camera_mesh_and_the_face(browser, with_rig, tmp_path, candide,
+                                                shared_track):
+    """The page gets frames over its WebSocket: the camera with the fitted mesh drawn
+    over it (green lines on the face), the face animated by the frame's morph weights (the
+    mask's split targets, or the rig's ARKit-named ones), no error."""
+    from facemime.fitting import fit
+
+    require_viewer()
+    offline = fit(shared_track("default.wmv"), candide).save(tmp_path / "offline.json")
+    args = ["--input", str(shared_file("data", "videos", "default.wmv")), "--realtime",
+            "--neutral-from", str(offline), "--duration", "12", "-q"]
+    if with_rig:
+        from rigs import arkit_head
+
+        args += ["--rig", str(arkit_head(tmp_path / "head.glb"))]
+    proc, page = _preview_page(browser, args, tmp_path)
+    try:
+        state = page.evaluate("facemimePreview.state()")
+        assert page.evaluate("facemimePreview.errors") == []
+        assert state["ready"] and state["frames"] > 15 and state["meshes"] >= 1
+        last = state["last"]
+        assert last["found"] and len(last["channels"]) == 52 and len(last["mesh"]) == 113
+        page.wait_for_timeout(300)
+        state = page.evaluate("facemimePreview.state()")
+        morph, influences = state["last"]["morph"], state["influences"][0]
+        shared = [n for n in morph if n in influences]
+        assert len(shared) >= (52 if with_rig else 20)
+        np.testing.assert_allclose([influences[n] for n in shared],
+                                   [morph[n] for n in shared], atol=1e-3)
+        if with_rig:
+            channels = dict(zip(ARKIT_NAMES, state["last"]["channels"], strict=True))
+            assert morph["jawOpen"] == pytest.approx(channels["jawOpen"], abs=1e-3)
+        camera = _shot(page, "#camera").astype(int)
+        green = (camera[..., 1] > 150) & (camera[..., 1] > camera[..., 0] + 60)
+        assert 0.002 < green.mean() < 0.3, green.mean()  # the mesh's lines
+        assert camera.std() > 20  # the camera frame itself
+        face = _shot(page, "#face").astype(int)
+        assert (np.abs(face - [0x20, 0x24, 0x2A]).sum(axis=2) > 30).mean() > 0.02
+    finally:
+        page.close()
+        proc.wait(timeout=60)
+    assert proc.returncode == 0

@@ -23,9 +23,6 @@ from facemime.errors import UsageError
 from facemime.viewer import ViewServer, browser_playable, build_view, serve
 from test_export import UNITS, make_performance, make_target
 
-CHROMIUM = Path("/usr/bin/chromium")
-FLAGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-         "--disable-background-networking", "--disable-component-update", "--disable-sync"]
 N = 40
 FPS = 25.0
 
@@ -87,21 +84,6 @@ def view_folder(candide, performance, driver_video, tmp_path_factory) -> Path:
     folder = tmp_path_factory.mktemp("view") / "view"
     return build_view(folder, performance, candide, target=make_target(candide),
                       driver=driver_video)
-
-
-@pytest.fixture(scope="module")
-def browser(tmp_path_factory):
-    """A persistent Chromium context with a fresh profile, or skip."""
-    if not CHROMIUM.is_file():
-        pytest.skip(f"{CHROMIUM} missing: apt-get install chromium (.ci/run does)")
-    sync_api = pytest.importorskip("playwright.sync_api", reason="pip install playwright")
-    profile = tmp_path_factory.mktemp("chromium-profile")
-    with sync_api.sync_playwright() as pw:
-        context = pw.chromium.launch_persistent_context(
-            str(profile), executable_path=str(CHROMIUM), headless=True, args=FLAGS,
-            viewport={"width": 1100, "height": 800})
-        yield context
-        context.close()
 
 
 class Page:

@@ -53,6 +53,16 @@ def add_parsers(sub, common: argparse.ArgumentParser) -> None:
     p.add_argument("--ifm", nargs="?", const="127.0.0.1:49983", metavar="HOST:PORT",
                    help="send iFacialMocap's protocol to HOST:PORT (default "
                         "127.0.0.1:49983)")
+    p.add_argument("--preview", nargs="?", const=0, type=int, metavar="PORT",
+                   help="show the camera, the fitted mesh, the animated face and the "
+                        "channels in a page on 127.0.0.1 (default: a free port)")
+    p.add_argument("--rig", metavar="AVATAR",
+                   help="with --preview: the character to animate there (.glb, .gltf, "
+                        ".vrm with ARKit-named targets; default the CANDIDE-3 mask)")
+    p.add_argument("--map", metavar="FILE",
+                   help="with --rig: a TOML file naming the rig's other targets")
+    p.add_argument("--no-browser", action="store_true",
+                   help="with --preview: do not open a browser")
     p.add_argument("--record", metavar="PERF.json",
                    help="save the session as a performance (also on Ctrl-C)")
     p.add_argument("--duration", type=float, metavar="S",
@@ -80,8 +90,14 @@ def _check(args: argparse.Namespace) -> None:
     """Refuse, before any work, options that cannot go together."""
     from ..live.outputs import parse_address
 
-    if not (args.vmc or args.livelink or args.ifm or args.record):
-        raise UsageError("name an output: --vmc, --livelink, --ifm and/or --record")
+    if not (args.vmc or args.livelink or args.ifm or args.record or
+            args.preview is not None):
+        raise UsageError("name an output: --vmc, --livelink, --ifm, --record and/or "
+                         "--preview")
+    if (args.rig or args.map) and args.preview is None:
+        raise UsageError("--rig and --map choose what --preview shows")
+    if args.preview is not None and not 0 <= args.preview <= 65535:
+        raise UsageError(f"--preview {args.preview}: the port must be 0-65535")
     if args.realtime and not args.input:
         raise UsageError("--realtime plays a file (--input) at its pace")
     if args.calibrate is not None and not args.calibrate > 0:
@@ -147,8 +163,13 @@ def run_live(args: argparse.Namespace) -> int:
                                               args.calibrate, status)
         fitter = LiveFitter(model, calibration, (source.width, source.height), args.channels)
         sinks = [*outputs, *([recorder] if recorder is not None else [])]
-        run_live(source, landmarker, fitter, sinks, duration_s=args.duration, status=status,
-                 stats=stats)
+        preview, face = _preview(args, model, calibration)
+        try:
+            run_live(source, landmarker, fitter, sinks, duration_s=args.duration,
+                     status=status, stats=stats, preview=preview, face=face)
+        finally:
+            if preview is not None:
+                preview.close()
     except BaseException:  # Ctrl-C, a signal, a stream that stalled or broke: keep it
         if status is not None:
             sys.stderr.write("\n")
@@ -166,6 +187,28 @@ def run_live(args: argparse.Namespace) -> int:
     saved = _save(recorder, record, fitter, source, live_input, landmarker)
     print(f"{live_input.label}: {stats.summary()}" + (f" -> {saved}" if saved else ""))
     return EXIT_OK
+
+
+def _preview(args: argparse.Namespace, model, calibration):
+    """The preview server and its face, or (None, None) without --preview."""
+    if args.preview is None:
+        return None, None
+    import webbrowser
+
+    from ..live.preview import PreviewFace, PreviewServer
+
+    mapping = None
+    if args.map:
+        from ..export.rig import read_target_map
+
+        mapping = read_target_map(args.map)
+    face = PreviewFace(model, calibration, args.rig, mapping)
+    server = PreviewServer(args.preview, face.glb, model.oriented_triangles())
+    sys.stderr.write(f"facemime: preview at {server.url}\n")
+    sys.stderr.flush()
+    if not args.no_browser:
+        webbrowser.open(server.url)
+    return server, face
 
 
 def _save(recorder, record, fitter, source, live_input, landmarker):

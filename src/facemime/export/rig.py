@@ -46,7 +46,7 @@ from ..io import atomic_output
 from ..performance import Performance
 
 __all__ = ["RIG_SUFFIXES", "Rig", "RigBinding", "read_rig", "canonical_name", "bind_rig",
-           "read_target_map", "animate_rig", "write_rig"]
+           "read_target_map", "animate_rig", "write_rig", "rig_bytes", "target_names"]
 
 #: What ``--rig`` reads, and what ``-o`` may be with it.
 RIG_SUFFIXES = (".glb", ".gltf", ".vrm")
@@ -230,7 +230,8 @@ class RigBinding:
     vrm_binds: Mapping[tuple[int, int], list[tuple[str, float]]]
 
 
-def _target_names(mesh: dict) -> list[str]:
+def target_names(mesh: dict) -> list[str]:
+    """A mesh's morph target names (``extras.targetNames``), '' where unnamed."""
     names = mesh.get("extras", {}).get("targetNames")
     if not names and mesh.get("primitives"):
         names = mesh["primitives"][0].get("extras", {}).get("targetNames")
@@ -265,7 +266,7 @@ def bind_rig(rig: Rig, target_map: Mapping[str, str] | None = None) -> RigBindin
     for n, node in enumerate(doc.get("nodes", [])):
         if "mesh" not in node:
             continue
-        names = _target_names(meshes[node["mesh"]])
+        names = target_names(meshes[node["mesh"]])
         seen += names
         channels = [target_map.get(t) or _ARKIT_CANONICAL.get(canonical_name(t))
                     for t in names]
@@ -279,7 +280,7 @@ def bind_rig(rig: Rig, target_map: Mapping[str, str] | None = None) -> RigBindin
         by_node: dict[int, list[str | None]] = {}
         for (node, index), _ in binds.items():
             mesh = meshes[doc["nodes"][node]["mesh"]]
-            slots = by_node.setdefault(node, [None] * len(_target_names(mesh)))
+            slots = by_node.setdefault(node, [None] * len(target_names(mesh)))
             if index < len(slots):
                 slots[index] = "vrm"
         presets = sorted({p for b in binds.values() for p, _ in b})
@@ -458,7 +459,7 @@ def animate_rig(rig: Rig, performance: Performance, *, source: str = "fit",
     samplers, targets = [], []
     for node in sorted(binding.nodes):
         mesh = doc["meshes"][doc["nodes"][node]["mesh"]]
-        count = len(_target_names(mesh))
+        count = len(target_names(mesh))
         weights = _weights(binding, channels, vrm, node, count)
         samplers.append({"input": times, "output": pack.accessor(weights.reshape(-1), "SCALAR"),
                          "interpolation": "LINEAR"})
@@ -491,17 +492,23 @@ def _mark_frames(doc: dict, performance: Performance) -> None:
         extras["facemime"] = frame_range(performance)
 
 
-def write_rig(rig: Rig, path: str | os.PathLike[str]) -> Path:
-    """Write the rig as GLB (``.glb`` or ``.vrm``), atomically."""
-    path = Path(path)
-    if path.suffix.lower() not in (".glb", ".vrm"):
-        raise UsageError(f"a rig is written as .glb or .vrm, got {str(path)!r}")
+def rig_bytes(rig: Rig) -> bytes:
+    """The rig as a GLB file's bytes."""
     text = json.dumps(rig.document, separators=(",", ":"), ensure_ascii=False).encode("utf-8")
     text += b" " * (-len(text) % 4)
     blob = bytes(rig.blob) + b"\0" * (-len(rig.blob) % 4)
     chunks = struct.pack("<II", len(text), _JSON_CHUNK) + text
     if blob:
         chunks += struct.pack("<II", len(blob), _BIN_CHUNK) + blob
+    return struct.pack("<III", _GLB_MAGIC, 2, 12 + len(chunks)) + chunks
+
+
+def write_rig(rig: Rig, path: str | os.PathLike[str]) -> Path:
+    """Write the rig as GLB (``.glb`` or ``.vrm``), atomically."""
+    path = Path(path)
+    if path.suffix.lower() not in (".glb", ".vrm"):
+        raise UsageError(f"a rig is written as .glb or .vrm, got {str(path)!r}")
+    data = rig_bytes(rig)
     with atomic_output(path) as tmp:
-        Path(tmp).write_bytes(struct.pack("<III", _GLB_MAGIC, 2, 12 + len(chunks)) + chunks)
+        Path(tmp).write_bytes(data)
     return path

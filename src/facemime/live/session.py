@@ -107,7 +107,7 @@ def calibrate_on_stream(frames, landmarker, model, seconds: float,
 def run_live(source: LiveSource, landmarker, fitter: LiveFitter, outputs: Sequence,
              *, duration_s: float | None = None,
              status: Callable[[str], None] | None = None,
-             stats: LiveStats | None = None) -> LiveStats:
+             stats: LiveStats | None = None, preview=None, face=None) -> LiveStats:
     """Fit and send every frame ``source`` delivers until it ends (or ``duration_s``).
 
     Parameters
@@ -124,6 +124,9 @@ def run_live(source: LiveSource, landmarker, fitter: LiveFitter, outputs: Sequen
         ``status(line)`` about twice a second.
     stats : LiveStats, optional
         Filled as the loop goes (so that a caller interrupted still has them).
+    preview : PreviewServer, optional
+        Offered each frame after its packets are sent (:mod:`.preview`), with ``face``
+        (a :class:`~.preview.PreviewFace`) for the mesh and the morph weights.
 
     Returns
     -------
@@ -146,6 +149,9 @@ def run_live(source: LiveSource, landmarker, fitter: LiveFitter, outputs: Sequen
             output.send(result)
         done = time.perf_counter()
         stats.latency_ms.append(1000.0 * (done - frame.decoded))
+        if preview is not None and face is not None:
+            preview.offer(frame.image, result, face.mesh(result), face.weights(result),
+                          stats.latency_ms[-1])
         stats.processed += 1
         stats.found += bool(faces)
         stats.decoded, stats.dropped = source.decoded, source.dropped
