@@ -7,7 +7,7 @@ is removed on the way out).
 
 One module a group of commands (:mod:`.track`: track and overlay, :mod:`.fit`,
 :mod:`.animate`: animate and demo, :mod:`.export`: export and view, :mod:`.models`,
-:mod:`.live`),
+:mod:`.live`, :mod:`.batch`),
 each with ``add_parsers(sub, common)``; what they share is in :mod:`.common`.
 """
 
@@ -21,7 +21,7 @@ from collections.abc import Callable, Sequence
 from .. import __version__
 from ..errors import FacemimeError
 from ..io.files import discard_pending
-from . import animate, export, fit, live, models, track
+from . import animate, batch, export, fit, live, models, track
 from .common import (
     EXIT_INTERNAL,
     EXIT_INTERRUPTED,
@@ -40,7 +40,7 @@ from .common import (
 __all__ = ["main", "build_parser"]
 
 #: The modules of the commands, in the order ``--help`` lists them.
-COMMANDS = (track, fit, animate, models, export, live)
+COMMANDS = (track, fit, animate, models, export, live, batch)
 
 
 def build_parser() -> argparse.ArgumentParser:
