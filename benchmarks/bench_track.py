@@ -11,9 +11,11 @@ which cancels the slow drifts of a shared machine's speed.
 
 Usage::
 
-    python benchmarks/bench_track.py [VIDEO ...] [--runs N]
+    python benchmarks/bench_track.py [VIDEO ...] [--runs N] [--jobs N]
 
-Goal: ``track`` costs at most 5% more than the bare loop (ratio >= 0.95).
+Goal: ``track`` costs at most 5% more than the bare loop (ratio >= 0.95). With
+``--jobs N``, ``track`` splits each video into N segments tracked at once
+(:mod:`facemime.tracking.parallel`); goal for ``--jobs 2`` on 2 cores: ratio >= 1.6.
 """
 
 from __future__ import annotations
@@ -57,10 +59,10 @@ def bare_loop(video: Path, model: Path) -> int:
     return n
 
 
-def facemime_track(video: Path, model: Path) -> int:
+def facemime_track(video: Path, model: Path, jobs: int = 1) -> int:
     from facemime.tracking.tracker import track
 
-    return track(video, landmarker=model).n_frames
+    return track(video, landmarker=model, jobs=jobs).n_frames
 
 
 @dataclass(frozen=True)
@@ -103,6 +105,7 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("videos", nargs="*", type=Path, default=DEFAULT_VIDEOS)
     parser.add_argument("--runs", type=int, default=7)
+    parser.add_argument("--jobs", type=int, default=1, help="track's --jobs")
     args = parser.parse_args()
 
     from facemime.model.files import resolve_landmarker
@@ -113,11 +116,12 @@ def main() -> int:
         print("no video found (the defaults live in ../shared/data/videos)", file=sys.stderr)
         return 2
     bare_loop(videos[0], model)  # warm caches and the model file
+    print(f"track --jobs {args.jobs} against the bare single-stream loop")
     print(f"{'video':24s} {'frames':>6s} {'bare fps':>9s} {'track fps':>9s} "
           f"{'ratio (paired median, min-max)':>31s}")
     for video in videos:
         result = paired_runs(lambda v=video: bare_loop(v, model),
-                             lambda v=video: facemime_track(v, model), args.runs)
+                             lambda v=video: facemime_track(v, model, args.jobs), args.runs)
         bare, tracked = result.best
         r = result.ratios
         print(f"{video.name:24s} {result.frames:6d} {bare:9.1f} {tracked:9.1f} "

@@ -41,6 +41,7 @@ FLAGS = {
     "mode": "--mode",
     "max_faces": "--max-faces",
     "fps": "--fps",
+    "jobs": "--jobs",
     "frame": "--frame",
     "views": "--views",
     "size": "--size",
@@ -83,7 +84,7 @@ def common_options() -> argparse.ArgumentParser:
 
 
 def tracking_options(p: argparse.ArgumentParser) -> None:
-    """--mode, --max-faces and --fps: the fields of TrackOptions."""
+    """--mode, --max-faces, --fps and --jobs: the fields of TrackOptions."""
     from ..tracking.tracker import TRACKER_MODES, TrackOptions
 
     defaults = TrackOptions()
@@ -95,13 +96,16 @@ def tracking_options(p: argparse.ArgumentParser) -> None:
                         f"{defaults.max_faces})")
     p.add_argument("--fps", type=float, metavar="FPS",
                    help="frame rate of an image sequence (default 25)")
+    p.add_argument("--jobs", type=int, default=defaults.jobs, metavar="N",
+                   help="track a video in N segments at once, one a core (default 1)")
 
 
 def track_options(args: argparse.Namespace):
-    """The TrackOptions of --mode, --max-faces and --fps (checked)."""
+    """The TrackOptions of --mode, --max-faces, --fps and --jobs (checked)."""
     from ..tracking.tracker import TrackOptions
 
-    return TrackOptions(mode=args.mode, max_faces=args.max_faces, fps=args.fps)
+    return TrackOptions(mode=args.mode, max_faces=args.max_faces, fps=args.fps,
+                        jobs=getattr(args, "jobs", 1))
 
 
 def neutral_from_option(p: argparse.ArgumentParser) -> None:

@@ -60,6 +60,10 @@ TRACKER_MODES = ("auto", "video", "image")
 MAX_FACES = 16
 
 
+#: The most worker processes one video is split over.
+MAX_JOBS = 64
+
+
 @dataclass(frozen=True)
 class TrackOptions:
     """How :func:`track` runs the landmarker; checked when made.
@@ -75,6 +79,9 @@ class TrackOptions:
         MediaPipe's detection, presence and tracking thresholds, in [0, 1].
     fps : float, optional
         Frame rate of an image sequence (default 25).
+    jobs : int, default 1
+        Worker processes a video is split over (:mod:`.parallel`: segments tracked at
+        once, warm at their start, stitched); at most :data:`MAX_JOBS`.
 
     Raises
     ------
@@ -87,9 +94,12 @@ class TrackOptions:
     max_faces: int = 4
     min_confidence: float = 0.5
     fps: float | None = None
+    jobs: int = 1
 
     def __post_init__(self) -> None:
         one_of(self.mode, TRACKER_MODES, "mode")
+        jobs = positive_int(self.jobs, "jobs")
+        object.__setattr__(self, "jobs", at_most(jobs, MAX_JOBS, "jobs", "worker processes"))
         faces = positive_int(self.max_faces, "max_faces")
         object.__setattr__(self, "max_faces", at_most(faces, MAX_FACES, "max_faces",
                                                       "faces the landmarker looks for"))
@@ -450,6 +460,10 @@ def track(
         If ``require_face`` and no frame holds a face.
     """
     options = dataclasses.replace(options or TrackOptions(), **changes)
+    if options.jobs > 1 and not isinstance(source, FrameReader):
+        from .parallel import track_parallel
+
+        return track_parallel(source, options, landmarker=landmarker, progress=progress)
     mode, max_faces, min_confidence, fps = (options.mode, options.max_faces,
                                             options.min_confidence, options.fps)
     reader = source if isinstance(source, FrameReader) else open_frames(source, fps=fps)
