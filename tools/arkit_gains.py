@@ -3,8 +3,9 @@
 For each channel the fit computes, its terms' signs are held (they say which way of a
 CANDIDE unit the channel is, from FACS) and their magnitudes are measured: the
 non-negative least-squares fit of MediaPipe's neutral-calibrated score of the channel
-(``facemime.channels.mediapipe_channels``) on ``max(0, sign * (unit - reference))`` of
-each term, every clip weighted alike. A term the fit gives 0 is dropped from the row.
+(``facemime.channels.mediapipe_channels``) on ``sign * (unit - reference)`` of each
+term (the channel being their sum, clipped), every clip weighted alike. A term the
+fit gives 0 is dropped from the row.
 
 Prints the new [fit] rows (to paste into the file), then each channel's correlation
 with MediaPipe's score pooled over the clips: with the file's coefficients, with the new

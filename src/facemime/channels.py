@@ -45,8 +45,9 @@ from .performance.series import fill_missing, rest_gaze
 
 __all__ = ["ARKIT_NAMES", "VRM_PRESETS", "CHANNEL_SOURCES", "Channels", "ChannelMap",
            "load_channel_map", "arkit_channels", "calibrate", "channel_rests", "apply_rests",
-           "raw_fit_channels", "smoothed_scores", "scores_in_arkit_order", "fit_channels",
-           "mediapipe_channels", "vrm_expressions", "load_vrm_map", "VrmMap"]
+           "raw_fit_channels", "performance_raw_channels", "smoothed_scores",
+           "scores_in_arkit_order", "fit_channels", "mediapipe_channels", "vrm_expressions",
+           "load_vrm_map", "VrmMap"]
 
 #: Where the channels come from: ``--channels``.
 CHANNEL_SOURCES = ("fit", "mediapipe", "blend")
@@ -259,11 +260,19 @@ def fit_channels(performance: Performance, table: ChannelMap | None = None) -> n
     without a face.
     """
     table = table or load_channel_map()
+    return calibrate(performance_raw_channels(performance, table), performance, table.names)
+
+
+def performance_raw_channels(performance: Performance, table: ChannelMap | None = None
+                             ) -> np.ndarray:
+    """(n, 52) a performance's fit channels before calibration (:func:`raw_fit_channels`
+    of its units less their reference and its gaze less its rest); NaN on frames without
+    a face."""
     gaze = None if performance.gaze is None else performance.gaze - rest_gaze(performance)
     values = raw_fit_channels(performance.actions - performance.reference_actions,
                               performance.action_unit_ids, gaze, table)
     values[~performance.success] = np.nan
-    return calibrate(values, performance, table.names)
+    return values
 
 
 #: Without a neutral frame with a face, a channel's rest is this percentile of its frames.

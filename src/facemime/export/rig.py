@@ -39,7 +39,7 @@ from typing import Any
 
 import numpy as np
 
-from ..channels import ARKIT_NAMES, Channels, arkit_channels, vrm_expressions
+from ..channels import ARKIT_NAMES, arkit_channels, vrm_expressions
 from ..data import parse_data
 from ..errors import InputError, UsageError
 from ..io import atomic_output
@@ -324,13 +324,6 @@ def _quaternion_matrix(q: np.ndarray) -> np.ndarray:
                      [2 * (x * z - y * w), 2 * (y * z + x * w), 1 - 2 * (x * x + y * y)]])
 
 
-def _matrix_quaternions(m: np.ndarray) -> np.ndarray:
-    """(n, 4) ``x, y, z, w`` of (n, 3, 3) rotations, ``w >= 0``, each continuing the last."""
-    from .gltf import quaternions
-
-    return quaternions(m)
-
-
 def _parent_rotation(doc: dict, node: int) -> np.ndarray:
     """(3, 3) the world rotation of ``node``'s parent at rest (scale ignored)."""
     parents = {c: p for p, n in enumerate(doc.get("nodes", [])) for c in n.get("children", [])}
@@ -361,24 +354,25 @@ def _head_rotations(performance: Performance, doc: dict, node: int) -> np.ndarra
     rest = _quaternion_matrix(np.array(doc["nodes"][node].get("rotation", [0, 0, 0, 1]),
                                        dtype=np.float64))
     local = parent.T @ delta @ parent @ rest
-    return _matrix_quaternions(local)
+    from .gltf import quaternions
+
+    return quaternions(local)
 
 
-def _weights(binding: RigBinding, channels: Channels, vrm: Channels | None,
-             node: int, count: int) -> np.ndarray:
-    """(n, count) the weights of one node's targets each frame."""
-    values = channels.filled()
+def _weights(binding: RigBinding, names: tuple[str, ...], values: np.ndarray, node: int,
+             count: int) -> np.ndarray:
+    """(n, count) the weights of one node's targets each frame, from ``values`` (n, C),
+    the filled channels ``names`` (ARKit's, or VRM's presets)."""
     out = np.zeros((len(values), count))
     for index, channel in enumerate(binding.nodes[node]):
         if channel is None:
             continue
         if binding.by == "arkit":
-            out[:, index] = values[:, channels.names.index(channel)]
-        elif vrm is not None:
-            presets = vrm.filled()
-            for preset, weight in binding.vrm_binds.get((node, index), []):
-                if preset in vrm.names:
-                    out[:, index] += weight * presets[:, vrm.names.index(preset)]
+            out[:, index] = values[:, names.index(channel)]
+            continue
+        for preset, weight in binding.vrm_binds.get((node, index), []):
+            if preset in names:
+                out[:, index] += weight * values[:, names.index(preset)]
     return np.clip(out, 0.0, 1.0)
 
 
@@ -453,14 +447,16 @@ def animate_rig(rig: Rig, performance: Performance, *, source: str = "fit",
         raise UsageError(f"{str(rig.path)!r} has no head node (a VRM humanoid head, or a "
                          "node named 'head'): leave out --head-motion")
     channels = arkit_channels(performance, source)
-    vrm = vrm_expressions(channels) if binding.by == "vrm" else None
+    if binding.by == "vrm":
+        channels = vrm_expressions(channels)
+    values = channels.filled()
     pack = _Appender(rig)
     times = pack.accessor(_key_times(performance), "SCALAR", bounds=True)
     samplers, targets = [], []
     for node in sorted(binding.nodes):
         mesh = doc["meshes"][doc["nodes"][node]["mesh"]]
         count = len(target_names(mesh))
-        weights = _weights(binding, channels, vrm, node, count)
+        weights = _weights(binding, channels.names, values, node, count)
         samplers.append({"input": times, "output": pack.accessor(weights.reshape(-1), "SCALAR"),
                          "interpolation": "LINEAR"})
         targets.append({"node": node, "path": "weights"})

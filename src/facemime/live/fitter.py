@@ -25,6 +25,7 @@ from ..channels import (
     apply_rests,
     channel_rests,
     load_channel_map,
+    performance_raw_channels,
     raw_fit_channels,
     scores_in_arkit_order,
     smoothed_scores,
@@ -104,8 +105,7 @@ class Calibration:
         if p.method != "pose" or not p.success.any():
             raise UsageError(f"calibration {label!r}: needs a pose-method fit with a face "
                              f"(got method {p.method!r}, {p.n_fitted} fitted frames)")
-        raw = np.where(p.success[:, None], fit_channels_raw(p), np.nan)
-        fit_rests = channel_rests(raw, p, ARKIT_NAMES)
+        fit_rests = channel_rests(performance_raw_channels(p), p, ARKIT_NAMES)
         if p.blendshapes is not None:
             scores = smoothed_scores(p, smoothing="none")
             score_rests = channel_rests(scores, p, ARKIT_NAMES)
@@ -126,12 +126,6 @@ class Calibration:
                 rotations.rotation_matrix_degrees(p.rotation[frames])),
             label=label,
         )
-
-
-def fit_channels_raw(p: Performance) -> np.ndarray:
-    """(n, 52) the fit's channels of a performance before calibration."""
-    gaze = None if p.gaze is None else p.gaze - rest_gaze(p)
-    return raw_fit_channels(p.actions - p.reference_actions, p.action_unit_ids, gaze)
 
 
 @dataclass(frozen=True)
@@ -208,6 +202,8 @@ class LiveFitter:
         self._pose = OneEuro(channel_parameters(channels), len(channels))
         self._gaze = OneEuro(channel_parameters(GAZE_CHANNELS), 4)
         self._scores = OneEuro(channel_parameters(["score"] * 52), 52)
+        #: MediaPipe's score names (``Landmarker.blendshape_names``), set by the session.
+        self.blendshape_names: tuple[str, ...] = ()
         self._last_rotation: np.ndarray | None = None
         self._last: LiveFrame | None = None
         self._lost_at: float | None = None
@@ -246,7 +242,7 @@ class LiveFitter:
                 inside_fraction(obs[..., :2], *self.frame_size))[0])
         gaze = self._gaze.step(
             gaze_angles(landmarks, rotation[None], self.axes).reshape(4), time).reshape(2, 2)
-        names = self._names(face)
+        names = self.blendshape_names
         scores = (scores_in_arkit_order(np.asarray(face.blendshapes)[None], names)[0]
                   if names else np.full(52, np.nan))
         channels = self._channels(actions, gaze, scores, time)
@@ -257,13 +253,6 @@ class LiveFitter:
                           scores=scores, channels=channels)
         self._last = frame
         return frame
-
-    def _names(self, face) -> tuple[str, ...]:
-        names = getattr(face, "blendshape_names", None) or self.blendshape_names
-        return tuple(names)
-
-    #: MediaPipe's names (``Landmarker.blendshape_names``), set by the session.
-    blendshape_names: tuple[str, ...] = ()
 
     def _channels(self, actions: np.ndarray, gaze: np.ndarray, scores: np.ndarray,
                   time: float) -> np.ndarray:

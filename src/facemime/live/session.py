@@ -13,6 +13,8 @@ from __future__ import annotations
 
 import logging
 import time
+from array import array
+from collections import deque
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 
@@ -38,22 +40,23 @@ class LiveStats:
     ----------
     processed, found : int
         Frames fitted and sent, and those with a face.
-    latency_ms : list of float
-        Each processed frame's time from decoded to its last packet sent.
+    latency_ms : array of float
+        Each processed frame's time from decoded to its last packet sent (8 bytes a
+        frame: a day at 30 fps is 21 MB).
     started : float
         ``time.perf_counter()`` at the first processed frame.
     """
 
     processed: int = 0
     found: int = 0
-    latency_ms: list[float] = field(default_factory=list)
+    latency_ms: array = field(default_factory=lambda: array("d"))
     started: float = 0.0
     decoded: int = 0
     dropped: int = 0
 
     def summary(self) -> str:
         """``N frames, F with a face, latency p50/p95, D dropped``."""
-        lat = np.array(self.latency_ms) if self.latency_ms else np.zeros(1)
+        lat = np.asarray(self.latency_ms) if len(self.latency_ms) else np.zeros(1)
         return (f"{self.processed} frames sent ({self.found} with a face), latency "
                 f"p50 {np.percentile(lat, 50):.1f} ms, p95 {np.percentile(lat, 95):.1f} ms, "
                 f"{self.dropped} of {self.decoded} decoded frames dropped")
@@ -135,7 +138,7 @@ def run_live(source: LiveSource, landmarker, fitter: LiveFitter, outputs: Sequen
     stats = stats or LiveStats()
     fitter.blendshape_names = tuple(landmarker.blendshape_names or ())
     last_status = 0.0
-    window: list[float] = []
+    window: deque[float] = deque()  # the last second's send times, for the status line
     start_time = None
     for frame in source:
         if stats.processed == 0:
@@ -156,9 +159,10 @@ def run_live(source: LiveSource, landmarker, fitter: LiveFitter, outputs: Sequen
         stats.found += bool(faces)
         stats.decoded, stats.dropped = source.decoded, source.dropped
         window.append(done)
+        while window[0] <= done - 1.0:
+            window.popleft()
         if status is not None and done - last_status >= 0.5:
             last_status = done
-            window = [t for t in window if t > done - 1.0]
             recent = stats.latency_ms[-len(window):]
             status(f"live: {len(window):d} fps out, latency {np.median(recent):.0f} ms "
                    f"(p95 {np.percentile(recent, 95):.0f}), {stats.dropped} dropped, "

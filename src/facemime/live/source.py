@@ -112,6 +112,11 @@ class NewestFrame:
             self.put_count += 1
             self._cond.notify_all()
 
+    @property
+    def error(self) -> BaseException | None:
+        """What the producer closed the slot with, if anything."""
+        return self._error
+
     def close(self, error: BaseException | None = None) -> None:
         """No more frames (``error``: why, raised by :meth:`take` once the slot is empty)."""
         with self._cond:
@@ -168,8 +173,8 @@ class LiveSource:
         self._thread = threading.Thread(target=self._run, name="facemime-decode", daemon=True)
         self._thread.start()
         self._ready.wait(timeout=30.0)
-        if self.slot._error is not None and self.slot.put_count == 0:
-            raise self.slot._error
+        if self.slot.error is not None and self.slot.put_count == 0:
+            raise self.slot.error
 
     @property
     def decoded(self) -> int:
