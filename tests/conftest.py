@@ -39,6 +39,50 @@ def shared_file(*parts: str) -> Path:
     return path
 
 
+def descendants(pid: int) -> list[int]:
+    """The processes below ``pid``, children first (Linux /proc)."""
+    found, todo = [], [pid]
+    while todo:
+        path = Path(f"/proc/{todo[0]}/task/{todo[0]}/children")
+        todo.pop(0)
+        if path.exists():
+            try:
+                kids = [int(p) for p in path.read_text().split()]
+            except OSError:  # it ended meanwhile
+                continue
+            found += kids
+            todo += kids
+    return found
+
+
+def _cpu_seconds(pid: int) -> float:
+    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
+
+
+def kill_when_busy(proc, command_line: bytes, *, cpu_seconds: float = 4.0,
+                   timeout: float = 150.0) -> int | None:
+    """SIGKILL the first process below ``proc`` whose command line starts with or holds
+    ``command_line`` once it has used ``cpu_seconds`` (its imports done, at work); its
+    pid, or None if none did within ``timeout`` seconds or ``proc`` ended first."""
+    import signal
+    import time
+
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.2)
+        for child in descendants(proc.pid):
+            try:
+                busy = command_line in Path(f"/proc/{child}/cmdline").read_bytes() and \
+                    _cpu_seconds(child) > cpu_seconds
+            except OSError:
+                continue
+            if busy:
+                os.kill(child, signal.SIGKILL)
+                return child
+    return None
+
+
 def one_error_line(err: str) -> str:
     """The one line a failed command leaves on stderr, as a terminal shows it.
 

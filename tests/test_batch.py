@@ -3,17 +3,14 @@
 from __future__ import annotations
 
 import csv
-import os
-import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from conftest import one_error_line, shared_file
+from conftest import kill_when_busy, one_error_line, shared_file
 from facemime.batch import expand_inputs, parse_steps
 from facemime.cli import main
 from facemime.errors import UsageError
@@ -103,17 +100,6 @@ def test_a_batch_records_every_input_and_resumes(tmp_path, capsys):
     capsys.readouterr()
 
 
-def _cpu_seconds(pid: int) -> float:
-    """User and system CPU seconds of a process (Linux /proc)."""
-    fields = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")
-
-
-def _children(pid: int) -> list[int]:
-    path = Path(f"/proc/{pid}/task/{pid}/children")
-    return [int(p) for p in path.read_text().split()] if path.exists() else []
-
-
 @pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="needs Linux's /proc")
 def test_a_killed_worker_costs_only_its_input(tmp_path):
     """SIGKILL to a worker in the middle of an input: the input is tried again on a fresh
@@ -124,17 +110,9 @@ def test_a_killed_worker_costs_only_its_input(tmp_path):
                              str(out), "--jobs", "1", "-q"], stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True)
     try:
-        killed = None
-        deadline = time.monotonic() + 120
-        while time.monotonic() < deadline and killed is None and proc.poll() is None:
-            time.sleep(0.2)
-            for child in _children(proc.pid):  # the worker, not multiprocessing's tracker
-                if b"spawn_main" in Path(f"/proc/{child}/cmdline").read_bytes() and \
-                        _cpu_seconds(child) > 4.0:  # imports done: tracking the video
-                    killed = child
-                    os.kill(child, signal.SIGKILL)
-                    break
-        out_text, err = proc.communicate(timeout=300)
+        # the worker, not multiprocessing's resource tracker
+        killed = kill_when_busy(proc, b"spawn_main", timeout=120)
+        _, err = proc.communicate(timeout=300)
     finally:
         if proc.poll() is None:
             proc.kill()

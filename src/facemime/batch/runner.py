@@ -1,17 +1,20 @@
-"""Running a batch on this machine: worker processes, one input each at a time.
+"""Running a batch: its ledger (rows, manifest, resuming) and this machine's workers.
 
 :func:`run_batch` keeps ``jobs`` worker processes (started once, and again after
-:data:`RECYCLE` inputs so that memory stays flat however many inputs there are), hands
-each an input at a time and writes the manifest after every input. A worker that dies
-(a crash, a MediaPipe abort, SIGKILL) costs only its input, which is tried again up to
-``retries`` times on a fresh worker and then recorded as failed; the batch goes on.
+:data:`RECYCLE` inputs so that memory stays flat however many inputs there are) and
+hands each an input at a time; with ``ray`` it sends the inputs to a Ray cluster instead
+(:mod:`.cluster`). A worker that dies (a crash, a MediaPipe abort, SIGKILL) costs only
+its input, which is tried again up to ``retries`` times on a fresh worker and then
+recorded as failed; the batch goes on.
 
-The manifest (``manifest.csv``, and ``manifest.parquet`` where pyarrow is installed) has a
-row an input: ``input, name, size, sha256, status, attempts, frames, face_frames,
-seconds_track, seconds_fit, seconds_export, error, facemime, candide_sha256,
-landmarker_sha256``; ``status`` is ``done``, ``failed``, ``no face`` or ``skipped`` (done
-by an earlier run: its input unchanged and its outputs there). A rerun does only what is
-left; ``force`` redoes everything.
+The manifest (``manifest.csv``, and ``manifest.parquet`` where pyarrow is installed),
+rewritten at most every :data:`MANIFEST_EVERY` seconds and at the end, has a row an
+input: ``input, name, size, sha256, status, attempts, frames, face_frames,
+seconds_track, seconds_fit, seconds_export, error, host, pid, started, ended, facemime,
+candide_sha256, landmarker_sha256``; ``status`` is ``done``, ``failed``, ``no face`` or
+``skipped`` (done by an earlier run: its input unchanged and its outputs there);
+``started`` and ``ended`` are ISO 8601 UTC. A rerun does only what is left; ``force``
+redoes everything.
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from datetime import datetime, timezone
 from pathlib import Path
 
 from .. import __version__
@@ -33,16 +37,20 @@ from ..io import atomic_output
 from .inputs import BatchInput
 from .steps import content_hash, outputs_of, run_steps
 
-__all__ = ["MANIFEST_COLUMNS", "RECYCLE", "run_batch", "read_manifest", "BatchReport",
-           "default_jobs"]
+__all__ = ["MANIFEST_COLUMNS", "RECYCLE", "MANIFEST_EVERY", "run_batch", "read_manifest",
+           "BatchReport", "Ledger", "died", "default_jobs"]
 
 log = logging.getLogger(__name__)
 
 MANIFEST_COLUMNS = ("input", "name", "size", "sha256", "status", "attempts", "frames",
                     "face_frames", "seconds_track", "seconds_fit", "seconds_export", "error",
-                    "facemime", "candide_sha256", "landmarker_sha256")
+                    "host", "pid", "started", "ended", "facemime", "candide_sha256",
+                    "landmarker_sha256")
 #: A worker is replaced after this many inputs (memory flat in the number of inputs).
 RECYCLE = 50
+#: Seconds between rewrites of the manifest while a batch runs (it is written at the end
+#: too); a corpus of thousands then costs no more than one write a second.
+MANIFEST_EVERY = 1.0
 _COMPLETE = {"done", "skipped"}
 
 
@@ -97,6 +105,9 @@ class BatchReport:
     rows: list[dict]
     seconds: float
     counts: dict[str, int] = field(default_factory=dict)
+    #: Each input run: ``input`` (its index), ``started``, ``ended`` (seconds since the
+    #: epoch, on the machine that ran it), ``host``, ``pid``.
+    spans: list[dict] = field(default_factory=list)
 
     def summary(self) -> str:
         parts = [f"{n} {status}" for status, n in sorted(self.counts.items())]
@@ -130,7 +141,8 @@ def _stop(worker: _Worker) -> None:
 def _row(item: BatchInput, versions: dict) -> dict:
     row = {"input": str(item.path), "name": item.name, "size": "", "sha256": "",
            "status": "", "attempts": 0, "frames": 0, "face_frames": 0, "seconds_track": "",
-           "seconds_fit": "", "seconds_export": "", "error": "", **versions}
+           "seconds_fit": "", "seconds_export": "", "error": "", "host": "", "pid": "",
+           "started": "", "ended": "", **versions}
     if item.path.is_file():
         row["size"] = item.path.stat().st_size
         row["sha256"] = content_hash(item.path)
@@ -146,11 +158,98 @@ def _is_complete(row: dict, before: dict | None, outdir: Path, name: str,
     return all(p.is_file() for p in outputs_of(outdir, name, steps).values())
 
 
+class Ledger:
+    """The rows of a batch and its manifest: what is left, and each result recorded.
+
+    Shared by the local workers (:func:`run_batch`) and Ray (:mod:`.cluster`): both take
+    ``pending`` (indices into ``inputs``, the largest file first), call :meth:`attempt`
+    when an input starts and :meth:`record` with its result, and :meth:`close` at the
+    end.
+    """
+
+    def __init__(self, inputs: list[BatchInput], outdir: Path, steps: tuple[str, ...], *,
+                 force: bool, versions: dict | None,
+                 progress: Callable[[dict, int, int], None] | None) -> None:
+        self.start_time = time.perf_counter()
+        self.inputs, self.outdir, self.steps = inputs, outdir, steps
+        outdir.mkdir(parents=True, exist_ok=True)
+        self.versions = {"facemime": __version__, **(versions or {})}
+        self.progress = progress
+        self.finished = 0
+        self.spans: list[dict] = []
+        self._written = 0.0
+        before = {} if force else read_manifest(outdir / "manifest.csv")
+        self.rows = [_row(item, self.versions) for item in inputs]
+        self.pending: deque[int] = deque()
+        for k, item in enumerate(inputs):
+            previous = before.get(item.name)
+            if previous is not None and _is_complete(self.rows[k], previous, outdir,
+                                                     item.name, steps):
+                self.rows[k].update({c: previous[c] for c in MANIFEST_COLUMNS
+                                     if c in previous})
+                self.rows[k].update(status="skipped", **self.versions)
+                self._done(k)
+            elif not item.path.is_file():  # no worker needed to say so
+                self.attempt(k)
+                _record(self.rows[k], {"status": "failed", "frames": 0, "face_frames": 0,
+                                       "error": f"no such file: {str(item.path)!r}"})
+                self._done(k)
+            else:
+                self.pending.append(k)
+        # the largest first, so that no long video starts last while the others idle
+        self.pending = deque(sorted(self.pending, key=lambda k: -int(self.rows[k]["size"])))
+
+    def job(self, k: int) -> dict:
+        """The keyword arguments of :func:`~.steps.run_steps` for input ``k``, less the
+        models."""
+        return {"path": str(self.inputs[k].path), "name": self.inputs[k].name,
+                "outdir": str(self.outdir), "steps": self.steps}
+
+    def attempt(self, k: int) -> int:
+        """Count a start of input ``k``; the attempts so far."""
+        self.rows[k]["attempts"] = int(self.rows[k]["attempts"]) + 1
+        return self.rows[k]["attempts"]
+
+    def record(self, k: int, result: dict) -> None:
+        """Input ``k``'s result (as :func:`~.steps.run_steps` gives it) into its row."""
+        _record(self.rows[k], result)
+        if "started" in result:
+            self.spans.append({"input": k, **{key: result[key] for key in
+                                              ("started", "ended", "host", "pid", "fetched")
+                                              if key in result}})
+        self._done(k)
+        now = time.perf_counter()
+        if now - self._written >= MANIFEST_EVERY:
+            _write_manifest(self.outdir, self.rows)
+            self._written = now
+
+    def _done(self, k: int) -> None:
+        self.finished += 1
+        if self.progress is not None:
+            self.progress(self.rows[k], self.finished, len(self.inputs))
+
+    def close(self) -> BatchReport:
+        """Write the manifest (and its Parquet copy); the batch's report."""
+        _write_manifest(self.outdir, self.rows, parquet=True)
+        counts: dict[str, int] = {}
+        for row in self.rows:
+            counts[row["status"]] = counts.get(row["status"], 0) + 1
+        return BatchReport(self.rows, time.perf_counter() - self.start_time, counts,
+                           self.spans)
+
+
+def died(attempts: int, why: str) -> dict:
+    """The result of an input whose worker died every time it was tried."""
+    return {"status": "failed", "frames": 0, "face_frames": 0, "seconds": {},
+            "error": f"{why} {attempts} time{'s' if attempts != 1 else ''}"}
+
+
 def run_batch(inputs: list[BatchInput], outdir: Path, steps: tuple[str, ...], *,
               jobs: int = 1, retries: int = 1, force: bool = False,
               model_path: str | None = None, landmarker: str | None = None,
               versions: dict | None = None,
-              progress: Callable[[dict, int, int], None] | None = None) -> BatchReport:
+              progress: Callable[[dict, int, int], None] | None = None,
+              ray: str | None = None, ray_options: dict | None = None) -> BatchReport:
     """Run ``steps`` on every input with ``jobs`` workers (see the module's documentation).
 
     Parameters
@@ -161,7 +260,7 @@ def run_batch(inputs: list[BatchInput], outdir: Path, steps: tuple[str, ...], *,
     steps : tuple of str
         As :func:`~.steps.parse_steps` gives them.
     jobs : int
-        Worker processes.
+        Worker processes (with ``ray="auto"``, the CPUs of the local cluster).
     retries : int
         Times an input whose worker died is tried again.
     force : bool
@@ -172,41 +271,49 @@ def run_batch(inputs: list[BatchInput], outdir: Path, steps: tuple[str, ...], *,
         ``facemime``, ``candide_sha256``, ``landmarker_sha256`` for every row.
     progress : callable, optional
         ``progress(row, done, total)`` after each input.
+    ray : str, optional
+        Run on Ray instead of local workers: ``"auto"`` starts a local cluster, anything
+        else is the address of one to join (see :mod:`.cluster`).
+    ray_options : dict, optional
+        More keyword arguments of :func:`.cluster.run_on_ray`.
 
     Returns
     -------
     BatchReport
     """
-    start_time = time.perf_counter()
-    outdir.mkdir(parents=True, exist_ok=True)
-    versions = {"facemime": __version__, **(versions or {})}
-    before = {} if force else read_manifest(outdir / "manifest.csv")
-    rows = [_row(item, versions) for item in inputs]
-    pending: deque[int] = deque()
-    finished = 0
-    for k, item in enumerate(inputs):
-        previous = before.get(item.name)
-        if previous is not None and _is_complete(rows[k], previous, outdir, item.name,
-                                                 steps):
-            rows[k].update({c: previous[c] for c in MANIFEST_COLUMNS if c in previous})
-            rows[k].update(status="skipped", **versions)
-            finished += 1
-            if progress is not None:
-                progress(rows[k], finished, len(inputs))
-        else:
-            pending.append(k)
+    ledger = Ledger(inputs, outdir, steps, force=force, versions=versions,
+                    progress=progress)
+    if ray is not None:
+        from .cluster import run_on_ray
+
+        try:
+            run_on_ray(ledger, ray, jobs=jobs, retries=retries, model_path=model_path,
+                       landmarker=landmarker, **(ray_options or {}))
+        finally:
+            report = ledger.close()
+        return report
+    try:
+        _run_local(ledger, jobs=jobs, retries=retries, model_path=model_path,
+                   landmarker=landmarker)
+    finally:
+        report = ledger.close()
+    return report
+
+
+def _run_local(ledger: Ledger, *, jobs: int, retries: int, model_path: str | None,
+               landmarker: str | None) -> None:
+    pending = ledger.pending
     context = multiprocessing.get_context("spawn")
     workers = [_start(context) for _ in range(max(1, min(jobs, len(pending))))] \
         if pending else []
-    job = {"outdir": str(outdir), "steps": steps, "model_path": model_path,
-           "landmarker": landmarker}
+    models = {"model_path": model_path, "landmarker": landmarker}
     try:
         while pending or any(w.job for w in workers):
             for w in workers:
                 if w.job is None and pending:
                     k = pending.popleft()
-                    rows[k]["attempts"] = int(rows[k]["attempts"]) + 1
-                    w.conn.send({**job, "path": str(inputs[k].path), "name": inputs[k].name})
+                    ledger.attempt(k)
+                    w.conn.send({**ledger.job(k), **models})
                     w.job = (k, time.perf_counter())
             busy = [w for w in workers if w.job]
             ready = multiprocessing.connection.wait(
@@ -226,42 +333,40 @@ def run_batch(inputs: list[BatchInput], outdir: Path, steps: tuple[str, ...], *,
                     code = w.process.exitcode if w.process.exitcode is not None else -1
                     _stop(w)
                     workers[i] = _start(context)
-                    if int(rows[k]["attempts"]) <= retries:
+                    attempts = int(ledger.rows[k]["attempts"])
+                    if attempts <= retries:
                         log.warning("%s: its worker died (exit %s); trying again",
-                                    inputs[k].path, code)
+                                    ledger.inputs[k].path, code)
                         pending.appendleft(k)
                         continue
-                    result = {"status": "failed", "frames": 0, "face_frames": 0,
-                              "seconds": {}, "error": f"the worker died (exit {code}) "
-                              f"{rows[k]['attempts']} times"}
-                _record(rows[k], result)
-                finished += 1
+                    result = died(attempts, f"the worker died (exit {code})")
+                ledger.record(k, result)
                 w.done += 1
                 if w.done >= RECYCLE:
                     _stop(w)
                     workers[i] = _start(context)
-                _write_manifest(outdir, rows)
-                if progress is not None:
-                    progress(rows[k], finished, len(inputs))
     finally:
         for w in workers:
             if w.job is not None:
                 w.process.kill()
             _stop(w)
-    _write_manifest(outdir, rows, parquet=True)
-    counts: dict[str, int] = {}
-    for row in rows:
-        counts[row["status"]] = counts.get(row["status"], 0) + 1
-    return BatchReport(rows, time.perf_counter() - start_time, counts)
 
 
 def _record(row: dict, result: dict) -> None:
     seconds = result.get("seconds", {})
     export = sum(v for s, v in seconds.items() if s.startswith("export:"))
-    row.update(status=result["status"], frames=result["frames"],
+    row.update(status=result["status"], frames=result["frames"], host=result.get("host", ""),
                face_frames=result["face_frames"], error=result["error"],
                seconds_track=seconds.get("track", ""), seconds_fit=seconds.get("fit", ""),
                seconds_export=round(export, 3) if export else "")
+    if "started" in result:
+        row.update(pid=result.get("pid", ""), started=_utc(result["started"]),
+                   ended=_utc(result.get("ended", result["started"])))
+
+
+def _utc(seconds: float) -> str:
+    """Seconds since the epoch as ISO 8601 UTC to the millisecond (pandas reads it)."""
+    return datetime.fromtimestamp(seconds, timezone.utc).isoformat(timespec="milliseconds")
 
 
 def default_jobs() -> int:

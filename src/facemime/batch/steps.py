@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import socket
 import time
 from pathlib import Path
 
@@ -66,12 +67,15 @@ def run_steps(path: str, name: str, outdir: str, steps: tuple[str, ...],
     -------
     dict
         ``status`` (``done``, ``failed`` or ``no face``), ``frames``, ``face_frames``,
-        ``seconds`` (step to seconds), ``error`` (one line, or ``""``).
+        ``seconds`` (step to seconds), ``error`` (one line, or ``""``), and where and
+        when it ran: ``host``, ``pid``, ``started`` and ``ended`` (seconds since the
+        epoch).
     """
     from ..io.memory import release_free_memory
 
     row: dict = {"status": "done", "frames": 0, "face_frames": 0, "seconds": {},
-                 "error": ""}
+                 "error": "", "host": socket.gethostname(), "pid": os.getpid(),
+                 "started": time.time()}
     outputs = outputs_of(Path(outdir), name, steps)
     try:
         if not os.path.isfile(path):
@@ -86,6 +90,7 @@ def run_steps(path: str, name: str, outdir: str, steps: tuple[str, ...],
                    type(exc).__name__)
     finally:
         release_free_memory()
+        row["ended"] = time.time()
     return row
 
 

@@ -30,7 +30,13 @@ def add_parsers(sub, common: argparse.ArgumentParser) -> None:
                    help=f"of {', '.join(STEPS)} (default track,fit; fit needs track, export "
                         "needs fit)")
     p.add_argument("--jobs", type=int, default=None, metavar="N",
-                   help="worker processes (default: the cores this machine gives)")
+                   help="worker processes (default: the cores this machine gives); with "
+                        "--ray auto, the local cluster's CPUs")
+    p.add_argument("--ray", default=None, metavar="auto|ADDRESS",
+                   help="run on Ray, one task an input: 'auto' starts a local cluster, "
+                        "an address (HOST:6379, ray://HOST:10001) joins one; the inputs "
+                        "and OUTDIR must be on a filesystem every node mounts (needs "
+                        "pip install 'facemime[ray]')")
     p.add_argument("--retries", type=int, default=1, metavar="N",
                    help="times an input whose worker died is tried again (default 1)")
     p.add_argument("--force", action="store_true", help="redo inputs already done")
@@ -49,6 +55,12 @@ def run_batch_command(args: argparse.Namespace) -> int:
         raise UsageError(f"--jobs must be at least 1, got {jobs}")
     if args.retries < 0:
         raise UsageError(f"--retries must be 0 or more, got {args.retries}")
+    if args.ray is not None:
+        from ..batch.cluster import check_address, require_ray
+
+        require_ray(load=False)
+        if args.ray != "auto":
+            check_address(args.ray)
     inputs = expand_inputs(args.inputs)
     outdir = Path(args.output)
     if outdir.exists() and not outdir.is_dir():
@@ -72,7 +84,7 @@ def run_batch_command(args: argparse.Namespace) -> int:
                            force=args.force,
                            model_path=str(candide.path) if candide is not None else None,
                            landmarker=str(landmarker.path), versions=versions,
-                           progress=progress)
+                           progress=progress, ray=args.ray)
     finally:
         bar.close()
     print(f"{report.summary()} -> {outdir / 'manifest.csv'}")
