@@ -50,14 +50,17 @@ def _corpus(tmp_path: Path) -> Path:
 
 def test_a_local_cluster_runs_the_batch_as_a_local_batch_does(tmp_path, capsys):
     """``--ray auto``: the same statuses, errors and outputs as local workers; the models
-    fetched from the object store once on the one node; then a rerun through the CLI
-    skips what is done."""
+    fetched from the object store once on the one node (a damaged copy in its cache
+    replaced); then a rerun through the CLI skips what is done."""
     work = _corpus(tmp_path)
     dogs = shared_file("data", "images", "dogs.jpg")
     out = tmp_path / "out"
     steps = parse_steps("track,fit,export:csv")
     landmarker, candide = resolve_landmarker(None), resolve_candide(None)
     cache = tmp_path / "node-cache"
+    stale = cache / "by-sha256" / f"{landmarker.sha256}.task"  # a damaged earlier copy
+    stale.parent.mkdir(parents=True)
+    stale.write_bytes(b"half a model")
     report = run_batch(expand_inputs([f"@{work / 'list.txt'}", str(dogs)]), out, steps,
                        jobs=2, model_path=str(candide.path), landmarker=str(landmarker.path),
                        ray="auto", ray_options={"cache": str(cache)})
@@ -77,6 +80,7 @@ def test_a_local_cluster_runs_the_batch_as_a_local_batch_does(tmp_path, capsys):
     assert sum(bool(s["fetched"]) for s in report.spans) == 1
     assert sorted(p.name for p in (cache / "by-sha256").iterdir() if p.name[0] != ".") == \
         sorted([f"{candide.sha256}.wfm", f"{landmarker.sha256}.task"])
+    assert stale.read_bytes() == landmarker.path.read_bytes()  # replaced, not trusted
     assert all(s["ended"] >= s["started"] for s in report.spans)
     # a rerun through the CLI: done inputs skipped, the rest tried again
     stamp = (out / "bbaf2n.json").stat().st_mtime_ns
