@@ -43,15 +43,14 @@ def descendants(pid: int) -> list[int]:
     """The processes below ``pid``, children first (Linux /proc)."""
     found, todo = [], [pid]
     while todo:
-        path = Path(f"/proc/{todo[0]}/task/{todo[0]}/children")
-        todo.pop(0)
-        if path.exists():
+        kids = []
+        for path in Path(f"/proc/{todo.pop(0)}/task").glob("*/children"):  # every thread's
             try:
-                kids = [int(p) for p in path.read_text().split()]
+                kids += [int(p) for p in path.read_text().split()]
             except OSError:  # it ended meanwhile
                 continue
-            found += kids
-            todo += kids
+        found += kids
+        todo += kids
     return found
 
 

@@ -156,6 +156,23 @@ def test_a_killed_worker_costs_only_its_input(where, args, worker, warning, tmp_
         assert not [p for p in cluster if _alive(p)]
 
 
+def test_an_unexpected_error_is_the_inputs_row(tmp_path, monkeypatch):
+    """An exception facemime does not know (a bug, a full disk) fails the input with its
+    type and first line, and is not a worker's death to try again."""
+    from facemime.batch import steps
+
+    def broken(*args):
+        raise RuntimeError("no space left on device\nmore")
+
+    monkeypatch.setattr(steps, "_steps", broken)
+    video = tmp_path / "a.mp4"
+    video.write_bytes(b"x")
+    row = steps.run_steps(str(video), "a", str(tmp_path / "out"), ("track",), None, None)
+    assert row["status"] == "failed"
+    assert row["error"] == "RuntimeError: no space left on device"
+    assert row["ended"] >= row["started"]
+
+
 @pytest.mark.parametrize("args, message", [
     (["--steps", "track,paint"], "unknown step 'paint'"),
     (["--jobs", "0"], "--jobs must be at least 1"),

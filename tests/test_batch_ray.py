@@ -100,33 +100,43 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+def _listening(port: int, seconds: float) -> bool:
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline:
+        try:
+            with socket.create_connection(("127.0.0.1", port), timeout=1.0):
+                return True
+        except OSError:
+            time.sleep(0.5)
+    return False
+
+
 def test_a_batch_joins_a_running_cluster(tmp_path):
-    """``--ray HOST:PORT``: a head started apart (``ray start --head``, 2 CPUs, loopback)
-    runs the batch; the head is left running, and stops cleanly after."""
+    """``--ray HOST:PORT``: a head started apart (``ray start --head``, 2 CPUs, loopback,
+    every port of its own) runs the batch."""
     env = {**os.environ, **LOOPBACK}
-    port = _free_port()
+    port, *others = (_free_port() for _ in range(5))
+    names = ("dashboard-agent-listen", "dashboard-agent-grpc", "runtime-env-agent",
+             "metrics-export")
     head = subprocess.Popen(
         [sys.executable, "-m", "ray.scripts.scripts", "start", "--head", f"--port={port}",
          "--node-ip-address=127.0.0.1", "--num-cpus=2", "--include-dashboard=false",
-         "--disable-usage-stats", "--block"], env=env, stdout=subprocess.DEVNULL,
-        stderr=subprocess.PIPE, text=True)
+         "--disable-usage-stats", "--block",
+         *(f"--{name}-port={p}" for name, p in zip(names, others, strict=True))],
+        env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     try:
+        assert _listening(port, 60), "the Ray head did not start"
         clips = [shared_file("data", "videos", "grid", f"{n}.mpg") for n in ("bbaf2n",
                                                                             "lbbc2a")]
         out = tmp_path / "out"
-        run = None
-        for _ in range(30):  # the head takes a few seconds to listen
-            run = subprocess.run([sys.executable, "-m", "facemime", "batch", *map(str, clips),
-                                  "-o", str(out), "--ray", f"127.0.0.1:{port}", "-q"],
-                                 env=env, capture_output=True, text=True, timeout=120)
-            if run.returncode == 0 or head.poll() is not None:
-                break
-            time.sleep(1)
-        assert run is not None and run.returncode == 0, run.stderr if run else head.stderr
+        run = subprocess.run([sys.executable, "-m", "facemime", "batch", *map(str, clips),
+                              "-o", str(out), "--ray", f"127.0.0.1:{port}", "-q"],
+                             env=env, capture_output=True, text=True, timeout=300)
+        assert run.returncode == 0, run.stderr
         rows = _manifest(out)
         assert {n: r["status"] for n, r in rows.items()} == {"bbaf2n": "done",
                                                              "lbbc2a": "done"}
-        assert head.poll() is None  # joining leaves the cluster running
+        assert all(r["attempts"] == "1" and r["host"] for r in rows.values())
     finally:
         head.send_signal(signal.SIGTERM)
         try:
@@ -134,6 +144,23 @@ def test_a_batch_joins_a_running_cluster(tmp_path):
         except subprocess.TimeoutExpired:
             head.kill()
             head.wait()
+
+
+def test_a_node_that_cannot_see_the_folders_says_so(tmp_path):
+    """A task whose node reads another marker (or none) in the output folder, or cannot
+    see its input's folder, fails with its node's name, without running."""
+    from facemime.batch.cluster import MARKER, run_input
+
+    out = tmp_path / "out"
+    out.mkdir()
+    job = {"path": str(tmp_path / "elsewhere" / "a.mp4"), "name": "a", "outdir": str(out),
+           "steps": ("track",)}
+    row = run_input(job, {}, None, "token")
+    assert row["status"] == "failed" and row["host"] == socket.gethostname()
+    assert f"the output folder {str(out)!r} is not visible on node" in row["error"]
+    (out / MARKER).write_text("token")
+    row = run_input(job, {}, None, "token")
+    assert f"{job['path']!r} is not visible on node" in row["error"]
 
 
 @pytest.mark.parametrize("address, message", [

@@ -24,7 +24,9 @@ import logging
 import os
 import signal
 import socket
+import threading
 import time
+import uuid
 from pathlib import Path
 
 from ..errors import UsageError
@@ -35,6 +37,10 @@ __all__ = ["run_on_ray", "require_ray", "local_only", "check_address", "node_mod
 
 log = logging.getLogger(__name__)
 
+#: Tasks submitted at a time, per CPU of the cluster (the rest wait on the driver).
+IN_FLIGHT = 2
+#: The file in the output folder that tells a task it sees the driver's filesystem.
+MARKER = ".facemime-batch"
 #: Bytes of object store a local cluster (``--ray auto``) starts with: the models and the
 #: tasks' small results, not Ray's default of 30% of the memory.
 LOCAL_OBJECT_STORE = 128 * 2**20
@@ -128,22 +134,50 @@ def _lock(f) -> None:
     fcntl.flock(f.fileno(), fcntl.LOCK_EX)
 
 
-def run_input(job: dict, models: dict, cache: str | None) -> dict:
-    """One Ray task: the models on this node, then :func:`~.steps.run_steps`."""
-    from .steps import run_steps
+def run_input(job: dict, models: dict, cache: str | None, token: str) -> dict:
+    """One Ray task: the input's manifest fields, as :func:`~.steps.run_steps` gives them.
+
+    Parameters
+    ----------
+    job : dict
+        :meth:`~.runner.Ledger.job` of the input.
+    models : dict
+        As :func:`node_models` takes them.
+    cache : str, optional
+        The node's model cache folder.
+    token : str
+        What the driver wrote into :data:`MARKER` in the output folder: a node that
+        reads something else there does not share the driver's filesystem.
+
+    Returns
+    -------
+    dict
+        The fields of :func:`~.steps.run_steps`, with ``started`` and ``fetched``
+        (whether this task copied a model to its node).
+    """
+    from .steps import failure, run_steps
 
     started = time.time()
-    folder = os.path.dirname(job["path"]) or "."
-    if not os.path.isfile(job["path"]) and not os.path.isdir(folder):
-        # not even its folder: this node does not share the driver's filesystem (a file
-        # missing from its folder is run_steps' "no such file", as in a local batch)
-        return {"status": "failed", "frames": 0, "face_frames": 0, "seconds": {},
-                "host": socket.gethostname(), "pid": os.getpid(), "started": started,
-                "ended": time.time(),
-                "error": f"{job['path']!r} is not visible on node {socket.gethostname()} "
-                         "(a batch on Ray needs its inputs on a filesystem every node "
-                         "mounts at the same path)"}
-    paths, fetched = node_models(models, cache)
+    host = socket.gethostname()
+    unseen = None
+    try:
+        seen = (Path(job["outdir"]) / MARKER).read_text(encoding="utf-8")
+    except OSError:
+        seen = None
+    if seen != token:
+        unseen = f"the output folder {job['outdir']!r}"
+    elif not os.path.isfile(job["path"]) and not os.path.isdir(os.path.dirname(job["path"])
+                                                               or "."):
+        unseen = repr(job["path"])  # a file missing from its folder: run_steps says so
+    if unseen is not None:
+        return failure(f"{unseen} is not visible on node {host} (a batch on Ray needs its "
+                       "inputs and output folder on a filesystem every node mounts at the "
+                       "same path)", started=started)
+    try:
+        paths, fetched = node_models(models, cache)
+    except OSError as exc:
+        return failure(f"cannot copy the models into node {host}'s cache: {exc}",
+                       started=started)
     result = run_steps(**job, model_path=paths.get("candide"), landmarker=paths["landmarker"])
     result.update(started=started, fetched=fetched)
     return result
@@ -162,12 +196,17 @@ def _model_refs(ray, model_path: str | None, landmarker: str | None) -> dict:
 
 
 def _connect(ray, address: str, jobs: int) -> bool:
-    """Start (``auto``) or join a cluster; whether this call started Ray here."""
+    """Start (``auto``) or join a cluster; whether this call started Ray here.
+
+    Where this process is already connected to Ray (a caller's own ``ray.init``), that
+    cluster is used as it is and ``address`` and ``jobs`` are not looked at.
+    """
     if ray.is_initialized():
         return False
     if address != "auto":
         check_address(address)
-    handler = signal.getsignal(signal.SIGTERM)  # ray.init replaces it
+    main = threading.current_thread() is threading.main_thread()
+    handler = signal.getsignal(signal.SIGTERM) if main else None  # ray.init replaces it
     options = {"include_dashboard": False, "log_to_driver": False,
                "logging_level": logging.WARNING}
     try:
@@ -181,7 +220,7 @@ def _connect(ray, address: str, jobs: int) -> bool:
                          f"{str(exc).splitlines()[0] if str(exc) else type(exc).__name__}"
                          ) from exc
     finally:
-        if callable(handler) or handler in (signal.SIG_DFL, signal.SIG_IGN):
+        if main and (callable(handler) or handler in (signal.SIG_DFL, signal.SIG_IGN)):
             signal.signal(signal.SIGTERM, handler)
     return True
 
@@ -198,8 +237,6 @@ def check_address(address: str, timeout: float = 10.0) -> None:
     where = address.split("://", 1)[-1]
     host, _, port = where.rpartition(":")
     if not host or not port.isdigit():
-        if where == "auto" or address.startswith(("anyscale://",)):
-            return  # Ray's own discovery (RAY_ADDRESS, a `ray start` here)
         raise UsageError(f"--ray {address!r}: give 'auto' or a cluster's HOST:PORT "
                          "(HOST:6379, ray://HOST:10001)")
     try:
@@ -230,6 +267,10 @@ def run_on_ray(ledger: Ledger, address: str, *, jobs: int, retries: int,
                ) -> None:
     """Run the ledger's pending inputs as Ray tasks, recording each result.
 
+    At most :data:`IN_FLIGHT` tasks a CPU of the cluster are submitted at a time (the
+    driver's work per result stays constant however long the corpus), largest input
+    first; an input whose worker or node died goes to the front of the queue.
+
     Parameters
     ----------
     ledger : Ledger
@@ -241,33 +282,41 @@ def run_on_ray(ledger: Ledger, address: str, *, jobs: int, retries: int,
     retries : int
         Times an input whose worker or node died is submitted again.
     model_path, landmarker : str, optional
-        CANDIDE-3 and the landmarker on this machine; sent to each node once.
+        CANDIDE-3 and the landmarker on this machine (default: resolved here as
+        everywhere, flag, environment, cache); sent to each node once.
     cache : str, optional
         The nodes' model cache folder (default: each node's facemime cache).
 
     Raises
     ------
     UsageError
-        Where Ray is not installed or the cluster cannot be joined.
+        Where Ray is not installed or the cluster cannot be joined; nothing is recorded
+        then.
     """
+    from ..model.files import resolve_candide, resolve_landmarker
+
     if not ledger.pending:
         return
+    landmarker = landmarker or str(resolve_landmarker(None).path)
+    if model_path is None and "fit" in ledger.steps:
+        model_path = str(resolve_candide(None).path)
     if address == "auto":
         local_only()
     ray = require_ray()
     started_here = _connect(ray, address, jobs)
+    ledger.started = True
     running: dict = {}
     try:
+        token = _mark(ledger.outdir)
         models = _model_refs(ray, model_path, landmarker)
         task = ray.remote(num_cpus=1, max_retries=0, max_calls=RECYCLE)(run_input)
-
-        def submit(k: int) -> None:
-            ledger.attempt(k)
-            running[task.remote(ledger.job(k), models, cache)] = k
-
-        while ledger.pending:
-            submit(ledger.pending.popleft())
-        while running:
+        limit = max(2, int(IN_FLIGHT * ray.cluster_resources().get("CPU", jobs)))
+        pending = ledger.pending
+        while pending or running:
+            while pending and len(running) < limit:
+                k = pending.popleft()
+                ledger.attempt(k)
+                running[task.remote(ledger.job(k), models, cache, token)] = k
             ready, _ = ray.wait(list(running), num_returns=1)
             for ref in ready:
                 k = running.pop(ref)
@@ -278,15 +327,24 @@ def run_on_ray(ledger: Ledger, address: str, *, jobs: int, retries: int,
                     attempts = int(ledger.rows[k]["attempts"])
                     if attempts <= retries:
                         log.warning("%s: %s; trying again", ledger.inputs[k].path, why)
-                        submit(k)
+                        pending.appendleft(k)
                         continue
                     result = died(attempts, why)
                 ledger.record(k, result)
     finally:
-        for ref in running:
-            try:
-                ray.cancel(ref, force=True)
-            except Exception:
-                pass
-        if started_here:
-            ray.shutdown()
+        try:
+            for ref in running:
+                try:
+                    ray.cancel(ref, force=True)
+                except ray.exceptions.RayError as exc:  # a task already gone
+                    log.debug("cancel: %s", exc)
+        finally:
+            if started_here:
+                ray.shutdown()
+
+
+def _mark(outdir: Path) -> str:
+    """Write :data:`MARKER` into the output folder; the token it holds."""
+    token = uuid.uuid4().hex
+    (outdir / MARKER).write_text(token, encoding="utf-8")
+    return token

@@ -106,7 +106,8 @@ class BatchReport:
     seconds: float
     counts: dict[str, int] = field(default_factory=dict)
     #: Each input run: ``input`` (its index), ``started``, ``ended`` (seconds since the
-    #: epoch, on the machine that ran it), ``host``, ``pid``.
+    #: epoch, on the machine that ran it), ``host``, ``pid``, and on Ray ``fetched``
+    #: (whether it copied the models to its node).
     spans: list[dict] = field(default_factory=list)
 
     def summary(self) -> str:
@@ -176,6 +177,8 @@ class Ledger:
         self.versions = {"facemime": __version__, **(versions or {})}
         self.progress = progress
         self.finished = 0
+        #: Whether work began (a cluster joined): only then is the manifest rewritten.
+        self.started = False
         self.spans: list[dict] = []
         self._written = 0.0
         before = {} if force else read_manifest(outdir / "manifest.csv")
@@ -289,9 +292,12 @@ def run_batch(inputs: list[BatchInput], outdir: Path, steps: tuple[str, ...], *,
         try:
             run_on_ray(ledger, ray, jobs=jobs, retries=retries, model_path=model_path,
                        landmarker=landmarker, **(ray_options or {}))
-        finally:
-            report = ledger.close()
-        return report
+        except BaseException:
+            if ledger.started:  # a cluster that could not be joined leaves the manifest
+                ledger.close()
+            raise
+        return ledger.close()
+    ledger.started = True
     try:
         _run_local(ledger, jobs=jobs, retries=retries, model_path=model_path,
                    landmarker=landmarker)
@@ -339,7 +345,8 @@ def _run_local(ledger: Ledger, *, jobs: int, retries: int, model_path: str | Non
                                     ledger.inputs[k].path, code)
                         pending.appendleft(k)
                         continue
-                    result = died(attempts, f"the worker died (exit {code})")
+                    ledger.record(k, died(attempts, f"the worker died (exit {code})"))
+                    continue  # its replacement has done nothing yet
                 ledger.record(k, result)
                 w.done += 1
                 if w.done >= RECYCLE:

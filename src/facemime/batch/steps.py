@@ -3,8 +3,9 @@
 :func:`run_steps` does the steps asked for (``track``, ``fit``, ``export:csv``,
 ``export:glb``, ``export:livelink``) on one input and returns its manifest row's fields;
 every output is written atomically, so a worker killed mid-way leaves nothing half
-written. Errors facemime knows (an unreadable video, no face) are the row's status and
-one-line error, not exceptions.
+written. Errors facemime knows (an unreadable video, no face), and any other exception
+(``Type: message``), are the row's status and one-line error; only a worker's death is
+tried again.
 """
 
 from __future__ import annotations
@@ -17,7 +18,7 @@ from pathlib import Path
 
 from ..errors import FacemimeError, NoFaceError, UsageError
 
-__all__ = ["STEPS", "parse_steps", "outputs_of", "run_steps", "content_hash"]
+__all__ = ["STEPS", "parse_steps", "outputs_of", "run_steps", "failure", "content_hash"]
 
 #: The steps, in the order they run, and the suffix of what each writes.
 STEPS = {"track": ".npz", "fit": ".json", "export:csv": ".csv", "export:glb": ".glb",
@@ -88,10 +89,22 @@ def run_steps(path: str, name: str, outdir: str, steps: tuple[str, ...],
     except FacemimeError as exc:
         row.update(status="failed", error=str(exc).splitlines()[0] if str(exc) else
                    type(exc).__name__)
+    except Exception as exc:
+        text = str(exc).strip().splitlines()
+        row.update(status="failed", error=f"{type(exc).__name__}: {text[0] if text else ''}"
+                   .rstrip(": "))
     finally:
         release_free_memory()
         row["ended"] = time.time()
     return row
+
+
+def failure(error: str, *, started: float | None = None) -> dict:
+    """The fields of an input that failed before its steps ran (as :func:`run_steps`)."""
+    now = time.time()
+    return {"status": "failed", "frames": 0, "face_frames": 0, "seconds": {},
+            "error": error, "host": socket.gethostname(), "pid": os.getpid(),
+            "started": now if started is None else started, "ended": now}
 
 
 def _timed(row: dict, step: str, start: float) -> None:
