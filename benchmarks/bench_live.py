@@ -11,10 +11,11 @@ packets to receivers on 127.0.0.1. Prints, for that run:
 - CPU, in cores (process CPU time over wall time; goal at most 1.2), and resident memory
   growth from the end of the first minute to the end (goal at most 30 MB);
 - in a second run of at most a minute (its latency not counted: it fits every frame
-  twice), the channels' jitter on still stretches (frames whose jaw, blink, smile and
-  brow channels move less than 0.02 over 5 frames of the unsmoothed channels), smoothed
-  over unsmoothed (goal at most 0.6), and the smoothing's lag (frames, by
-  cross-correlation of the jaw channel: goal at most 1).
+  twice), the channels' jitter on still stretches (frames whose jaw, blink, smile, brow
+  and gaze channels move less than 0.02 over 5 frames of the unsmoothed channels: a
+  saccade is the eyes moving, not jitter), smoothed over unsmoothed (goal at most 0.6),
+  and the smoothing's lag (frames, by cross-correlation of the jaw channel: goal at most
+  1).
 
 Then, on the same frames in the same run, MediaPipe's FaceLandmarker in LIVE_STREAM mode
 alone: the latency from a frame handed to it to its result (what a tracker built on it
@@ -205,6 +206,7 @@ def still_jitter(raw: np.ndarray, smoothed: np.ndarray) -> tuple[float, int]:
 
     moving = [ARKIT_NAMES.index(n) for n in ("jawOpen", "eyeBlinkLeft", "eyeBlinkRight",
                                              "mouthSmileLeft", "browInnerUp")]
+    moving += [k for k, n in enumerate(ARKIT_NAMES) if n.startswith("eyeLook")]
     n = len(raw)
     still = np.zeros(n, bool)
     for i in range(n - 5):
