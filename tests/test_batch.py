@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import importlib.util
+import os
 import subprocess
 import sys
 import time
@@ -13,7 +14,7 @@ import numpy as np
 import pytest
 
 from conftest import descendants, kill_when_busy, one_error_line, shared_file
-from facemime.batch import expand_inputs, parse_steps
+from facemime.batch import expand_inputs, parse_steps, run_batch
 from facemime.cli import main
 from facemime.errors import UsageError
 
@@ -154,6 +155,38 @@ def test_a_killed_worker_costs_only_its_input(where, args, worker, warning, tmp_
         assert len(cluster) == 2  # the GCS and the raylet, stopped with the batch
         time.sleep(1)
         assert not [p for p in cluster if _alive(p)]
+
+
+def test_a_rerun_reads_only_what_changed(tmp_path, monkeypatch):
+    """An unchanged input (size and modification time) keeps its hash unread on a rerun;
+    a file rewritten with its size and time kept is caught only with rehash."""
+    from facemime.batch import runner
+
+    clip = tmp_path / "bbaf2n.mpg"
+    clip.write_bytes(shared_file("data", "videos", "grid", "bbaf2n.mpg").read_bytes())
+    out = tmp_path / "out"
+    steps = parse_steps("track")
+    first = run_batch(expand_inputs([str(clip)]), out, steps)
+    assert first.rows[0]["status"] == "done" and len(first.rows[0]["sha256"]) == 64
+
+    def unread(path, *args):
+        raise AssertionError(f"{path} read again")
+
+    with monkeypatch.context() as m:
+        m.setattr(runner, "content_hash", unread)
+        again = run_batch(expand_inputs([str(clip)]), out, steps)
+    assert again.rows[0]["status"] == "skipped"
+    assert again.rows[0]["sha256"] == first.rows[0]["sha256"]
+    # the same size and time, other bytes: only a rehash sees it
+    st = clip.stat()
+    data = bytearray(clip.read_bytes())
+    data[-1] ^= 0xFF
+    clip.write_bytes(bytes(data))
+    os.utime(clip, ns=(st.st_atime_ns, st.st_mtime_ns))
+    assert run_batch(expand_inputs([str(clip)]), out, steps).rows[0]["status"] == "skipped"
+    redone = run_batch(expand_inputs([str(clip)]), out, steps, rehash=True)
+    assert redone.rows[0]["status"] == "done"
+    assert redone.rows[0]["sha256"] != first.rows[0]["sha256"]
 
 
 def test_an_unexpected_error_is_the_inputs_row(tmp_path, monkeypatch):

@@ -9,12 +9,13 @@ recorded as failed; the batch goes on.
 
 The manifest (``manifest.csv``, and ``manifest.parquet`` where pyarrow is installed),
 rewritten at most every :data:`MANIFEST_EVERY` seconds and at the end, has a row an
-input: ``input, name, size, sha256, status, attempts, frames, face_frames,
+input: ``input, name, size, mtime_ns, sha256, status, attempts, frames, face_frames,
 seconds_track, seconds_fit, seconds_export, error, host, pid, started, ended, facemime,
 candide_sha256, landmarker_sha256``; ``status`` is ``done``, ``failed``, ``no face`` or
 ``skipped`` (done by an earlier run: its input unchanged and its outputs there);
-``started`` and ``ended`` are ISO 8601 UTC. A rerun does only what is left; ``force``
-redoes everything.
+``started`` and ``ended`` are ISO 8601 UTC. A rerun does only what is left (an input
+whose size and modification time are unchanged keeps its hash without being read again,
+unless ``rehash``); ``force`` redoes everything.
 """
 
 from __future__ import annotations
@@ -42,16 +43,18 @@ __all__ = ["MANIFEST_COLUMNS", "RECYCLE", "MANIFEST_EVERY", "run_batch", "read_m
 
 log = logging.getLogger(__name__)
 
-MANIFEST_COLUMNS = ("input", "name", "size", "sha256", "status", "attempts", "frames",
-                    "face_frames", "seconds_track", "seconds_fit", "seconds_export", "error",
-                    "host", "pid", "started", "ended", "facemime", "candide_sha256",
-                    "landmarker_sha256")
+MANIFEST_COLUMNS = ("input", "name", "size", "mtime_ns", "sha256", "status", "attempts",
+                    "frames", "face_frames", "seconds_track", "seconds_fit",
+                    "seconds_export", "error", "host", "pid", "started", "ended",
+                    "facemime", "candide_sha256", "landmarker_sha256")
 #: A worker is replaced after this many inputs (memory flat in the number of inputs).
 RECYCLE = 50
 #: Seconds between rewrites of the manifest while a batch runs (it is written at the end
 #: too); a corpus of thousands then costs no more than one write a second.
 MANIFEST_EVERY = 1.0
 _COMPLETE = {"done", "skipped"}
+#: A skipped row's columns read now, not copied from the run that did it.
+_THIS_RUN = {"input", "size", "mtime_ns", "sha256"}
 
 
 def read_manifest(path: Path) -> dict[str, dict]:
@@ -139,14 +142,22 @@ def _stop(worker: _Worker) -> None:
     worker.conn.close()
 
 
-def _row(item: BatchInput, versions: dict) -> dict:
-    row = {"input": str(item.path), "name": item.name, "size": "", "sha256": "",
-           "status": "", "attempts": 0, "frames": 0, "face_frames": 0, "seconds_track": "",
-           "seconds_fit": "", "seconds_export": "", "error": "", "host": "", "pid": "",
-           "started": "", "ended": "", **versions}
+def _row(item: BatchInput, versions: dict, before: dict | None = None) -> dict:
+    """An input's fresh row: its size, time and content hash (the hash of ``before``, an
+    earlier run's row, where the file's size and modification time are unchanged)."""
+    row = {"input": str(item.path), "name": item.name, "size": "", "mtime_ns": "",
+           "sha256": "", "status": "", "attempts": 0, "frames": 0, "face_frames": 0,
+           "seconds_track": "", "seconds_fit": "", "seconds_export": "", "error": "",
+           "host": "", "pid": "", "started": "", "ended": "", **versions}
     if item.path.is_file():
-        row["size"] = item.path.stat().st_size
-        row["sha256"] = content_hash(item.path)
+        st = item.path.stat()
+        row["size"], row["mtime_ns"] = st.st_size, st.st_mtime_ns
+        if before is not None and before.get("sha256") and \
+                str(before.get("size")) == str(st.st_size) and \
+                str(before.get("mtime_ns")) == str(st.st_mtime_ns):
+            row["sha256"] = before["sha256"]  # unchanged: not read again
+        else:
+            row["sha256"] = content_hash(item.path)
     return row
 
 
@@ -170,7 +181,8 @@ class Ledger:
 
     def __init__(self, inputs: list[BatchInput], outdir: Path, steps: tuple[str, ...], *,
                  force: bool, versions: dict | None,
-                 progress: Callable[[dict, int, int], None] | None) -> None:
+                 progress: Callable[[dict, int, int], None] | None,
+                 rehash: bool = False) -> None:
         self.start_time = time.perf_counter()
         self.inputs, self.outdir, self.steps = inputs, outdir, steps
         outdir.mkdir(parents=True, exist_ok=True)
@@ -182,14 +194,15 @@ class Ledger:
         self.spans: list[dict] = []
         self._written = 0.0
         before = {} if force else read_manifest(outdir / "manifest.csv")
-        self.rows = [_row(item, self.versions) for item in inputs]
+        self.rows = [_row(item, self.versions, None if rehash else before.get(item.name))
+                     for item in inputs]
         self.pending: deque[int] = deque()
         for k, item in enumerate(inputs):
             previous = before.get(item.name)
             if previous is not None and _is_complete(self.rows[k], previous, outdir,
                                                      item.name, steps):
                 self.rows[k].update({c: previous[c] for c in MANIFEST_COLUMNS
-                                     if c in previous})
+                                     if c in previous and c not in _THIS_RUN})
                 self.rows[k].update(status="skipped", **self.versions)
                 self._done(k)
             elif not item.path.is_file():  # no worker needed to say so
@@ -248,7 +261,7 @@ def died(attempts: int, why: str) -> dict:
 
 
 def run_batch(inputs: list[BatchInput], outdir: Path, steps: tuple[str, ...], *,
-              jobs: int = 1, retries: int = 1, force: bool = False,
+              jobs: int = 1, retries: int = 1, force: bool = False, rehash: bool = False,
               model_path: str | None = None, landmarker: str | None = None,
               versions: dict | None = None,
               progress: Callable[[dict, int, int], None] | None = None,
@@ -268,6 +281,9 @@ def run_batch(inputs: list[BatchInput], outdir: Path, steps: tuple[str, ...], *,
         Times an input whose worker died is tried again.
     force : bool
         Redo inputs an earlier run completed.
+    rehash : bool
+        Read every input to hash it, also those whose size and modification time the
+        earlier run's manifest has unchanged (their hash is taken from it otherwise).
     model_path, landmarker : str, optional
         CANDIDE-3 and the landmarker, resolved once by the caller.
     versions : dict, optional
@@ -285,7 +301,7 @@ def run_batch(inputs: list[BatchInput], outdir: Path, steps: tuple[str, ...], *,
     BatchReport
     """
     ledger = Ledger(inputs, outdir, steps, force=force, versions=versions,
-                    progress=progress)
+                    progress=progress, rehash=rehash)
     if ray is not None:
         from .cluster import run_on_ray
 

@@ -40,6 +40,9 @@ def add_parsers(sub, common: argparse.ArgumentParser) -> None:
     p.add_argument("--retries", type=int, default=1, metavar="N",
                    help="times an input whose worker died is tried again (default 1)")
     p.add_argument("--force", action="store_true", help="redo inputs already done")
+    p.add_argument("--rehash", action="store_true",
+                   help="read every input again to hash it (by default an input whose size "
+                        "and modification time are unchanged keeps the hash it had)")
     p.set_defaults(run=run_batch_command)
 
 
@@ -81,7 +84,7 @@ def run_batch_command(args: argparse.Namespace) -> int:
 
     try:
         report = run_batch(inputs, outdir, steps, jobs=jobs, retries=args.retries,
-                           force=args.force,
+                           force=args.force, rehash=args.rehash,
                            model_path=str(candide.path) if candide is not None else None,
                            landmarker=str(landmarker.path), versions=versions,
                            progress=progress, ray=args.ray)
