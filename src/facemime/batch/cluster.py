@@ -30,6 +30,7 @@ import uuid
 from pathlib import Path
 
 from ..errors import UsageError
+from ..io import atomic_output
 from .runner import RECYCLE, Ledger, died
 
 __all__ = ["run_on_ray", "require_ray", "local_only", "check_address", "node_models", "run_input",
@@ -117,10 +118,8 @@ def node_models(models: dict[str, tuple[str, str, list]], cache: str | None
         for role, (sha256, suffix, ref) in models.items():
             path = folder / f"{sha256}{suffix}"
             if not path.is_file() or sha256_of(path) != sha256:
-                data = ray.get(ref[0])
-                tmp = path.with_name(f".{path.name}.{os.getpid()}.part")
-                tmp.write_bytes(data)
-                os.replace(tmp, path)
+                with atomic_output(path) as tmp:
+                    Path(tmp).write_bytes(ray.get(ref[0]))
                 fetched = True
             paths[role] = str(path)
     return paths, fetched
@@ -175,7 +174,7 @@ def run_input(job: dict, models: dict, cache: str | None, token: str) -> dict:
                        "same path)", started=started)
     try:
         paths, fetched = node_models(models, cache)
-    except OSError as exc:
+    except OSError as exc:  # OutputError too
         return failure(f"cannot copy the models into node {host}'s cache: {exc}",
                        started=started)
     result = run_steps(**job, model_path=paths.get("candide"), landmarker=paths["landmarker"])

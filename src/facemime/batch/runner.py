@@ -98,7 +98,7 @@ class _Worker:
     process: multiprocessing.process.BaseProcess
     conn: multiprocessing.connection.Connection
     done: int = 0
-    job: tuple | None = None  # (index, started)
+    job: int | None = None  # the input it runs
 
 
 @dataclass
@@ -330,20 +330,20 @@ def _run_local(ledger: Ledger, *, jobs: int, retries: int, model_path: str | Non
         if pending else []
     models = {"model_path": model_path, "landmarker": landmarker}
     try:
-        while pending or any(w.job for w in workers):
+        while pending or any(w.job is not None for w in workers):
             for w in workers:
                 if w.job is None and pending:
                     k = pending.popleft()
                     ledger.attempt(k)
                     w.conn.send({**ledger.job(k), **models})
-                    w.job = (k, time.perf_counter())
-            busy = [w for w in workers if w.job]
+                    w.job = k
+            busy = [w for w in workers if w.job is not None]
             ready = multiprocessing.connection.wait(
                 [w.conn for w in busy] + [w.process.sentinel for w in busy])
             for i, w in enumerate(list(workers)):
                 if w.job is None or (w.conn not in ready and w.process.sentinel not in ready):
                     continue
-                k, _ = w.job
+                k = w.job
                 result = None
                 try:
                     if w.conn.poll():
