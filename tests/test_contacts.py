@@ -106,15 +106,48 @@ def test_lips_touch_where_the_drivers_touch_and_never_cross(candide):
     assert touching.sum() > 50
     np.testing.assert_allclose(gap_t[touching], 0.0, atol=1e-12)
     # The driver's neutral lips touch, so the target's do, though its photo's are apart;
-    # opened, the target's gap is its photo's plus the driver's opening past a touch.
+    # opened, the target's gap is the driver's opening past a touch (a gain of 1).
     assert lip_gaps(g[0]) == pytest.approx(0.0, abs=1e-12)
     photo = lip_gaps(candide.deform(sigma=target.shape_units, alpha=target.rest_alpha))
     assert np.all(photo > 0.02)
-    wide = gap_d >= TOUCH_MARGIN + photo  # past the ramp of the photo's own gap
-    assert wide.sum() > 50
-    np.testing.assert_allclose(gap_t[wide], (gap_d - TOUCH_MARGIN + photo)[wide], atol=1e-9)
-    ramp = (gap_d > TOUCH_MARGIN) & ~wide  # continuous, at most twice the driver's slope
-    assert np.all(gap_t[ramp] <= 2 * (gap_d - TOUCH_MARGIN)[ramp] + 1e-12)
+    apart = gap_d > TOUCH_MARGIN
+    assert apart.sum() > 50
+    np.testing.assert_allclose(gap_t[apart], (gap_d - TOUCH_MARGIN)[apart], atol=1e-9)
+
+
+def _lower_lip_height(g: np.ndarray) -> np.ndarray:
+    """(...) the lower lip's height on the midline: inner lower lip to the outer lower
+    lip below it (CANDIDE-3 vertices 40 and 8), model units."""
+    return g[..., 40, 1] - g[..., 8, 1]
+
+
+def test_a_photo_with_parted_lips_closes_them_as_it_opened_them(candide):
+    """A target photo fitted with its jaw dropped and upper lip raised (a smile with
+    teeth): where the driver's lips touch, its lips touch exactly, and they close by
+    taking back its own jaw drop and lip raise (the chin rises, the lower lip keeps its
+    height); without its rest units the lower inner lip alone stretches over the gap."""
+    units = ("AUV11",)
+    driver = scripted(candide, units, np.array([[0.0], [0.0], [0.5]]),
+                      np.zeros(candide.n_shape_units))
+    rest_units = {"AUV11": 0.25, "AUV0": 0.4}
+    target = synthetic_target(candide, np.zeros(candide.n_shape_units), rest_units)
+    photo = candide.deform(alpha=target.rest_alpha)
+    assert lip_gaps(photo).min() > 0.05
+    g = target_meshes(driver, candide, target)
+    np.testing.assert_allclose(lip_gaps(g[:2]), 0.0, atol=1e-12)
+    closed = g[1]
+    chin = 10  # CANDIDE-3's chin vertex (facemime.model.vertices.CHIN)
+    assert closed[chin, 1] - photo[chin, 1] > 0.02  # the jaw closed: the chin rose
+    assert _lower_lip_height(closed) == pytest.approx(_lower_lip_height(photo), rel=0.15)
+    # The same contacts without the photo's units: the lower lip stretches over the gap.
+    d = candide.deform(alpha=candide.full_alpha(units, driver.actions[1:2]))
+    alpha = target.rest_alpha + contact_alpha(candide, photo[None], photo, d, d[0])[0]
+    stretched = candide.deform(alpha=alpha)
+    assert lip_gaps(stretched) == pytest.approx([0.0, 0.0, 0.0], abs=1e-12)
+    assert _lower_lip_height(stretched) > 1.5 * _lower_lip_height(photo)
+    # Opened by the driver, the target's mouth opens by the driver's opening.
+    gap_d = lip_gaps(candide.deform(alpha=candide.full_alpha(units, driver.actions[2:])))[0]
+    np.testing.assert_allclose(lip_gaps(g[2]), gap_d - TOUCH_MARGIN, atol=1e-9)
 
 
 def test_a_smile_lifts_the_corners_in_proportion_to_the_mouth(candide):

@@ -25,7 +25,14 @@ def judged(driver: str, target: str, shared_track, candide_path, tmp_path):
 
     # The driver's track, saved: animate fits it as it would the video, untracked again.
     clip = shared_track(driver).save(tmp_path / "driver.npz")
-    face = target if target == "self" else str(shared_file("data", "images", target))
+    if target == "astronaut":  # scikit-image's photo (the demo extra), smiling with teeth
+        skimage_data = pytest.importorskip("skimage.data")
+        from PIL import Image
+
+        face = str(tmp_path / "astronaut.png")
+        Image.fromarray(skimage_data.astronaut()).save(face)
+    else:
+        face = target if target == "self" else str(shared_file("data", "images", target))
     out = tmp_path / "front.mp4"
     assert main(["animate", str(clip), "--target", face, "--views", "front", "--no-driver",
                  "--renderer", "cpu", "--size", "384", "-o", str(out), "-q",
@@ -73,3 +80,18 @@ def test_the_drivers_own_face_closes_its_lips_and_eyes(shared_track, candide_pat
     closure = j.agreement("eye_closure")
     assert closure.r > 0.8 and closure.gain > 0.7, closure
     assert j.agreement("lip_gap").r > 0.95, j.agreement("lip_gap")
+
+
+def test_a_photo_smiling_with_teeth_closes_its_lips(shared_track, candide_path, tmp_path):
+    """default.wmv onto the astronaut, whose photo smiles with parted lips and teeth:
+    where the driver's lips touch hers touch too, as MediaPipe sees the render (measured
+    here, CPU at 384 px: 141 of 148 touching frames; GL at 512 px, bench_judge: 148 of
+    148 [none before: the lower lip stretched over her teeth]), never crossed, and the
+    mouth opens with the driver's (inner-lip gap r 0.99, gain 0.92; GL 0.98, 0.89
+    [0.95, 0.62])."""
+    j = judged("default.wmv", "astronaut", shared_track, candide_path, tmp_path)
+    assert j.hit("lips_touch").n_frames > 100 and j.hit("lips_touch").rate >= 0.9, \
+        j.hit("lips_touch")
+    assert j.lip_cross_frames == 0
+    gap = j.agreement("lip_gap")
+    assert gap.r > 0.95 and 0.75 < gap.gain < 1.25, gap

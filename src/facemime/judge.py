@@ -67,7 +67,7 @@ import numpy as np
 
 from ._arrays import readonly
 from .fitting.gaze import gaze_angles
-from .tracking.track import LEFT_LIDS, N_LANDMARKS, RIGHT_LIDS, Track
+from .tracking.track import LEFT_LIDS, MOUTH_OPENING, N_LANDMARKS, RIGHT_LIDS, Track
 
 __all__ = [
     "MEASURES",
@@ -416,9 +416,6 @@ def face_measures(landmarks: np.ndarray, success: np.ndarray, blendshapes: np.nd
                         gaze_pitch=relative_to_rest(gaze[:, 1], ok), **scores)
 
 
-#: MediaPipe's inner-lip contour, around the mouth's opening.
-MOUTH_OPENING = (78, 191, 80, 81, 82, 13, 312, 311, 310, 415, 308, 324, 318, 402, 317, 14, 87,
-              178, 88, 95)
 #: Teeth, in the judge's eyes: pixels inside the inner lips at least this bright against
 #: the face's brightest tenth (its landmarks' 90th percentile of luma) and at most this
 #: saturated ((max - min) / max of RGB: lips are red, the mouth's inside dark).

@@ -44,6 +44,7 @@ from ..model.candide import CandideModel, euler_degrees, relative_rotation, rota
 from ..model.candide import vertex_normals as mask_normals
 from ..performance import Performance, portable_source
 from ..performance.series import ease_low_confidence, fill_missing, relative_actions
+from ..render.lips import face_image
 from ..render.mouth import lip_backs, mouth_atlas, mouth_interior, photo_tone
 from ..retarget.target import Target
 
@@ -232,7 +233,7 @@ def texture_image(target: Target, *, size: int = TEXTURE_SIZE) -> tuple[bytes, n
     margin = 0.1 * (high - low).max()
     x0, y0 = (int(max(0, np.floor(c - margin))) for c in low)
     x1, y1 = int(min(w, np.ceil(high[0] + margin))), int(min(h, np.ceil(high[1] + margin)))
-    crop = Image.fromarray(np.ascontiguousarray(target.image[y0:y1, x0:x1]))
+    crop = Image.fromarray(np.ascontiguousarray(face_image(target)[y0:y1, x0:x1]))
     # Power-of-two sides (rounded up, at most ``size``): mipmaps everywhere, and the
     # validator has nothing to say. The coordinates are relative, so stretching is free.
     sides = (_power_of_two(crop.size[0], size), _power_of_two(crop.size[1], size))

@@ -46,6 +46,7 @@ from .eyes import (
 )
 from .gaze import eye_openings, gaze_patches, gaze_texture, iris_shift, paste_patches
 from .head import BAND_CELL, head_band, head_colours, head_mesh
+from .lips import SEAM_SHADE, face_image, lip_closure, seam_overlay
 from .mouth import (
     LOOP,
     MOUTH_MODES,
@@ -158,8 +159,9 @@ def plain(height: int, width: int) -> np.ndarray:
 
 @lru_cache(maxsize=16)
 def _photo_at(target: Target, width: int, height: int) -> np.ndarray:
-    """The target photo resized for a view, as float32 (cached: the same every frame)."""
-    return _resize(np.asarray(target.image), width, height).astype(np.float32)
+    """The target photo (:func:`face_image`) resized for a view, as float32 (cached: the
+    same every frame)."""
+    return _resize(np.asarray(face_image(target)), width, height).astype(np.float32)
 
 
 @lru_cache(maxsize=16)
@@ -189,7 +191,7 @@ def _texture(target: Target) -> np.ndarray:
     """The profile view's texture: the photo, scaled by :func:`_texture_scale`."""
     f = _texture_scale(target)
     if f >= 1.0:
-        return np.asarray(target.image, dtype=np.float32)
+        return np.asarray(face_image(target), dtype=np.float32)
     h, w = target.image.shape[:2]
     return _photo_at(target, max(1, round(w * f)), max(1, round(h * f)))
 
@@ -222,7 +224,7 @@ def _profile_texture_of(target: Target, triangles: bytes, n: int
 @lru_cache(maxsize=16)
 def _lips_of(target: Target) -> np.ndarray:
     """The mean colour of the photo's lips around its inner-lip loop."""
-    return lip_colour(target.image, target.uv[list(LOOP)])
+    return lip_colour(face_image(target), target.uv[list(LOOP)])
 
 
 @lru_cache(maxsize=16)
@@ -380,6 +382,24 @@ def _blend_lashes(image: np.ndarray, screen: np.ndarray, target: Target,
         a = alpha[..., None].astype(np.float32)
         part = image[box].astype(np.float32) * (1 - a) + colour * a
         image[box] = np.clip(np.rint(part), 0, 255).astype(np.uint8)
+
+
+def _blend_seam(image: np.ndarray, screen: np.ndarray, triangles: np.ndarray,
+                target: Target, g: np.ndarray, rest: np.ndarray | None) -> None:
+    """Blend the seam of lips closing from a parted photo (:mod:`facemime.render.lips`)
+    into ``image``, a view's (h, w, 3) uint8 canvas, in place; ``screen`` is the drawn
+    mesh in its pixels, the mask's vertices first."""
+    if target.lips is None or rest is None:
+        return
+    h, w = image.shape[:2]
+    seam = seam_overlay(screen, triangles, lip_closure(g, rest), w, h)
+    if seam is None:
+        return
+    alpha, box = seam
+    a = alpha[..., None].astype(np.float32)
+    colour = (_lips_of(target) * SEAM_SHADE).astype(np.float32)
+    part = image[box].astype(np.float32) * (1 - a) + colour * a
+    image[box] = np.clip(np.rint(part), 0, 255).astype(np.uint8)
 
 
 def _box_blur(mask: np.ndarray, radius: int) -> np.ndarray:
@@ -575,6 +595,7 @@ def front_view(target: Target, g: np.ndarray, triangles: np.ndarray,
             out[win] = _composite(photo[win], (colour, coverage, (rx0 - wx0, ry0 - wy0)),
                                   radius, fill, box)
         _blend_lashes(out, screen, target, layers)
+        _blend_seam(out, screen, triangles, target, g, rest)
     return canvas
 
 
@@ -696,6 +717,7 @@ def profile_view(target: Target, g: np.ndarray, triangles: np.ndarray,
         h, w = window.shape[:2]
         out[y0:y0 + h, x0:x0 + w] = window
     _blend_lashes(out, screen, target, layers)
+    _blend_seam(out, screen, drawn, target, g, rest)
     return out
 
 

@@ -53,7 +53,8 @@ from .cpu import coverage_fraction, rasterize, sample_bilinear, sample_positions
 
 __all__ = ["Eye", "EyeLayers", "load_eyes", "aperture", "closure", "shut_lids",
            "eyeball_triangles", "lid_skin", "eye_layers", "push_behind",
-           "lash_colour", "lash_overlays", "patch_frames", "lid_height", "lid_atlas",
+           "lash_colour", "lash_overlays", "polyline_distance", "patch_frames", "lid_height",
+           "lid_atlas",
            "BandUV", "band_uv", "lower_uv", "SKIN_REACH", "SKIN_LEVEL", "SKIN_DEFAULT",
            "LOWER_DROP", "PATCH", "PATCH_GAP", "PATCH_EYE", "PATCH_CREASE",
            "SKIN_CLEAR", "SEAM_BLEND", "LID_SHADE", "UNDER_SHARE", "UNDER_ROWS",
@@ -855,7 +856,7 @@ def _along(points: np.ndarray, s: np.ndarray) -> np.ndarray:
     return points[i] * (1 - f) + points[i + 1] * f
 
 
-def _polyline_distance(points: np.ndarray, height: int, width: int
+def polyline_distance(points: np.ndarray, height: int, width: int
                        ) -> tuple[np.ndarray, np.ndarray]:
     """Distance of each pixel centre to a polyline, and where along it the nearest point is.
 
@@ -940,7 +941,7 @@ def lash_overlays(screen: np.ndarray, layers: EyeLayers, width: int, height: int
         y1 = int(min(height, np.ceil(ends[:, 1].max() + w + 2)))
         if x1 <= x0 or y1 <= y0:
             continue
-        d, along = _polyline_distance(line - [x0, y0], y1 - y0, x1 - x0)
+        d, along = polyline_distance(line - [x0, y0], y1 - y0, x1 - x0)
         half = w * (taper + (1.0 - taper) * np.sin(np.pi * along))
         slit = _slit_coverage(line - [x0, y0], opening - [x0, y0], y1 - y0, x1 - x0,
                               supersample)

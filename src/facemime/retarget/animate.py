@@ -161,7 +161,7 @@ def _masks(performance: Performance, model: CandideModel, target: Target,
                           alpha=model.full_alpha(ids, neutral + actions))
     rest = model.deform(sigma=target.shape_units, alpha=target.rest_alpha)
     alpha = alpha + contact_alpha(model, g, rest, driver, driver_rest,
-                                  target_lids=target.lid_ratio)
+                                  target_lids=target.lid_ratio, target_alpha=target.rest_alpha)
     return model.deform(sigma=target.shape_units, alpha=alpha)
 
 

@@ -23,13 +23,17 @@ lips
     The **inner-lip gap** at three pairs along the mouth (the midline and either side).
     Beyond the driver's own closed level (its neutral's gap) and a margin, the driver's
     opening is transferred as a displacement (mouth openings are of a size on all
-    faces); within it the target's lips touch exactly, and they never cross. The
-    correction moves the target's lower inner-lip vertex of each pair.
+    faces); within it the target's lips touch exactly, and they never cross. A photo
+    fitted with parted lips (a smile showing teeth) closes first as it opened: its own
+    opening units (:data:`OPENERS`: the jaw, the upper lip) are taken back in proportion
+    to how much of their opening must close, so the jaw and chin rise with the lower lip
+    and the upper lip comes down, instead of one lip stretching over the gap. The rest,
+    exact, moves the target's lower inner-lip vertex of each pair.
 corners
     The **lift of each lip corner** above the lips' midline, relative to the driver's
     neutral, scaled by the ratio of the two mouths' widths.
 
-Each correction is exact because it uses a unit that moves only the measured vertices in
+Each correction is exact because it ends with a unit that moves only the measured vertices in
 y (the upper lids' FAP19/FAP20, the lower inner lip's FAP5/FAP10/FAP11, the outer corners'
 FAP59/FAP60), added on top of the driver's units: the rest of the face keeps the driver's
 motion.
@@ -45,7 +49,8 @@ from ..model import vertices as named
 from ..model.candide import CandideModel
 from ..tracking.track import LEFT_LIDS, RIGHT_LIDS
 
-__all__ = ["ContactGeometry", "EYES", "LIP_PAIRS", "CORNERS", "TOUCH", "TOUCH_MARGIN",
+__all__ = ["ContactGeometry", "EYES", "LIP_PAIRS", "CORNERS", "OPENERS", "TOUCH",
+           "TOUCH_MARGIN",
            "contact_geometry", "eye_apertures", "lip_gaps", "corner_lifts", "mouth_width",
            "lid_ratio", "contact_alpha"]
 
@@ -64,6 +69,9 @@ EYES = (("FAP19", _lid_pairs(named.EYES[0])), ("FAP20", _lid_pairs(named.EYES[1]
 #: Inner-lip (upper, lower) vertex pairs, each with the unit raising its lower vertex.
 LIP_PAIRS = ((named.INNER_LIP_MIDLINE, "FAP5"), (named.INNER_LIP_LEFT, "FAP10"),
              (named.INNER_LIP_RIGHT, "FAP11"))
+#: The units with which a photo's fit parts its lips (jaw drop, upper lip raiser): a
+#: target whose rest has them positive closes its lips by taking them back first.
+OPENERS = ("AUV11", "AUV0")
 #: The outer lip corners (the subject's left, right), each with its raising unit.
 CORNERS = ((named.MOUTH_CORNERS[0], "FAP59"), (named.MOUTH_CORNERS[1], "FAP60"))
 #: Largest inner-lip gap (model units, about 0.03 of the eye-corner distance) of a
@@ -150,27 +158,20 @@ def contact_geometry(model: CandideModel) -> ContactGeometry:
     return ContactGeometry(eye, lip, corner)
 
 
-def _touching_gap(driver_gap: np.ndarray, driver_rest: np.ndarray, target_rest: np.ndarray
-                  ) -> np.ndarray:
+def _touching_gap(driver_gap: np.ndarray, driver_rest: np.ndarray) -> np.ndarray:
     """The target's lip gaps: touching where the driver's touch, its opening beyond.
 
     The driver's lips are closed at ``closed = clip(driver_rest, 0, TOUCH)`` (its
     neutral's gap: the mouth's rest frames are chosen closed; a neutral whose lips are
     apart, where a clip has no closed mouth, still counts its opening beyond ``TOUCH``:
     the target's lips part as far as the driver's are seen to, not relative to a
-    neutral that was never closed) and open by ``open =
-    max(0, gap - closed - TOUCH_MARGIN)``; the target's gap is ``open + rest_t * min(1,
-    open / w)``, ``w = max(TOUCH_MARGIN, rest_t)``, never negative: zero while the
-    driver's lips touch, the driver's opening added to the target photo's own gap once
-    they are apart (so the opening transfers at a gain of 1), continuous between, and
-    at most twice as steep there (a photo with parted lips, say teeth in a smile, opens
-    over as much driver opening as its own gap).
+    neutral that was never closed), and the target's gap is the driver's opening past
+    that and a margin, ``max(0, gap - closed - TOUCH_MARGIN)``: zero while the driver's
+    lips touch, whatever the target photo's own gap (a smile with teeth closes too), and
+    the driver's opening at a gain of 1 once they are apart.
     """
     closed = np.clip(driver_rest, 0.0, TOUCH)
-    opened = np.maximum(driver_gap - closed - TOUCH_MARGIN, 0.0)
-    rest = np.maximum(target_rest, 0.0)
-    ramp = np.minimum(opened / np.maximum(rest, TOUCH_MARGIN), 1.0)
-    return np.maximum(opened + rest * ramp, 0.0)
+    return np.maximum(driver_gap - closed - TOUCH_MARGIN, 0.0)
 
 
 def lid_ratio(landmarks: np.ndarray, vertices: np.ndarray) -> np.ndarray:
@@ -205,9 +206,30 @@ def lid_ratio(landmarks: np.ndarray, vertices: np.ndarray) -> np.ndarray:
     return out
 
 
+def _closing_openers(model: CandideModel, gaps: np.ndarray, wanted: np.ndarray,
+                     rest_alpha: np.ndarray) -> np.ndarray:
+    """(n, K) the photo's own opening units taken back, to close its lips as it opened
+    them: each of :data:`OPENERS` positive at rest by ``-phi`` of its rest value, ``phi =
+    min(1, c / R)``, ``c`` the mean gap to close (current over wanted, model units) and
+    ``R`` the mean gap those units open at rest."""
+    out = np.zeros((len(gaps), model.n_action_units))
+    rest_alpha = np.asarray(rest_alpha, dtype=np.float64)
+    units = [model.action_unit_index(u) for u in OPENERS]
+    amounts = np.maximum(rest_alpha[units], 0.0)
+    opened = np.array([lip_gaps(model.action_units[i]).mean() for i in units])
+    reach = float(np.sum(amounts * np.maximum(opened, 0.0)))
+    if reach <= 1e-9:
+        return out
+    close = np.maximum(np.mean(gaps - wanted, axis=-1), 0.0)
+    phi = np.minimum(close / reach, 1.0)
+    out[:, units] = -phi[:, None] * amounts
+    return out
+
+
 def contact_alpha(model: CandideModel, target_g: np.ndarray, target_rest: np.ndarray,
                   driver_g: np.ndarray, driver_rest: np.ndarray, *,
-                  target_lids: np.ndarray | None = None) -> np.ndarray:
+                  target_lids: np.ndarray | None = None,
+                  target_alpha: np.ndarray | None = None) -> np.ndarray:
     """Corrections to the target's action units that carry the contacts over.
 
     Parameters
@@ -226,6 +248,10 @@ def contact_alpha(model: CandideModel, target_g: np.ndarray, target_rest: np.nda
         1): the lids close by the driver's fraction of the *visible* aperture, ``a_rest
         - c * ratio * a_rest``, shut from ``c = 1 / ratio`` on; they open (``c < 0``)
         by the driver's fraction of the mask's, at most :data:`MAX_WIDENING`.
+    target_alpha : (K,) array_like, optional
+        The target's rest action units over all the model's units (its photo's fit):
+        where they part its lips (:data:`OPENERS`), the lips close first by taking them
+        back. Without them the lower inner lip alone closes the gap.
 
     Returns
     -------
@@ -252,8 +278,12 @@ def contact_alpha(model: CandideModel, target_g: np.ndarray, target_rest: np.nda
         ok = np.isfinite(shift[:, i]) & (d_rest[i] > MIN_APERTURE) & (t_rest[i] > MIN_APERTURE)
         out[ok, model.action_unit_index(uid)] += shift[ok, i]
 
-    wanted = _touching_gap(lip_gaps(dg), lip_gaps(dr), lip_gaps(tr))
-    shift = (wanted - lip_gaps(tg)) / geo.lip
+    wanted = _touching_gap(lip_gaps(dg), lip_gaps(dr))
+    if target_alpha is not None:
+        out += _closing_openers(model, lip_gaps(tg), wanted, target_alpha)
+    moved = np.flatnonzero(np.any(out, axis=0))
+    gaps = lip_gaps(tg + np.einsum("nk,kvc->nvc", out[:, moved], model.action_units[moved]))
+    shift = (wanted - gaps) / geo.lip
     for i, (_, uid) in enumerate(LIP_PAIRS):
         out[:, model.action_unit_index(uid)] += np.nan_to_num(shift[:, i])
 

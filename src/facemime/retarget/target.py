@@ -89,6 +89,11 @@ class Target:
         Each iris's ``(x, y, radius)`` in the photo, pixels, left eye then right
         (MediaPipe's iris points; :func:`facemime.render.gaze.iris_circles`): the
         animation moves it where the driver looks. None where they are not known.
+    lips : (20, 2) ndarray or None
+        The photo's mouth opening where its lips are parted (a smile showing teeth),
+        MediaPipe's inner-lip contour in pixels (:func:`facemime.render.lips.parted_lips`):
+        the texture has it painted over with lip, so lips that close do not carry the
+        teeth. None where the lips touch or the landmarks are not known.
     """
 
     name: str
@@ -102,8 +107,13 @@ class Target:
     lid_ratio: np.ndarray | None = None
     driver_frame: int | None = None
     iris: np.ndarray | None = None
+    lips: np.ndarray | None = None
 
     def __post_init__(self) -> None:
+        if self.lips is not None:
+            object.__setattr__(self, "lips", readonly(self.lips, np.float64))
+            if self.lips.ndim != 2 or self.lips.shape[1] != 2 or len(self.lips) < 3:
+                raise ValueError(f"lips must be a (k, 2) polygon, got {self.lips.shape}")
         if self.iris is not None:
             object.__setattr__(self, "iris", readonly(self.iris, np.float64))
             if self.iris.shape != (2, 3):
@@ -140,13 +150,15 @@ class Target:
 
         uv = (performance.vertices_2d[frame] if performance.vertices_2d is not None
               else image_vertices(performance, model, slice(frame, frame + 1))[0])
-        ratio = iris = None
+        ratio = iris = lips = None
         if landmarks is not None and np.isfinite(landmarks).all():
             ratio = lid_ratio(landmarks, uv)
             if len(landmarks) >= 478:
                 from ..render.gaze import iris_circles
+                from ..render.lips import parted_lips
 
                 iris = iris_circles(landmarks)
+                lips = parted_lips(landmarks)
         return cls(
             name=name,
             image=image,
@@ -160,6 +172,7 @@ class Target:
             lid_ratio=ratio,
             driver_frame=int(frame) if driver_frame else None,
             iris=iris,
+            lips=lips,
         )
 
     @classmethod

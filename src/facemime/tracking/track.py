@@ -27,7 +27,8 @@ from .._arrays import readonly
 from ..errors import InputError
 from ..io import atomic_output, write_npz
 
-__all__ = ["Track", "N_LANDMARKS", "N_BLENDSHAPES", "TRACK_FORMAT", "LEFT_LIDS", "RIGHT_LIDS"]
+__all__ = ["Track", "N_LANDMARKS", "N_BLENDSHAPES", "TRACK_FORMAT", "LEFT_LIDS", "RIGHT_LIDS",
+           "MOUTH_OPENING"]
 
 N_LANDMARKS = 478
 N_BLENDSHAPES = 52
@@ -37,6 +38,10 @@ TRACK_FORMAT = "facemime.track/1"
 #: image's left).
 RIGHT_LIDS = ((159, 145), (158, 153), (160, 144))
 LEFT_LIDS = ((386, 374), (385, 380), (387, 373))
+#: MediaPipe's inner-lip contour, around the mouth's opening: the upper lip from the
+#: subject's right corner (78) to the left (308), then the lower lip back.
+MOUTH_OPENING = (78, 191, 80, 81, 82, 13, 312, 311, 310, 415, 308, 324, 318, 402, 317, 14, 87,
+                 178, 88, 95)
 
 
 @dataclass(frozen=True, eq=False)
