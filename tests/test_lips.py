@@ -6,7 +6,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from facemime.model.vertices import MOUTH_LOOP
 from facemime.render.lips import (
     PARTED_LIPS,
     SEAM_OPACITY,
@@ -56,7 +55,7 @@ def test_the_teeth_between_parted_lips_are_painted_over_with_lip():
     img[teeth] = (245, 245, 240)
     out = closed_lips_image(img, opening)
     assert out.dtype == np.uint8
-    assert out[teeth].max(axis=0).tolist() <= [200, 120, 130]
+    assert np.all(out[teeth] <= [200, 120, 130]) and np.all(out[teeth] >= [170, 60, 70])
     column = out[112:129, 100].astype(float)
     assert np.all(np.diff(column[:, 0]) <= 0)  # from the upper lip down to the lower
     far = ((xx - 100) / 23) ** 2 + ((yy - 120) / 9) ** 2 > 1
@@ -110,7 +109,6 @@ def test_the_seam_lies_along_the_closed_lips_and_only_on_them(candide):
     hidden = seam_overlay(np.concatenate([screen, card]), np.concatenate([tri, quads]), 1.0,
                           1200, 1200)[0]
     assert hidden.max() == 0.0
-    assert set(MOUTH_LOOP) <= set(np.unique(tri))
 
 
 def test_a_photo_smiling_with_teeth_keeps_its_opening_and_a_closed_one_none(

@@ -377,11 +377,18 @@ def _blend_lashes(image: np.ndarray, screen: np.ndarray, target: Target,
     if layers is None or not (layers.closure > 0).any():
         return
     h, w = image.shape[:2]
-    colour = _eyes_of(target)[2].astype(np.float32)
+    colour = _eyes_of(target)[2]
     for alpha, box in lash_overlays(screen, layers, w, h):
-        a = alpha[..., None].astype(np.float32)
-        part = image[box].astype(np.float32) * (1 - a) + colour * a
-        image[box] = np.clip(np.rint(part), 0, 255).astype(np.uint8)
+        _blend(image, alpha, box, colour)
+
+
+def _blend(image: np.ndarray, alpha: np.ndarray, box: tuple[slice, slice],
+           colour: np.ndarray) -> None:
+    """Blend one colour (3,) into a uint8 canvas's ``box`` at opacities ``alpha`` (h, w),
+    in place."""
+    a = alpha[..., None].astype(np.float32)
+    part = image[box].astype(np.float32) * (1 - a) + np.asarray(colour, np.float32) * a
+    image[box] = np.clip(np.rint(part), 0, 255).astype(np.uint8)
 
 
 def _blend_seam(image: np.ndarray, screen: np.ndarray, triangles: np.ndarray,
@@ -395,11 +402,7 @@ def _blend_seam(image: np.ndarray, screen: np.ndarray, triangles: np.ndarray,
     seam = seam_overlay(screen, triangles, lip_closure(g, rest), w, h)
     if seam is None:
         return
-    alpha, box = seam
-    a = alpha[..., None].astype(np.float32)
-    colour = (_lips_of(target) * SEAM_SHADE).astype(np.float32)
-    part = image[box].astype(np.float32) * (1 - a) + colour * a
-    image[box] = np.clip(np.rint(part), 0, 255).astype(np.uint8)
+    _blend(image, *seam, _lips_of(target) * SEAM_SHADE)
 
 
 def _box_blur(mask: np.ndarray, radius: int) -> np.ndarray:

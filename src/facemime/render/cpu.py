@@ -18,7 +18,7 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = ["Raster", "rasterize", "sample_bilinear", "render_textured", "render_window",
-           "full_frame", "mesh_window", "coverage_mask", "coverage_fraction"]
+           "full_frame", "mesh_window", "coverage_mask", "coverage_fraction", "polygon_mask"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -465,3 +465,16 @@ class CPURenderer:
                                                  supersample=supersample)
         part = colour + np.array(background, dtype=np.float32) * (1 - coverage[..., None])
         return np.clip(np.rint(part), 0, 255).astype(np.uint8), origin
+
+
+def polygon_mask(polygon: np.ndarray, box: tuple[int, int, int, int]) -> np.ndarray:
+    """(h, w) bool: the pixel centres of a box ``(x0, y0, x1, y1)`` inside a polygon
+    (k, 2), pixels (a fan from its centroid: star-shaped polygons, as eye openings and
+    mouths are)."""
+    x0, y0, x1, y1 = box
+    pts = np.asarray(polygon, dtype=np.float64) - [x0, y0]
+    centre = pts.mean(axis=0, keepdims=True)
+    n = len(pts)
+    tris = np.array([[n, i, (i + 1) % n] for i in range(n)])
+    screen = np.column_stack([np.concatenate([pts, centre]), np.zeros(n + 1)])
+    return coverage_mask(screen, tris, x1 - x0, y1 - y0, cull_back=False)

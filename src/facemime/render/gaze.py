@@ -28,7 +28,7 @@ import numpy as np
 
 from ..fitting.gaze import IRIS_CENTRES, IRIS_RIMS, iris_offset
 from ..model.candide import rotation_matrix_degrees
-from .cpu import coverage_mask, sample_bilinear
+from .cpu import polygon_mask, sample_bilinear
 from .eyes import load_eyes
 
 __all__ = ["iris_circles", "eye_openings", "opening_pixels", "iris_shift", "gaze_texture",
@@ -64,17 +64,6 @@ def eye_openings(uv: np.ndarray) -> list[np.ndarray]:
     return [uv[[eye.outer, *eye.upper, eye.inner, *eye.lower[::-1]]] for eye in load_eyes()]
 
 
-def _inside(polygon: np.ndarray, box: tuple[int, int, int, int]) -> np.ndarray:
-    """(h, w) bool: the pixel centres of a box (x0, y0, x1, y1) inside a polygon."""
-    x0, y0, x1, y1 = box
-    pts = np.asarray(polygon, dtype=np.float64) - [x0, y0]
-    centre = pts.mean(axis=0, keepdims=True)
-    n = len(pts)
-    tris = np.array([[n, i, (i + 1) % n] for i in range(n)])
-    screen = np.column_stack([np.concatenate([pts, centre]), np.zeros(n + 1)])
-    return coverage_mask(screen, tris, x1 - x0, y1 - y0, cull_back=False)
-
-
 def opening_pixels(image: np.ndarray, polygon: np.ndarray) -> np.ndarray:
     """(N, 3) the image's pixels whose centres lie inside a polygon (k, 2), pixels."""
     img = np.asarray(image)
@@ -82,7 +71,7 @@ def opening_pixels(image: np.ndarray, polygon: np.ndarray) -> np.ndarray:
     box = _box(np.asarray(polygon, dtype=np.float64), 1, h, w)
     if box[2] <= box[0] or box[3] <= box[1]:
         return np.zeros((0, img.shape[2]), img.dtype)
-    return img[box[1]:box[3], box[0]:box[2]][_inside(polygon, box)]
+    return img[box[1]:box[3], box[0]:box[2]][polygon_mask(polygon, box)]
 
 
 def _box(polygon: np.ndarray, margin: float, height: int, width: int
@@ -143,7 +132,7 @@ def gaze_patches(texture: np.ndarray, openings: list[np.ndarray], irises: np.nda
         x0, y0, x1, y1 = box
         if x1 <= x0 or y1 <= y0:
             continue
-        inside = _inside(opening, box)
+        inside = polygon_mask(opening, box)
         yy, xx = np.mgrid[y0:y1, x0:x1] + 0.5
         reach = max(radius, 2.0 * float(np.hypot(*s)))
         d = np.hypot(xx - (cx + s[0]), yy - (cy + s[1]))

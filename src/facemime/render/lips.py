@@ -28,10 +28,11 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from ..model.vertices import MOUTH_LOOP
+from ..model.vertices import INNER_LIP_LEFT, INNER_LIP_MIDLINE, INNER_LIP_RIGHT, MOUTH_LOOP
 from ..tracking.track import MOUTH_OPENING
-from .cpu import coverage_mask, rasterize
+from .cpu import polygon_mask, rasterize
 from .eyes import polyline_distance
+from .mouth import lip_gap
 
 if TYPE_CHECKING:
     from ..retarget.target import Target
@@ -54,8 +55,6 @@ SEAM_TAPER = 0.4
 SEAM_OPACITY = 0.85
 #: The seam's colour: the lips' colour times this.
 SEAM_SHADE = 0.45
-#: The inner-lip (upper, lower) pairs of :data:`MOUTH_LOOP`: left, middle, right.
-_PAIRS = ((1, 7), (2, 6), (3, 5))
 
 
 def parted_lips(landmarks: np.ndarray) -> np.ndarray | None:
@@ -104,13 +103,7 @@ def closed_lips_image(image: np.ndarray, opening: np.ndarray, *, grow: int = GRO
     out = np.array(img, copy=True)
     if x1 <= x0 or y1 <= y0:
         return out
-    local = poly - [x0, y0]
-    centre = local.mean(axis=0, keepdims=True)
-    n = len(local)
-    tris = np.array([[n, i, (i + 1) % n] for i in range(n)])
-    inside = coverage_mask(np.column_stack([np.concatenate([local, centre]),
-                                            np.zeros(n + 1)]), tris, x1 - x0, y1 - y0,
-                           cull_back=False)
+    inside = polygon_mask(poly, (x0, y0, x1, y1))
     for _ in range(grow):  # grown by one pixel each way, 4-connected
         grown = inside.copy()
         grown[1:] |= inside[:-1]
@@ -144,26 +137,21 @@ def face_image(target: Target) -> np.ndarray:
     return out
 
 
-def _gap(g: np.ndarray) -> float:
-    g = np.asarray(g, dtype=np.float64)
-    return float(np.mean([g[MOUTH_LOOP[a], 1] - g[MOUTH_LOOP[b], 1] for a, b in _PAIRS]))
-
-
 def lip_closure(g: np.ndarray, rest: np.ndarray) -> float:
     """``1 - gap / rest gap`` of the inner lips (the mean over the three pairs, model
     units, y up), in [0, 1]; 0 where the rest lips are not apart."""
-    rest_gap = _gap(rest)
+    rest_gap = lip_gap(rest)
     if rest_gap <= 1e-9:
         return 0.0
-    return float(np.clip(1.0 - _gap(g) / rest_gap, 0.0, 1.0))
+    return float(np.clip(1.0 - lip_gap(g) / rest_gap, 0.0, 1.0))
 
 
 def seam_line(screen: np.ndarray) -> np.ndarray:
     """(5, 2) where the lips meet: the inner-lip loop's corners and its pairs' midpoints,
     from the subject's left corner, in the pixels of ``screen`` (V, 2 or 3)."""
-    loop = np.asarray(screen, dtype=np.float64)[list(MOUTH_LOOP), :2]
-    mids = [(loop[a] + loop[b]) / 2 for a, b in _PAIRS]
-    return np.array([loop[0], *mids, loop[4]])
+    s = np.asarray(screen, dtype=np.float64)[:, :2]
+    mids = [(s[a] + s[b]) / 2 for a, b in (INNER_LIP_LEFT, INNER_LIP_MIDLINE, INNER_LIP_RIGHT)]
+    return np.array([s[MOUTH_LOOP[0]], *mids, s[MOUTH_LOOP[4]]])
 
 
 def seam_overlay(screen: np.ndarray, triangles: np.ndarray, closure: float, width: int,
@@ -184,10 +172,11 @@ def seam_overlay(screen: np.ndarray, triangles: np.ndarray, closure: float, widt
 
     Returns
     -------
-    (alpha, (rows, columns))
-        (h, w) opacities in [0, 1] and the box of the image they cover.
+    (alpha, (rows, columns)) or None
+        (h, w) opacities in [0, 1] and the box of the image they cover; None where the
+        seam would be too faint to change a pixel (or falls outside the image).
     """
-    if closure <= 0:
+    if SEAM_OPACITY * closure ** 2 < 0.5 / 255:  # nothing a uint8 view would show
         return None
     s = np.asarray(screen, dtype=np.float64)
     line = seam_line(s)

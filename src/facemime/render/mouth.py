@@ -42,7 +42,7 @@ import numpy as np
 
 from ..model.vertices import CHIN, INNER_LIP_LEFT, INNER_LIP_MIDLINE, INNER_LIP_RIGHT, MOUTH_LOOP
 
-__all__ = ["MouthMesh", "mouth_interior", "mouth_atlas", "atlas_regions", "photo_tone",
+__all__ = ["MouthMesh", "mouth_interior", "mouth_atlas", "atlas_regions", "photo_tone", "lip_gap",
            "with_atlas", "interior_light", "lip_backs", "mouth_open", "MOUTH_MODES", "LOOP",
            "CHIN", "ATLAS_SIZE", "driver_fan", "driver_mouth", "lip_colour"]
 
@@ -135,11 +135,17 @@ class MouthMesh:
     light: float = 1.0
 
 
-def _opening(g: np.ndarray, rest: np.ndarray) -> float:
-    """The inner lips' mean vertical gap (:data:`_PAIRS`) over the rest inner mouth width."""
+def lip_gap(g: np.ndarray) -> float:
+    """The inner lips' mean vertical gap over :data:`_PAIRS` (left, middle, right), model
+    units (y up; negative where they cross)."""
     g = np.asarray(g, dtype=np.float64)
+    return float(np.mean([g[a, 1] - g[b, 1] for a, b in _PAIRS]))
+
+
+def _opening(g: np.ndarray, rest: np.ndarray) -> float:
+    """:func:`lip_gap` over the rest inner mouth width."""
     w = max(float(abs(rest[LOOP[0], 0] - rest[LOOP[4], 0])), 1e-9)
-    return float(np.mean([g[a, 1] - g[b, 1] for a, b in _PAIRS])) / w
+    return lip_gap(g) / w
 
 
 def mouth_open(g: np.ndarray, rest: np.ndarray) -> bool:

@@ -226,6 +226,13 @@ def _closing_openers(model: CandideModel, gaps: np.ndarray, wanted: np.ndarray,
     return out
 
 
+def _corrected(model: CandideModel, g: np.ndarray, alpha: np.ndarray) -> np.ndarray:
+    """(n, V, 3) masks ``g`` with the corrections ``alpha`` (n, K) added (only the units
+    they use)."""
+    moved = np.flatnonzero(np.any(alpha, axis=0))
+    return g + np.einsum("nk,kvc->nvc", alpha[:, moved], model.action_units[moved])
+
+
 def contact_alpha(model: CandideModel, target_g: np.ndarray, target_rest: np.ndarray,
                   driver_g: np.ndarray, driver_rest: np.ndarray, *,
                   target_lids: np.ndarray | None = None,
@@ -281,16 +288,13 @@ def contact_alpha(model: CandideModel, target_g: np.ndarray, target_rest: np.nda
     wanted = _touching_gap(lip_gaps(dg), lip_gaps(dr))
     if target_alpha is not None:
         out += _closing_openers(model, lip_gaps(tg), wanted, target_alpha)
-    moved = np.flatnonzero(np.any(out, axis=0))
-    gaps = lip_gaps(tg + np.einsum("nk,kvc->nvc", out[:, moved], model.action_units[moved]))
-    shift = (wanted - gaps) / geo.lip
+    shift = (wanted - lip_gaps(_corrected(model, tg, out))) / geo.lip
     for i, (_, uid) in enumerate(LIP_PAIRS):
         out[:, model.action_unit_index(uid)] += np.nan_to_num(shift[:, i])
 
     # The lips' correction moved the midline the lifts are measured from: measure them
     # on the mask as corrected so far.
-    moved = np.flatnonzero(np.any(out, axis=0))
-    tg = tg + np.einsum("nk,kvc->nvc", out[:, moved], model.action_units[moved])
+    tg = _corrected(model, tg, out)
     widths = float(mouth_width(tr) / max(float(mouth_width(dr)), 1e-9))
     wanted = corner_lifts(tr) + (corner_lifts(dg) - corner_lifts(dr)) * widths
     shift = (wanted - corner_lifts(tg)) / geo.corner
