@@ -533,6 +533,44 @@ def test_cli_export_real_target(tmp_path, capsys, landmarker_path):
     assert report["info"]["hasTextures"] is True
 
 
+def test_cli_export_a_smiling_photo_closes_its_lips(tmp_path, capsys, landmarker_path):
+    """export --target PHOTO --relative, the astronaut (a photo smiling with her teeth):
+    wherever the demo script's lips touch, the file's mask has hers touching too (within
+    1e-4 model units; her photo's own lips are 0.07 to 0.09 apart, and so they stay
+    without the contacts), as animate draws them."""
+    skimage_data = pytest.importorskip("skimage.data")
+    from PIL import Image
+
+    from facemime.model.files import load_candide
+    from facemime.retarget.animate import demo_performance
+    from facemime.retarget.contacts import lip_gaps
+
+    model = load_candide()
+    demo = demo_performance(model)
+    perf, photo = tmp_path / "demo.json", tmp_path / "astronaut.png"
+    demo.save(perf)
+    Image.fromarray(skimage_data.astronaut()).save(photo)
+    out = tmp_path / "astronaut.glb"
+    assert main(["export", str(perf), "--target", str(photo), "--relative", "-o", str(out),
+                 "-q"]) == 0
+    assert "on astronaut.png" in capsys.readouterr().out
+    gltf = load_glb(out)
+    assert gltf.meshes[0].extras["facemime"]["action_units"][:len(demo.action_unit_ids)] == \
+        list(demo.action_unit_ids)
+    ids = demo.action_unit_ids
+    driver = model.deform(sigma=demo.shape_units, alpha=model.full_alpha(ids, demo.actions))
+    touching = np.flatnonzero(lip_gaps(driver).max(axis=1) < 1e-6)
+    assert len(touching) > 50
+    posed = posed_from_file(gltf, touching)
+    gaps = lip_gaps(posed)
+    assert np.abs(gaps).max() < 1e-4, np.abs(gaps).max()
+    rest = posed_from_file(gltf, [0])  # the script starts at its neutral: lips touching
+    assert lip_gaps(rest).max() < 1e-4
+    [report] = validate_gltf(out)
+    assert report["issues"]["numErrors"] == 0 and report["issues"]["numWarnings"] == 0, \
+        describe(report)
+
+
 def test_morph_normals_follow_the_deformed_mask(candide):
     """Base normals plus the weighted normal deltas (secants at a typical weight),
     renormalised, follow the normals of the deformed mask at the weights a performance
@@ -640,16 +678,50 @@ def posed_from_file(gltf, frames) -> np.ndarray:
 def test_posed_mesh_is_the_models_deform(candide, performance, target, tmp_path, relative):
     """The mesh the file poses at each sampled frame (its split targets and weights)
     equals the model's deform() at that frame's action units, within 1e-5 model units:
-    the scales and the split change nothing a viewer shows."""
+    the scales and the split change nothing a viewer shows (the bare mask, relative: a
+    target's face relative is animate's, below)."""
     p = dataclasses.replace(performance, neutral_frame=7)
-    [out] = export(p, tmp_path / "d.glb", model=candide, target=target, relative=relative)
+    face = None if relative else target
+    [out] = export(p, tmp_path / "d.glb", model=candide, target=face, relative=relative)
     frames = (0, 3, 7, 11, 16, 25, 39)
     alpha = weight_track(p, relative=relative)
-    expected = np.stack([candide.deform(sigma=target.shape_units,
+    sigma = np.zeros(candide.n_shape_units) if face is None else face.shape_units
+    expected = np.stack([candide.deform(sigma=sigma,
                                         alpha=candide.full_alpha(UNITS, alpha[i]))
                          for i in frames])
     assert_allclose(posed_from_file(load_glb(out), frames), expected, rtol=0, atol=1e-5)
     assert np.abs(alpha[list(frames)]).max() > 0.3  # the frames are not all near neutral
+
+
+def test_a_targets_file_poses_what_animate_draws(candide, performance, target, tmp_path):
+    """With a target and --relative the file poses the target's masks as animate draws
+    them (its rest units, the driver's motion, the contacts: lips that touch), within
+    1e-5 model units; the units the contacts move are morph targets of their own."""
+    from facemime.performance.series import ease_low_confidence
+    from facemime.retarget.animate import target_meshes
+    from facemime.retarget.contacts import lip_gaps
+
+    rest = np.zeros(candide.n_action_units)
+    rest[candide.action_unit_index("AUV11")] = 0.2  # a photo with its jaw a little open
+    face = dataclasses.replace(target, rest_alpha=rest)
+    p = dataclasses.replace(performance, neutral_frame=7)
+    [out] = export(p, tmp_path / "t.glb", model=candide, target=face, relative=True)
+    gltf = load_glb(out)
+    units = gltf.meshes[0].extras["facemime"]["action_units"]
+    assert units[:len(UNITS)] == list(UNITS)
+    assert {"FAP5", "FAP10", "FAP11", "FAP59", "FAP60"} <= set(units[len(UNITS):])
+    frames = (0, 3, 7, 11, 16, 25, 39)
+    drawn = target_meshes(ease_low_confidence(p), candide, face)[list(frames)]
+    plain = target_meshes(ease_low_confidence(p), candide, face, contacts=False)[list(frames)]
+    posed = posed_from_file(gltf, frames)
+    assert_allclose(posed, drawn, rtol=0, atol=1e-5)
+    assert np.abs(posed - plain).max() > 0.01  # the contacts are in the file
+    assert lip_gaps(posed).min() >= -1e-5  # never crossed
+    [report] = validate_gltf(out)
+    assert report["issues"]["numErrors"] == 0 and report["issues"]["numWarnings"] == 0
+    [bare] = export(p, tmp_path / "b.glb", model=candide, target=face, relative=True,
+                    contacts=False)
+    assert_allclose(posed_from_file(load_glb(bare), frames), plain, rtol=0, atol=1e-5)
 
 
 def test_split_weights_round_trip():

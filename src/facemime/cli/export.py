@@ -83,7 +83,9 @@ def _export_options(p: argparse.ArgumentParser) -> None:
                    help="also animate the head's rotation, translation and scale")
     p.add_argument("--relative", action="store_true",
                    help="action units relative to the driver's neutral frame, as 'animate' "
-                        "uses them (default: as fitted)")
+                        "uses them (default: as fitted); with --target, the target's face "
+                        "as 'animate' draws it: its photo's own expression, the driver's "
+                        "motion and the contacts (lids that close, lips that touch)")
 
 
 def _target(args: argparse.Namespace, model):

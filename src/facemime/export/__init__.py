@@ -29,7 +29,8 @@ EXPORT_SUFFIXES = {".glb": "glTF 2.0 binary", ".gltf": "glTF 2.0 with .bin (and 
 
 def export(performance: Performance, path: str | os.PathLike[str], *,
            model: CandideModel | None = None, target: Target | None = None,
-           head_motion: bool = False, relative: bool = False) -> list[Path]:
+           head_motion: bool = False, relative: bool = False,
+           contacts: bool = True) -> list[Path]:
     """Write a performance as glTF or CSV, by the suffix of ``path``.
 
     Parameters
@@ -44,7 +45,10 @@ def export(performance: Performance, path: str | os.PathLike[str], *,
     head_motion : bool, default False
         glTF: also animate the head's pose.
     relative : bool, default False
-        glTF: weights relative to the driver's neutral frame, as ``animate`` uses them.
+        glTF: weights relative to the driver's neutral frame, as ``animate`` uses them;
+        with a target, its face as ``animate`` draws it (:func:`.gltf.build_gltf`).
+    contacts : bool, default True
+        glTF with a target and ``relative``: the contact corrections.
 
     Returns
     -------
@@ -69,7 +73,7 @@ def export(performance: Performance, path: str | os.PathLike[str], *,
     from .gltf import write_gltf
 
     return write_gltf(path, performance, model, target=target, head_motion=head_motion,
-                      relative=relative)
+                      relative=relative, contacts=contacts)
 
 
 def check_export_path(path: str | os.PathLike[str], *, target: bool = False,

@@ -513,7 +513,8 @@ def _times(performance: Performance) -> np.ndarray:
 
 
 def build_gltf(performance: Performance, model: CandideModel, *, target: Target | None = None,
-               head_motion: bool = False, relative: bool = False) -> GltfScene:
+               head_motion: bool = False, relative: bool = False,
+               contacts: bool = True) -> GltfScene:
     """The glTF document of a performance, on a target's face or the bare mask.
 
     Parameters
@@ -526,7 +527,15 @@ def build_gltf(performance: Performance, model: CandideModel, *, target: Target 
     head_motion : bool, default False
         Also animate the node's rotation, translation and scale (:func:`head_track`).
     relative : bool, default False
-        Weights relative to the driver's neutral frame (see :func:`weight_track`).
+        Weights relative to the driver's neutral frame (see :func:`weight_track`). With a
+        target, the target's face as ``animate`` draws it
+        (:func:`facemime.retarget.animate.target_actions`): its photo's own rest units,
+        the driver's relative to its neutral, and the contacts (lids closing by the
+        driver's fraction, lips touching, corners lifting in proportion); the units the
+        contacts move are morph targets too.
+    contacts : bool, default True
+        With a target and ``relative``: the contact corrections (as
+        :class:`~facemime.retarget.animate.AnimationOptions` ``contacts``).
 
     Returns
     -------
@@ -548,9 +557,19 @@ def build_gltf(performance: Performance, model: CandideModel, *, target: Target 
     sigma = target.shape_units if target is not None else np.zeros(model.n_shape_units)
     base = model.deform(sigma=sigma)
     triangles = model.oriented_triangles()
+    retargeted = target is not None and relative
+    if target is not None and relative:
+        from ..retarget.animate import target_actions
+
+        ids, signed = target_actions(performance, model, target, contacts=contacts)
+        units = [model.action_unit_index(u) for u in ids]
+        labels = [model.action_unit_names[k] for k in units]
+    else:
+        ids, signed = performance.action_unit_ids, weight_track(performance, relative=relative)
+        labels = list(performance.action_unit_names)
     # The buffer's views and accessors are made in this order: the face, its morph
     # targets, the mouth, the animation, and the photo last.
-    plan = _morph_plan(performance, model, units, base, relative=relative)
+    plan = _morph_plan(performance, model, list(ids), labels, signed, base)
     pack = _Packer()
     face, texture = _face_primitive(pack, base, triangles, target)
     morphs = _face_morphs(pack, plan, base, triangles)
@@ -578,7 +597,9 @@ def build_gltf(performance: Performance, model: CandideModel, *, target: Target 
                    for k in ("path", "frames", "fps")},
         "units": "CANDIDE-3 model units; the mask is about 2 units tall",
         "head_motion": bool(head_motion),
-        "weights": "relative to the neutral frame" if relative else "as fitted",
+        "weights": ("the target's, as animate draws them" + (" (no contacts)" if not contacts
+                                                               else "")) if retargeted
+        else "relative to the neutral frame" if relative else "as fitted",
     }
     return GltfScene(document=doc, blob=blob, texture=texture, texture_view=texture_view)
 
@@ -636,13 +657,12 @@ class _MorphPlan:
     gaze: bool
 
 
-def _morph_plan(performance: Performance, model: CandideModel, units: list[int],
-                base: np.ndarray, *, relative: bool) -> _MorphPlan:
-    """Two targets an action unit, scaled by :func:`unit_scales`, and two a gaze target."""
-    ids = list(performance.action_unit_ids)
-    signed = weight_track(performance, relative=relative)
+def _morph_plan(performance: Performance, model: CandideModel, ids: list[str],
+                labels: list[str], signed: np.ndarray, base: np.ndarray) -> _MorphPlan:
+    """Two targets an action unit (``ids``, keyed ``signed`` (n, J)), scaled by
+    :func:`unit_scales`, and two a gaze target."""
+    units = [model.action_unit_index(u) for u in ids]
     scales = unit_scales(model, ids, np.where(np.isfinite(signed), signed, 0.0))
-    labels = list(performance.action_unit_names)
     moves = model.action_units[units]
     gaze = performance.gaze is not None
     if gaze:  # four more signed targets, each eyeball's quad across and up; scale 1
@@ -718,7 +738,8 @@ def _document(performance: Performance, target: Target | None, primitives: list[
             "primitives": primitives,
             **({"weights": [0.0] * len(primitives[0]["targets"])} if morphed else {}),
             "extras": {"targetNames": plan.names,
-                       "facemime": {"action_units": list(performance.action_unit_ids),
+                       "facemime": {"action_units": [r["unit"] for r in
+                                                     plan.records[:2 * plan.n_units:2]],
                                     **({"gaze": list(GAZE_TARGETS)} if plan.gaze else {}),
                                     "morph_targets": plan.records}},
         }],
@@ -788,7 +809,7 @@ def glb_bytes(scene: GltfScene) -> bytes:
 
 def write_gltf(path: str | os.PathLike[str], performance: Performance, model: CandideModel, *,
                target: Target | None = None, head_motion: bool = False,
-               relative: bool = False) -> list[Path]:
+               relative: bool = False, contacts: bool = True) -> list[Path]:
     """Export a performance as ``.glb`` or as ``.gltf`` with its buffer and texture beside it.
 
     ``NAME.gltf`` is written with ``NAME.bin`` (the buffer) and, with a target,
@@ -799,7 +820,7 @@ def write_gltf(path: str | os.PathLike[str], performance: Performance, model: Ca
     ----------
     path : path-like
         ``.glb`` or ``.gltf``.
-    performance, model, target, head_motion, relative
+    performance, model, target, head_motion, relative, contacts
         See :func:`build_gltf`.
 
     Returns
@@ -812,7 +833,7 @@ def write_gltf(path: str | os.PathLike[str], performance: Performance, model: Ca
     if suffix not in (".glb", ".gltf"):
         raise UsageError(f"a glTF output must end in .glb or .gltf, got {str(path)!r}")
     scene = build_gltf(performance, model, target=target, head_motion=head_motion,
-                       relative=relative)
+                       relative=relative, contacts=contacts)
     if suffix == ".glb":
         files = {path: glb_bytes(scene)}
     else:

@@ -48,7 +48,7 @@ from .contacts import contact_alpha
 from .target import Target
 
 __all__ = ["AnimationOptions", "animation_frames", "write_animation", "check_animation_output",
-           "target_meshes", "demo_performance", "VIEWS", "VIDEO_PRESET"]
+           "target_meshes", "target_actions", "demo_performance", "VIEWS", "VIDEO_PRESET"]
 
 #: The views of each target: straight on, and turned by ``ViewSettings.yaw``.
 VIEWS = ("front", "profile")
@@ -146,13 +146,48 @@ def driver_motion(performance: Performance) -> np.ndarray:
     return fill_missing(relative_actions(performance), performance.success, performance.time)
 
 
-def _masks(performance: Performance, model: CandideModel, target: Target,
+def target_actions(performance: Performance, model: CandideModel, target: Target, *,
+                   contacts: bool = True) -> tuple[tuple[str, ...], np.ndarray]:
+    """The target's action units at every frame, as :func:`animation_frames` draws them.
+
+    Parameters
+    ----------
+    performance : Performance
+        The driver; its frames of low confidence are eased over, as ``animate`` does.
+    model : CandideModel
+    target : Target
+    contacts : bool, default True
+        With the contact corrections (:func:`target_meshes`).
+
+    Returns
+    -------
+    unit_ids : tuple of str, length J
+        The performance's units, then the model's other units that move the target
+        anywhere (its photo's own rest units and the contacts' lids, lips and corners),
+        in the model's order.
+    alpha : (n, J) ndarray
+        Their coefficients, CANDIDE's units: ``g0 + S sigma_target + A alpha`` is the
+        target's mask in each frame (frames without a face filled as the animation
+        fills them).
+    """
+    performance = ease_low_confidence(performance)
+    motion = driver_motion(performance)
+    alpha = np.concatenate([_alpha(performance, model, target, motion[i:i + MASK_CHUNK], contacts)
+                            for i in range(0, max(len(motion), 1), MASK_CHUNK)])
+    listed = [model.action_unit_index(u) for u in performance.action_unit_ids]
+    others = [int(k) for k in np.flatnonzero(np.any(alpha != 0.0, axis=0)) if k not in listed]
+    keep = listed + others
+    return tuple(model.action_unit_ids[k] for k in keep), alpha[:, keep]
+
+
+def _alpha(performance: Performance, model: CandideModel, target: Target,
            actions: np.ndarray, contacts: bool) -> np.ndarray:
-    """The target's masks for frames whose driver motion is ``actions`` (m, K)."""
+    """(m, K) the target's units over all the model's for frames whose driver motion is
+    ``actions`` (m, J): its rest units, the motion, and the contacts' corrections."""
     alpha = target.rest_alpha + model.full_alpha(performance.action_unit_ids, actions)
-    g = model.deform(sigma=target.shape_units, alpha=alpha)
     if not contacts or not performance.success.any():
-        return g
+        return alpha
+    g = model.deform(sigma=target.shape_units, alpha=alpha)
     neutral = np.nan_to_num(performance.reference_actions)
     ids = performance.action_unit_ids
     driver_rest = model.deform(sigma=performance.shape_units,
@@ -160,9 +195,15 @@ def _masks(performance: Performance, model: CandideModel, target: Target,
     driver = model.deform(sigma=performance.shape_units,
                           alpha=model.full_alpha(ids, neutral + actions))
     rest = model.deform(sigma=target.shape_units, alpha=target.rest_alpha)
-    alpha = alpha + contact_alpha(model, g, rest, driver, driver_rest,
-                                  target_lids=target.lid_ratio, target_alpha=target.rest_alpha)
-    return model.deform(sigma=target.shape_units, alpha=alpha)
+    return alpha + contact_alpha(model, g, rest, driver, driver_rest,
+                                 target_lids=target.lid_ratio, target_alpha=target.rest_alpha)
+
+
+def _masks(performance: Performance, model: CandideModel, target: Target,
+           actions: np.ndarray, contacts: bool) -> np.ndarray:
+    """The target's masks for frames whose driver motion is ``actions`` (m, K)."""
+    return model.deform(sigma=target.shape_units,
+                        alpha=_alpha(performance, model, target, actions, contacts))
 
 
 class _MaskChunks:

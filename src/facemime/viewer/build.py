@@ -151,22 +151,28 @@ def channel_groups(names: tuple[str, ...]) -> list[dict]:
 
 
 def view_data(performance: Performance, *, video: str | None, title: str,
-              relative: bool = False, channels=None) -> dict:
+              relative: bool = False, channels=None,
+              units: tuple[tuple[str, ...], tuple[str, ...], np.ndarray] | None = None) -> dict:
     """The ``data.json`` of the page: times, the curves, their names and their panels.
 
-    The curves are the morph weights of the mask's units, or with ``channels``
-    (:class:`~facemime.channels.Channels`, a rig's) those channels, gaps filled.
+    The curves are the morph weights of the mask's units; or ``units``' (ids, names,
+    (n, J) weights: a target's, :func:`facemime.retarget.animate.target_actions`); or
+    with ``channels`` (:class:`~facemime.channels.Channels`, a rig's) those channels,
+    gaps filled.
     """
     from ..export.gltf import weight_track
 
     if channels is None:
-        weights = weight_track(performance, relative=relative)
-        units = [{"id": u, "name": n} for u, n in
-                 zip(performance.action_unit_ids, performance.action_unit_names, strict=True)]
-        groups = unit_groups(performance.action_unit_ids)
+        if units is None:
+            ids, names = performance.action_unit_ids, performance.action_unit_names
+            weights = weight_track(performance, relative=relative)
+        else:
+            ids, names, weights = units
+        units_ = [{"id": u, "name": n} for u, n in zip(ids, names, strict=True)]
+        groups = unit_groups(ids)
     else:
         weights = channels.filled()
-        units = [{"id": n, "name": ""} for n in channels.names]
+        units_ = [{"id": n, "name": ""} for n in channels.names]
         groups = channel_groups(channels.names)
     return {
         "format": VIEW_FORMAT,
@@ -175,7 +181,7 @@ def view_data(performance: Performance, *, video: str | None, title: str,
         "time": np.round(performance.time, 6).tolist(),
         "offset": float(performance.time[0]),
         "success": np.asarray(performance.success, bool).tolist(),
-        "units": units,
+        "units": units_,
         "groups": groups,
         "weights": (np.round(weights, 5) + 0.0).tolist(),
         "glb": "face.glb",
@@ -218,7 +224,8 @@ def build_view(folder: str | os.PathLike[str] | None, performance: Performance,
     head_motion : bool, default False
         Move the face's head as the driver's moves.
     relative : bool, default False
-        Action units relative to the driver's neutral frame, as ``animate`` uses them.
+        Action units relative to the driver's neutral frame, as ``animate`` uses them;
+        with a target, its face as ``animate`` draws it (contacts included).
     rig : path-like, optional
         The user's character (``.glb``, ``.gltf``, ``.vrm``) to show instead of the mask,
         animated as ``facemime export --rig`` animates it (:mod:`facemime.export.rig`);
@@ -266,7 +273,13 @@ def build_view(folder: str | os.PathLike[str] | None, performance: Performance,
         legal = script.with_name("viewer.js.LEGAL.txt")
         if legal.is_file():  # the licences of what the bundle holds (three.js)
             shutil.copyfile(legal, work / "viewer.js.LEGAL.txt")
-        driven = None
+        driven = track = None
+        if rig is None and target is not None and relative:
+            from ..retarget.animate import target_actions
+
+            ids, alpha = target_actions(performance, model, target)
+            track = ids, tuple(model.action_unit_names[model.action_unit_index(u)]
+                               for u in ids), alpha
         if rig is None:
             write_gltf(work / "face.glb", performance, model, target=target,
                        head_motion=head_motion, relative=relative)
@@ -287,7 +300,8 @@ def build_view(folder: str | os.PathLike[str] | None, performance: Performance,
         title = name + (f" \u2192 {face}" if face else "")
         with open(work / "data.json", "w", encoding="utf-8") as f:
             json.dump(view_data(performance, video=video, title=title, relative=relative,
-                                channels=driven), f, separators=(",", ":"), allow_nan=False)
+                                channels=driven, units=track), f, separators=(",", ":"),
+                      allow_nan=False)
         (work / MARKER).write_text("made by facemime view; may be replaced by it\n")
         os.chmod(work, 0o777 & ~_umask())  # mkdtemp made it private
         if final is None:
