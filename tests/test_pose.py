@@ -202,6 +202,37 @@ def test_noisy_pose_within_bounds(candide, dense):
     assert np.median(free.residual) < 0.75  # sqrt(2) x 0.5 px: the noise in x and y
 
 
+def test_warm_start_from_the_last_frame(candide, dense):
+    """A warm start from the previous frame's fit (the live loop's) lands as near the
+    next frame's optimum as a cold start does (units within 3e-3, rotation within 0.01
+    degrees, on 0.5 px of noise) in fewer steps: at least two, where a cold start takes
+    three (measured means 2.8 and 3.2)."""
+    units = load_unit_set()
+    problem = PoseProblem.build(candide, dense.vertices, np.zeros(candide.n_shape_units), units)
+    observed, truth = synthetic(candide, dense, units, 100, seed=21, noise=0.5)
+    first = solve_pose(observed, problem, truth["rotation"])
+    # The next frame: the head turned by about a degree, the units moved by 0.02.
+    rng = np.random.default_rng(22)
+    turn = rotate_small(np.radians(rng.normal(0, 1.0, (100, 3))), truth["rotation"])
+    alpha = np.clip(truth["alpha"] + rng.normal(0, 0.02, truth["alpha"].shape),
+                    units.lower, units.upper)
+    points = candide.deform(alpha=candide.full_alpha(units.ids, alpha))[:, dense.vertices]
+    following = truth["scale"][:, None, None] * (points @ turn.transpose(0, 2, 1)) * FLIP \
+        + truth["t"][:, None] + rng.normal(0.0, 0.5, observed.shape) * np.array([1, 1, 3])
+    cold = solve_pose(following, problem, first.rotation)
+    warm = solve_pose(following, problem, first.rotation, warm=first)
+    best = solve_pose(following, problem, first.rotation, iterations=60, tolerance=1e-13)
+    for result in (warm, cold):  # measured: warm 7e-4 and 0.002 degrees, cold 0.002 and 0.004
+        np.testing.assert_allclose(result.actions, best.actions, atol=3e-3)
+        np.testing.assert_allclose(euler_degrees(result.rotation), euler_degrees(best.rotation),
+                                   atol=0.01)
+    assert cold.iterations.min() >= 3 and warm.iterations.min() >= 2
+    assert warm.iterations.mean() < cold.iterations.mean() - 0.3, \
+        (warm.iterations.mean(), cold.iterations.mean())
+    with pytest.raises(ValueError, match="same 5 frames"):
+        solve_pose(following[:5], problem, first.rotation[:5], warm=first)
+
+
 def test_bounds_are_kept(candide, dense):
     """A unit pushed past its bound by the data stops at the bound."""
     units = no_penalty(load_unit_set().subset(("AUV11", "AUV0")))

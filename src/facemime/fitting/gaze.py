@@ -85,7 +85,8 @@ def eye_directions(iris: np.ndarray, outer: np.ndarray, inner: np.ndarray,
     iris, outer, inner : (n, 2) array_like
         Image positions of one eye's iris centre and corners, pixels (y down).
     rotation : (n, 3, 3) array_like
-        The head's rotation, head axes to camera axes (y up, z towards the camera).
+        The head's rotation, head axes to camera axes (y up, z towards the camera); a
+        rotation (orthonormal), as :func:`facemime.model.candide.rotation_matrix` makes.
     corner_axis : (3,) array_like
         The eye's unit corner-to-corner direction (outer minus inner) in head axes.
 
@@ -109,8 +110,9 @@ def eye_directions(iris: np.ndarray, outer: np.ndarray, inner: np.ndarray,
     z = np.array([0.0, 0.0, 1.0])
     offset = iris - 0.5 * (outer + inner)
     b = (offset / np.maximum(sw, 1e-9)[:, None] + CENTRE_BEHIND * (m @ z)) / IRIS_ARM
-    pinv = np.linalg.pinv(m)  # (n, 3, 2)
-    d0 = np.einsum("nij,nj->ni", pinv, b)
+    # m's rows are two rows of a rotation (one negated): orthonormal, so its
+    # pseudo-inverse is its transpose.
+    d0 = np.einsum("nji,nj->ni", m, b)
     n = np.cross(m[:, 0], m[:, 1])
     n /= np.maximum(np.linalg.norm(n, axis=1, keepdims=True), 1e-12)
     t = np.sqrt(np.clip(1.0 - (d0 ** 2).sum(axis=1), 0.0, None))

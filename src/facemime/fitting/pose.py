@@ -440,11 +440,19 @@ def _hold_bound_units(hessian: np.ndarray, gradient: np.ndarray, state: _State,
 
 
 def _solve_chunk(problem: PoseProblem, observed: np.ndarray, rotation: np.ndarray,
-                 point_weight: np.ndarray, iterations: int, tolerance: float):
+                 point_weight: np.ndarray, iterations: int, tolerance: float,
+                 warm: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None):
     n, k = len(observed), problem.n_units
     p = 7 + k
-    scale, t = _initial_scale(problem, observed, rotation)
-    state = _State(problem, rotation.copy(), scale, np.zeros((n, k)), t)
+    if warm is None:
+        scale, t = _initial_scale(problem, observed, rotation)
+        b = np.zeros((n, k))
+        settle = 2  # the head's pose is known from the third step: weigh the points by it
+    else:  # the last frame's fit: the pose after one step is near enough to weigh by
+        scale, t, actions = warm
+        b = actions * scale[:, None]
+        settle = 1
+    state = _State(problem, rotation.copy(), scale, b, t)
     weight = _weights(problem, state.rotation, point_weight)
     cost = _cost(problem, observed - state.pred, weight, state.b)
     damping = np.full(n, 1e-3)
@@ -452,7 +460,7 @@ def _solve_chunk(problem: PoseProblem, observed: np.ndarray, rotation: np.ndarra
     active = np.arange(n)
     diagonal = np.arange(p)
     for it in range(iterations):
-        if it == 2:  # the head's pose is known now: weigh the points by it
+        if it == settle and settle:  # the head's pose is known now: weigh the points by it
             weight = _weights(problem, state.rotation, point_weight)
             cost = _cost(problem, observed - state.pred, weight, state.b)
         sub, obs, w = state.subset(active), observed[active], weight[active]
@@ -476,7 +484,7 @@ def _solve_chunk(problem: PoseProblem, observed: np.ndarray, rotation: np.ndarra
         damping[active] = np.where(better, np.maximum(damping[active] / 3.0, 1e-7),
                                    damping[active] * 4.0)
         done = (better & (gain < tolerance)) | (damping[active] > 1e6)
-        if it >= 2:
+        if it >= settle:
             active = active[~done]
         if not len(active):
             break
@@ -523,6 +531,7 @@ def solve_pose(
     point_weight: np.ndarray | None = None,
     iterations: int = 10,
     tolerance: float = 1e-4,
+    warm: PoseFit | None = None,
 ) -> PoseFit:
     """Fit pose, scale, translation and action units to every frame.
 
@@ -540,6 +549,11 @@ def solve_pose(
         Most Levenberg-Marquardt steps tried.
     tolerance : float, default 1e-4
         A frame stops when a step lowers its cost by less than this fraction.
+    warm : PoseFit, optional
+        A fit of the same n frames to start from (its scale, translation and units;
+        ``rotation`` is still the starting rotation): the live loop's last frame. The
+        points are weighed by the pose after the first step, and a frame may stop after
+        its second, where a cold start takes at least three.
 
     Returns
     -------
@@ -559,6 +573,14 @@ def solve_pose(
                          f"(n, 3, 3), got {obs.shape} and {rot.shape}")
     if not (np.isfinite(obs).all() and np.isfinite(rot).all()):
         raise ValueError("observed points and starting rotations must be finite")
+    if warm is not None:
+        parts = (warm.scale, warm.translation, warm.actions)
+        if (np.shape(warm.scale) != (n,) or np.shape(warm.translation) != (n, 3)
+                or np.shape(warm.actions) != (n, problem.n_units)):
+            raise ValueError(f"warm must be a fit of the same {n} frames and "
+                             f"{problem.n_units} units")
+        if not all(np.isfinite(a).all() for a in parts):
+            raise ValueError("a warm start must be finite")
     pw = np.broadcast_to(np.ones(n_points) if point_weight is None
                          else np.asarray(point_weight, dtype=np.float64), (n, n_points))
     out = [np.empty((n, 3, 3)), np.empty(n), np.empty((n, 3)), np.empty((n, problem.n_units)),
@@ -566,7 +588,12 @@ def solve_pose(
     for start in range(0, n, _CHUNK):
         chunk = slice(start, start + _CHUNK)
         points = np.asarray(obs[chunk], dtype=np.float64)
+        start_at = None if warm is None else (
+            np.asarray(warm.scale[chunk], dtype=np.float64),
+            np.asarray(warm.translation[chunk], dtype=np.float64),
+            np.asarray(warm.actions[chunk], dtype=np.float64))
         for array, value in zip(out, _solve_chunk(problem, points, rot[chunk], pw[chunk],
-                                                  iterations, tolerance), strict=True):
+                                                  iterations, tolerance, start_at),
+                                strict=True):
             array[chunk] = value
     return PoseFit(*out)

@@ -5,7 +5,7 @@
 (:func:`~facemime.channels.channel_rests`) and the scale and rotation the smoothing
 measures in. :class:`LiveFitter` then fits each frame as the offline pose method does
 (:func:`~facemime.fitting.pose.solve_pose` on the dense correspondences), starting from
-the last frame's rotation, smooths every channel with the causal One-Euro filter
+the last frame's fit (``warm``), smooths every channel with the causal One-Euro filter
 (:class:`~facemime.fitting.smoothing.OneEuro`, the parameters of
 ``data/smoothing.toml``), and turns the frame into ARKit's channels
 (:mod:`facemime.channels`). A lost face holds its last frame for a second, then eases
@@ -36,7 +36,7 @@ from ..fitting.correspondence import load_correspondences
 from ..fitting.dense import row_weights
 from ..fitting.gaze import corner_axes, gaze_angles
 from ..fitting.pipeline import GAZE_CHANNELS
-from ..fitting.pose import PoseProblem, load_unit_set, solve_pose
+from ..fitting.pose import PoseFit, PoseProblem, load_unit_set, solve_pose
 from ..fitting.pose_method import (
     FOCAL_PER_WIDTH,
     MM_PER_UNIT,
@@ -205,6 +205,10 @@ class LiveFitter:
         #: MediaPipe's score names (``Landmarker.blendshape_names``), set by the session.
         self.blendshape_names: tuple[str, ...] = ()
         self._last_rotation: np.ndarray | None = None
+        self._last_fit: PoseFit | None = None
+        #: Start each frame's fit from the last frame's (pose, scale, units), not only its
+        #: rotation (see :func:`~facemime.fitting.pose.solve_pose`).
+        self.warm = True
         self._last: LiveFrame | None = None
         self._lost_at: float | None = None
         width = frame_size[0]
@@ -221,8 +225,9 @@ class LiveFitter:
         obs = pose_observations(landmarks, self.table)
         start = (self._last_rotation[None] if self._last_rotation is not None
                  else mediapipe_rotation(np.asarray(face.transform)[None]))
-        fit = solve_pose(obs, self.problem, start, point_weight=self.weights)
-        self._last_rotation = fit.rotation[0]
+        fit = solve_pose(obs, self.problem, start, point_weight=self.weights,
+                         warm=self._last_fit if self.warm else None)
+        self._last_rotation, self._last_fit = fit.rotation[0], fit
         c = self.calibration
         turned = np.degrees(rotations.rotation_vector(c.rotation.T @ fit.rotation[0]))
         row = np.concatenate([turned, fit.translation[0] / c.face_scale,
@@ -271,7 +276,7 @@ class LiveFitter:
     def _lost(self, time: float) -> LiveFrame:
         """No face: the last frame held, then eased towards the neutral (0)."""
         last = self._last
-        self._last_rotation = None  # start afresh from MediaPipe's when it returns
+        self._last_rotation = self._last_fit = None  # afresh from MediaPipe's when it returns
         nan2 = np.full(2, np.nan)
         if last is None:
             return LiveFrame(time=time, found=False, rotation=np.zeros(3), translation=nan2,

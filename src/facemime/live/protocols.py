@@ -23,6 +23,8 @@ Pure functions from a frame's channels and head to bytes:
 
 from __future__ import annotations
 
+import functools
+import math
 import struct
 
 import numpy as np
@@ -41,13 +43,19 @@ def unity_quaternion(rotation_deg: np.ndarray) -> np.ndarray:
     facemime's model axes (x to the subject's left, y up, z towards the camera, the way
     the face looks: right-handed) are glTF's; Unity's are left-handed with x to the
     character's right, so a glTF quaternion ``(x, y, z, w)`` is ``(x, -y, -z, w)`` there
-    (x mirrored).
+    (x mirrored). The glTF quaternion is that of ``R = Rz(roll) Ry(yaw) Rx(pitch)``
+    (:func:`facemime.model.candide.rotation_matrix`), the product ``qz qy qx`` of the
+    three half-angle quaternions, ``w`` non-negative.
     """
-    from ..export.gltf import quaternions
-    from ..model.candide import rotation_matrix
-
-    yaw, pitch, roll = np.radians(np.asarray(rotation_deg, dtype=np.float64))
-    q = quaternions(rotation_matrix(np.array([yaw]), np.array([pitch]), np.array([roll])))[0]
+    yaw, pitch, roll = np.radians(np.asarray(rotation_deg, dtype=np.float64)) / 2.0
+    cx, sx = math.cos(pitch), math.sin(pitch)
+    cy, sy = math.cos(yaw), math.sin(yaw)
+    cz, sz = math.cos(roll), math.sin(roll)
+    # qz qy = (cz cy, -sz sy, cz sy, sz cy) as (w, x, y, z); then times qx = (cx, sx, 0, 0)
+    w, x, y, z = cz * cy, -sz * sy, cz * sy, sz * cy
+    q = np.array([w * sx + x * cx, y * cx + z * sx, z * cx - y * sx, w * cx - x * sx])
+    if q[3] < 0:
+        q = -q
     return np.array([q[0], -q[1], -q[2], q[3]])
 
 
@@ -68,6 +76,25 @@ def _osc_message(address: str, types: str, *values) -> bytes:
     return _osc_string(address) + _osc_string("," + types) + body
 
 
+@functools.lru_cache(maxsize=256)
+def _blend_head(name: str) -> bytes:
+    """A ``/VMC/Ext/Blend/Val`` bundle element less its float: the element's size, the
+    address, the type tags and the name."""
+    message = _osc_string("/VMC/Ext/Blend/Val") + _osc_string(",sf") + _osc_string(name)
+    return struct.pack(">i", len(message) + 4) + message
+
+
+def _element(message: bytes) -> bytes:
+    return struct.pack(">i", len(message)) + message
+
+
+#: The bundle's header (time tag 1: immediately), its ``/VMC/Ext/OK`` and its closing
+#: ``/VMC/Ext/Blend/Apply``, the same in every frame.
+_BUNDLE_HEAD = (_osc_string("#bundle") + struct.pack(">Q", 1)
+                + _element(_osc_message("/VMC/Ext/OK", "i", 1)))
+_BUNDLE_TAIL = _element(_osc_message("/VMC/Ext/Blend/Apply", ""))
+
+
 def vmc_bundle(names: tuple[str, ...], values: np.ndarray, rotation_deg: np.ndarray,
                time: float) -> bytes:
     """One OSC bundle of a frame in the VMC protocol (see the module's documentation).
@@ -83,16 +110,16 @@ def vmc_bundle(names: tuple[str, ...], values: np.ndarray, rotation_deg: np.ndar
     time : float
         Seconds.
     """
+    values = np.asarray(values, dtype=np.float64)
+    if len(values) != len(names):
+        raise ValueError(f"{len(names)} names and {len(values)} values")
     q = unity_quaternion(rotation_deg)
-    messages = [_osc_message("/VMC/Ext/OK", "i", 1), _osc_message("/VMC/Ext/T", "f", time),
-                _osc_message("/VMC/Ext/Bone/Pos", "sfffffff", "Head", 0.0, 0.0, 0.0, *q)]
-    messages += [_osc_message("/VMC/Ext/Blend/Val", "sf", n, v)
-                 for n, v in zip(names, np.asarray(values, dtype=np.float64), strict=True)]
-    messages.append(_osc_message("/VMC/Ext/Blend/Apply", ""))
-    out = _osc_string("#bundle") + struct.pack(">Q", 1)  # time tag 1: immediately
-    for m in messages:
-        out += struct.pack(">i", len(m)) + m
-    return out
+    floats = struct.pack(f">{len(values)}f", *values.tolist())
+    parts = [_BUNDLE_HEAD, _element(_osc_message("/VMC/Ext/T", "f", time)),
+             _element(_osc_message("/VMC/Ext/Bone/Pos", "sfffffff", "Head", 0.0, 0.0, 0.0, *q))]
+    parts += [_blend_head(n) + floats[4 * i:4 * i + 4] for i, n in enumerate(names)]
+    parts.append(_BUNDLE_TAIL)
+    return b"".join(parts)
 
 
 def _wire_string(text: str) -> bytes:
