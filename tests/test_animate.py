@@ -374,8 +374,9 @@ def test_driver_cell_is_the_drawn_frame_resized(grid_perf, grid_clip, candide):
 
 
 def test_seam_blur_is_twice_a_box_blur_along_each_axis():
-    """The seam's blur equals a direct box convolution with edges repeated, twice."""
-    from facemime.render.compose import _box_blur
+    """The seam's blur equals a direct box convolution with edges repeated, twice, and
+    blurs each channel of a colour image as it blurs one."""
+    from facemime.render.cpu import box_blur
 
     rng = np.random.default_rng(40213)
     mask = (rng.random((37, 52)) > 0.6).astype(np.float32)
@@ -388,7 +389,10 @@ def test_seam_blur_is_twice_a_box_blur_along_each_axis():
                 pad[axis] = (radius, radius)
                 ref = np.apply_along_axis(np.convolve, axis, np.pad(ref, pad, mode="edge"),
                                           kernel, mode="valid")
-        np.testing.assert_allclose(_box_blur(mask, radius), ref, atol=1e-5)
+        np.testing.assert_allclose(box_blur(mask, radius), ref, atol=1e-5)
+        colour = np.stack([mask, 1 - mask, 0.5 * mask], axis=-1)
+        np.testing.assert_allclose(box_blur(colour, radius)[..., 1], box_blur(1 - mask, radius),
+                                   atol=1e-6)
 
 
 def test_grid_pastes_each_cell_with_its_label():

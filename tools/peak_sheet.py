@@ -76,6 +76,7 @@ def label(picture: Image.Image, text: str) -> Image.Image:
 def sheet(judge_dir: Path, driver: str, targets: list[str]) -> Image.Image:
     stem = Path(driver).stem
     track = Track.load(judge_dir / "tracks" / f"{stem}.npz")
+    targets = [Path(t).stem for t in targets]  # named as bench_judge names its outputs
     rendered = {t: Track.load(judge_dir / f"{stem}__{t}.npz") for t in targets}
     frames = min(r.n_frames for r in rendered.values())  # --max-frames cuts the renders
     rows = []

@@ -34,13 +34,14 @@ from ..model.candide import model_to_image, rotation_matrix, vertex_normals
 from ..model.vertices import MOUTH_LOOP
 from ..retarget.target import Target
 from . import RENDERERS, Renderer, get_renderer
-from .cpu import coverage_mask, mesh_window
+from .cpu import box_blur, coverage_mask, mesh_window
 from .eyes import (
     EyeLayers,
     eye_layers,
     lash_colour,
     lash_overlays,
     lid_atlas,
+    lid_edges,
     lid_skin,
     push_behind,
 )
@@ -372,11 +373,14 @@ def _lids_into(texture: np.ndarray, uv: np.ndarray, target: Target,
 
 def _blend_lashes(image: np.ndarray, screen: np.ndarray, target: Target,
                   layers: EyeLayers | None) -> None:
-    """Blend the lash lines of closing eyes into ``image``, a view's own (h, w, 3) uint8
-    canvas, in place; ``screen`` is the layered mesh in its pixels."""
+    """Soften the closing lids' edges (:func:`~facemime.render.eyes.lid_edges`), then
+    blend their lash lines into ``image``, a view's own (h, w, 3) uint8 canvas, in place;
+    ``screen`` is the layered mesh in its pixels."""
     if layers is None or not (layers.closure > 0).any():
         return
     h, w = image.shape[:2]
+    for alpha, blurred, box in lid_edges(image, screen, layers):
+        _blend(image, alpha, box, blurred)
     colour = _eyes_of(target)[2]
     for alpha, box in lash_overlays(screen, layers, w, h):
         _blend(image, alpha, box, colour)
@@ -384,8 +388,8 @@ def _blend_lashes(image: np.ndarray, screen: np.ndarray, target: Target,
 
 def _blend(image: np.ndarray, alpha: np.ndarray, box: tuple[slice, slice],
            colour: np.ndarray) -> None:
-    """Blend one colour (3,) into a uint8 canvas's ``box`` at opacities ``alpha`` (h, w),
-    in place."""
+    """Blend one colour (3,), or one a pixel (h, w, 3), into a uint8 canvas's ``box`` at
+    opacities ``alpha`` (h, w), in place."""
     a = alpha[..., None].astype(np.float32)
     part = image[box].astype(np.float32) * (1 - a) + np.asarray(colour, np.float32) * a
     image[box] = np.clip(np.rint(part), 0, 255).astype(np.uint8)
@@ -403,22 +407,6 @@ def _blend_seam(image: np.ndarray, screen: np.ndarray, triangles: np.ndarray,
     if seam is None:
         return
     _blend(image, *seam, _lips_of(target) * SEAM_SHADE)
-
-
-def _box_blur(mask: np.ndarray, radius: int) -> np.ndarray:
-    """Separable box blur with edge padding (twice: close to a Gaussian)."""
-    out = mask
-    n = 2 * radius + 1
-    for _ in range(2):
-        for axis in (0, 1):
-            pad = [(0, 0), (0, 0)]
-            pad[axis] = (radius + 1, radius)
-            c = np.cumsum(np.pad(out, pad, mode="edge"), axis=axis)
-            if axis == 0:  # window sums: differences of the running sum n apart
-                out = (c[n:] - c[:-n]) / n
-            else:
-                out = (c[:, n:] - c[:, :-n]) / n
-    return out
 
 
 def _mouth_fill(screen: np.ndarray, width: int, height: int, k: int
@@ -483,7 +471,7 @@ def _composite(photo: np.ndarray, window: tuple[np.ndarray, np.ndarray, tuple[in
     rh, rw = coverage.shape
     inner = (slice(ry0, ry0 + rh), slice(rx0, rx0 + rw))
     cov[inner] = coverage
-    alpha = np.clip((_box_blur(cov, radius) - 0.5) * 2.0, 0, 1)
+    alpha = np.clip((box_blur(cov, radius) - 0.5) * 2.0, 0, 1)
     alpha = np.minimum(alpha[inner], coverage)[..., None]
     # Blend where the face is rendered; around it alpha is 0 and the photo stays.
     c = coverage[..., None]

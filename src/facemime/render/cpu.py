@@ -18,7 +18,8 @@ from dataclasses import dataclass
 import numpy as np
 
 __all__ = ["Raster", "rasterize", "sample_bilinear", "render_textured", "render_window",
-           "full_frame", "mesh_window", "coverage_mask", "coverage_fraction", "polygon_mask"]
+           "full_frame", "mesh_window", "coverage_mask", "coverage_fraction", "polygon_mask",
+           "box_blur"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -478,3 +479,20 @@ def polygon_mask(polygon: np.ndarray, box: tuple[int, int, int, int]) -> np.ndar
     tris = np.array([[n, i, (i + 1) % n] for i in range(n)])
     screen = np.column_stack([np.concatenate([pts, centre]), np.zeros(n + 1)])
     return coverage_mask(screen, tris, x1 - x0, y1 - y0, cull_back=False)
+
+
+def box_blur(mask: np.ndarray, radius: int) -> np.ndarray:
+    """(h, w) or (h, w, C) ``mask`` blurred over its first two axes by a separable box of
+    ``2 radius + 1`` pixels, twice (close to a Gaussian), its edges padded."""
+    out = mask
+    n = 2 * radius + 1
+    for _ in range(2):
+        for axis in (0, 1):
+            pad = [(0, 0)] * np.ndim(out)
+            pad[axis] = (radius + 1, radius)
+            c = np.cumsum(np.pad(out, pad, mode="edge"), axis=axis)
+            if axis == 0:  # window sums: differences of the running sum n apart
+                out = (c[n:] - c[:-n]) / n
+            else:
+                out = (c[:, n:] - c[:, :-n]) / n
+    return out

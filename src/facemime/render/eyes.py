@@ -49,7 +49,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..model.vertices import EYES, Eye
-from .cpu import coverage_fraction, rasterize, sample_bilinear, sample_positions
+from .cpu import box_blur, coverage_fraction, rasterize, sample_bilinear, sample_positions
 
 __all__ = ["Eye", "EyeLayers", "load_eyes", "aperture", "closure", "shut_lids",
            "eyeball_triangles", "lid_skin", "eye_layers", "push_behind",
@@ -59,7 +59,7 @@ __all__ = ["Eye", "EyeLayers", "load_eyes", "aperture", "closure", "shut_lids",
            "LOWER_DROP", "PATCH", "PATCH_GAP", "PATCH_EYE", "PATCH_CREASE",
            "SKIN_CLEAR", "SEAM_BLEND", "LID_SHADE", "UNDER_SHARE", "UNDER_ROWS",
            "LID_ROUND", "SKIN_ROWS", "SKIN_SMOOTH", "DEPTH_GAP", "LASH_HALF_WIDTH", "LASH_TAPER",
-           "LASH_OPACITY", "SLIT_POWER"]
+           "LASH_OPACITY", "SLIT_POWER", "lid_edges", "LID_EDGE"]
 
 #: How far above the crease :func:`lid_skin` looks for the photo's lid skin, in skin
 #: bands (``b = uv_crease - uv_upper`` at rest; the brow lies about 5 to 6 above).
@@ -129,6 +129,10 @@ LASH_OPACITY = 0.9
 #: ``LASH_OPACITY * c ** SLIT_POWER``: in shadow, and behind the lashes, as the lids meet,
 #: while a half-open eye (``0.9 ** 6 = 0.53``, ``0.5 ** 6 = 0.016``) shows its iris.
 SLIT_POWER = 6.0
+
+#: A closing lid's band meets the face around it in an edge this wide each side, as a
+#: fraction of the eye's width (:func:`lid_edges`).
+LID_EDGE = 0.04
 
 _LUMA = np.array([0.299, 0.587, 0.114])
 
@@ -892,6 +896,19 @@ def _slit_coverage(upper: np.ndarray, lower: np.ndarray, height: int, width: int
                              cull_back=False).astype(np.float64)
 
 
+def _owners(screen: np.ndarray, triangles: np.ndarray, x0: int, y0: int, x1: int,
+            y1: int) -> np.ndarray:
+    """(y1 - y0, x1 - x0) the triangle nearest the viewer at each pixel centre of a box
+    of the view (its index in ``triangles``; -1 for none), rasterizing only the
+    triangles that reach into the box."""
+    corners = screen[triangles, :2]  # (T, 3, 2)
+    lo, hi = corners.min(axis=1), corners.max(axis=1)
+    near = np.flatnonzero((hi[:, 0] >= x0) & (lo[:, 0] <= x1)
+                          & (hi[:, 1] >= y0) & (lo[:, 1] <= y1))
+    owner = rasterize(screen - [x0, y0, 0.0], triangles[near], x1 - x0, y1 - y0).triangle
+    return np.where(owner >= 0, near[np.maximum(owner, 0)], -1)
+
+
 def lash_overlays(screen: np.ndarray, layers: EyeLayers, width: int, height: int, *,
                   half_width: float = LASH_HALF_WIDTH, taper: float = LASH_TAPER,
                   opacity: float = LASH_OPACITY, slit_power: float = SLIT_POWER,
@@ -945,9 +962,68 @@ def lash_overlays(screen: np.ndarray, layers: EyeLayers, width: int, height: int
         half = w * (taper + (1.0 - taper) * np.sin(np.pi * along))
         slit = _slit_coverage(line - [x0, y0], opening - [x0, y0], y1 - y0, x1 - x0,
                               supersample)
-        owner = rasterize(s - [x0, y0, 0.0], layers.triangles, x1 - x0, y1 - y0).triangle
+        owner = _owners(s, layers.triangles, x0, y0, x1, y1)
         mine = (owner >= 0) & (layers.triangle_eye[np.maximum(owner, 0)] == e)
         alpha = opacity * np.maximum(c ** LASH_EASE * np.clip(half - d + 0.5, 0.0, 1.0),
                                      c ** slit_power * slit) * mine
         out.append((alpha, (slice(y0, y1), slice(x0, x1))))
+    return out
+
+
+def lid_edges(image: np.ndarray, screen: np.ndarray, layers: EyeLayers, *,
+              edge: float = LID_EDGE) -> list[tuple[np.ndarray, np.ndarray,
+                                                    tuple[slice, slice]]]:
+    """Soft edges where the closing upper lids' bands meet the face around them.
+
+    A shut lid's band is drawn from the lid atlas (made skin, :func:`lid_atlas`), the
+    face above and beside it from the photo; they meet along the band's crease row and
+    corners, a polyline that peaks in the middle, and drawn hard that edge read as a
+    wedge laid over the eye. Within ``edge`` of the eye's width of it (measured as a
+    box blur of the band's mask: where it is neither 0 nor 1), the view is blended with
+    a blur of itself (the same box, twice), most on the edge, by ``k = c **
+    TEXTURE_EASE`` as the band's texture slides into made skin (:func:`band_uv`); not
+    along the lid's lower edge, where the lash line is drawn.
+
+    Parameters
+    ----------
+    image : (H, W, 3) array_like
+        The finished view (before the lash lines).
+    screen : (V + E, 3) array_like
+        The layered mesh in its pixels (y down, z towards the viewer).
+    layers : EyeLayers
+    edge : float
+
+    Returns
+    -------
+    list of (alpha, blurred, (rows, columns))
+        For each closing eye whose band is in view: ``(h, w)`` opacities, the ``(h, w,
+        3)`` blurred view to blend in, and the box of the image they cover.
+    """
+    s = np.asarray(screen, dtype=np.float64)
+    image = np.asarray(image)
+    height, width = image.shape[:2]
+    tri = layers.triangles
+    band = layers.in_atlas[tri].all(axis=1)
+    out = []
+    for e, c in enumerate(layers.closure):
+        mine = band & (layers.triangle_eye == e)
+        if c <= 0 or not mine.any():
+            continue
+        points = s[np.unique(tri[mine]), :2]
+        r = max(1, int(round(edge * _eye_width(s, e))))
+        x0, y0 = (int(max(0, np.floor(points[:, i].min()) - 3 * r)) for i in (0, 1))
+        x1 = int(min(width, np.ceil(points[:, 0].max()) + 3 * r + 1))
+        y1 = int(min(height, np.ceil(points[:, 1].max()) + 3 * r + 1))
+        if x1 <= x0 or y1 <= y0:
+            continue
+        owner = _owners(s, tri, x0, y0, x1, y1)
+        mask = (owner >= 0) & mine[np.maximum(owner, 0)]
+        if not mask.any():
+            continue
+        soft = box_blur(mask.astype(np.float64), r)
+        # Above the lid's lower edge only: rows with band below them in their column.
+        over = np.cumsum(mask[::-1], axis=0)[::-1] > 0
+        alpha = float(c) ** TEXTURE_EASE * np.clip(1.0 - np.abs(2.0 * soft - 1.0), 0.0, 1.0)
+        blurred = box_blur(image[y0:y1, x0:x1].astype(np.float32), r)
+        out.append((alpha * over, blurred, (slice(y0, y1), slice(x0, x1))))
     return out
