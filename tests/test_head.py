@@ -99,6 +99,32 @@ def test_bald_head_takes_the_skin(candide, landmarker_path):
     assert np.linalg.norm(colours.hair - 0.95 * colours.skin) < 30
 
 
+@pytest.mark.parametrize(("photo", "bound"), [("obama4_crop.jpg", 45.0),
+                                             ("SeanConnery.jpg", 30.0),
+                                             ("openface_sample2.jpg", 40.0)])
+def test_first_ring_takes_the_faces_edge(candide, landmarker_path, photo, bound):
+    """Where the mask's border lies on the background or off the photo (obama4_crop.jpg
+    is cut at the forehead), the head's first ring takes the skin nearest inside the
+    border, not the face's median colour: its median RGB distance to the photo a tenth
+    of the way in from the border (what the mask shows there) is below the bound
+    (measured 37.8, 17.2 and 26.1; 62.8, 42.8 and 66.1 with the median skin)."""
+    from conftest import shared_file
+    from facemime.render.head import _colours_at, border_loop
+    from facemime.retarget.target import Target
+
+    target = Target.from_photo(shared_file("data", "images", photo), candide,
+                               landmarker=landmarker_path)
+    tri = candide.oriented_triangles()
+    colours = head_colours(target.image, target.uv, tri)
+    edge = target.uv[list(border_loop(tri))]
+    inner = edge + 0.1 * (target.uv.mean(axis=0) - edge)
+    h, w = target.image.shape[:2]
+    inside = ((inner >= 0) & (inner <= [w - 1, h - 1])).all(axis=1)
+    shown = _colours_at(target.image, inner)
+    distance = np.linalg.norm(colours.skull[0, :-1] - shown, axis=1)[inside]
+    assert inside.sum() >= 8 and np.median(distance) < bound, np.median(distance)
+
+
 def test_profile_shows_a_head(candide, audrey, renderer, monkeypatch):
     """On a green background, turned 70 degrees: with the head, the silhouette is larger
     behind the face (the skull), above (the crown) and below (the neck); the front view

@@ -62,6 +62,9 @@ EDGE_REACH, HAIR_REACH, NECK_REACH = 0.03, (0.02, 0.16), (0.08, 0.3)
 #: the face (:data:`FAR_REACH`), as skin within this distance of the face's median
 #: chroma (colour over its sum: a lit forehead is skin too).
 BACKGROUND_DISTANCE, SKIN_CHROMA = 35.0, 0.06
+#: How far inside the border ring 0 looks for the face where the photo at the border
+#: is the background or off the photo, a fraction of the face's height in it.
+INWARD_REACH = 0.2
 #: Texels a vertex's colour takes in the band: one, at whose centre its texture
 #: coordinate lies, so that the renderers' bilinear sampling blends neighbours smoothly.
 BAND_CELL = 1
@@ -259,6 +262,28 @@ def _region_colour(image: np.ndarray, points: np.ndarray, background: np.ndarray
     return np.median(c[keep], axis=0) if keep.sum() >= max(3, 0.1 * len(c)) else None
 
 
+def _inward(image: np.ndarray, edge: np.ndarray, out: np.ndarray, height: float,
+            background: np.ndarray, skin: np.ndarray) -> np.ndarray:
+    """(N, 3) the photo at each border point, or, where that is background or off the
+    photo, at the first point inward (up to :data:`INWARD_REACH` of the face's height)
+    that is skin (by its hue, as :data:`SKIN_CHROMA`); ``skin`` where none is."""
+    h, w = image.shape[:2]
+    steps = np.linspace(0.0, INWARD_REACH, 11)
+    points = edge[:, None] - steps[None, :, None] * height * out[:, None]  # (N, S, 2)
+    inside = ((points >= 0) & (points <= [w - 1, h - 1])).all(axis=2)
+    colours = _colours_at(image, points.reshape(-1, 2)).reshape(*points.shape[:2], 3)
+    flat = colours.reshape(-1, 3)
+    seen = inside & _unlike(flat, background, BACKGROUND_DISTANCE).reshape(inside.shape)
+    skin_like = (np.linalg.norm(_chroma(flat) - _chroma(skin[None]), axis=1)
+                 <= SKIN_CHROMA).reshape(inside.shape)
+    # The photo at the border where it shows something; else the skin nearest inside.
+    good = np.where(seen[:, :1], seen, seen & skin_like)
+    first = good.argmax(axis=1)
+    found = good.any(axis=1)
+    chosen = colours[np.arange(len(edge)), first]
+    return np.where(found[:, None], chosen, skin)
+
+
 def head_colours(image: np.ndarray, uv: np.ndarray, triangles: np.ndarray) -> HeadColours:
     """The head's colours for a photo and its fitted mask (see the module's notes).
 
@@ -296,9 +321,10 @@ def head_colours(image: np.ndarray, uv: np.ndarray, triangles: np.ndarray) -> He
                                     np.tile(np.linspace(*NECK_REACH, 6), 5) * height])
     clothes = _region_colour(img, below, background, None)
     clothes = 0.85 * skin if clothes is None else clothes
-    # Ring 0: the photo at the mask's edge; ring 1: just beyond, unless background.
-    ring0 = _colours_at(img, edge)  # the border can lie past the face: then skin
-    ring0 = np.where(_unlike(ring0, background, BACKGROUND_DISTANCE)[:, None], ring0, skin)
+    # Ring 0: the photo at the mask's edge; where that is the background or past the
+    # photo's edge (the border can lie beyond the face), the face's own skin nearest it
+    # inside (what the mask shows there); ring 1: just beyond, unless background.
+    ring0 = _inward(img, edge, out, height, background, skin)
     beyond = _colours_at(img, edge + out * EDGE_REACH * height)
     # (over the top only: beside the cheeks a photo shows ears, hair or the backdrop)
     keep = _unlike(beyond, background, BACKGROUND_DISTANCE) & (up > 0.5)
