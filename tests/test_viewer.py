@@ -145,6 +145,28 @@ def face_pixels(image: np.ndarray) -> np.ndarray:
     return np.abs(image - BACKGROUND).sum(axis=2) > 30
 
 
+def test_a_targets_relative_view_plots_what_its_face_plays(candide, performance, tmp_path):
+    """`view --target --relative`: data.json's curves are the units the face.glb keys
+    (the performance's, then the contacts' own), with the weights animate draws."""
+    import json
+
+    import pygltflib
+
+    from facemime.retarget.animate import target_actions
+
+    require_viewer()
+    face = make_target(candide)
+    folder = build_view(tmp_path / "view", performance, candide, target=face, relative=True)
+    data = json.loads((folder / "data.json").read_text())
+    keyed = pygltflib.GLTF2().load(str(folder / "face.glb")).meshes[0].extras["facemime"]
+    ids = [u["id"] for u in data["units"]]
+    assert ids == keyed["action_units"] and ids[:len(UNITS)] == list(UNITS)
+    assert len(ids) > len(UNITS)  # the lids', lips' and corners' corrections
+    expected_ids, alpha = target_actions(performance, candide, face)
+    assert tuple(ids) == expected_ids
+    np.testing.assert_allclose(data["weights"], alpha, atol=1e-5)
+
+
 def test_page_loads_and_shows_the_face(page, tmp_path):
     """No console errors, no error box, and the canvas shows a face, not an empty scene."""
     assert page.errors() == [], page.console
