@@ -228,3 +228,19 @@ def test_coverage_fraction_is_the_mean_of_shifted_masks():
             assert got.dtype == np.float32 and got.shape == (height, width)
             np.testing.assert_array_equal(got, want)
             assert 0 < (got > 0).mean() < 1
+
+
+def test_owners_in_a_box_are_those_of_the_whole_view(candide):
+    """owners_in_box rasterizes only the triangles reaching its box, and gives each pixel
+    the triangle the whole view's rasterization gives it."""
+    from facemime.model.candide import model_to_image
+    from facemime.render.cpu import owners_in_box, rasterize
+
+    tri = candide.oriented_triangles()
+    screen = model_to_image(candide.vertices, 150.0, np.array([20.0, -10.0, 5.0]),
+                            [160.0, 170.0])
+    whole = rasterize(screen, tri, 320, 320).triangle
+    for box in ((100, 120, 180, 160), (0, 0, 320, 320), (150, 200, 151, 201)):
+        x0, y0, x1, y1 = box
+        np.testing.assert_array_equal(owners_in_box(screen, tri, box), whole[y0:y1, x0:x1])
+    assert (whole[120:160, 100:180] >= 0).mean() > 0.9  # the box is on the face

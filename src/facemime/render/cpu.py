@@ -19,7 +19,7 @@ import numpy as np
 
 __all__ = ["Raster", "rasterize", "sample_bilinear", "render_textured", "render_window",
            "full_frame", "mesh_window", "coverage_mask", "coverage_fraction", "polygon_mask",
-           "box_blur"]
+           "box_blur", "owners_in_box"]
 
 
 @dataclass(frozen=True, eq=False)
@@ -246,6 +246,35 @@ def rasterize(screen: np.ndarray, triangles: np.ndarray, width: int, height: int
     out_tri[pixel] = owner
     out_bary[pixel] = np.stack([w0, w1, 1.0 - w0 - w1], axis=1)
     return Raster(out_tri.reshape(height, width), out_bary.reshape(height, width, 3))
+
+
+def owners_in_box(screen: np.ndarray, triangles: np.ndarray,
+                  box: tuple[int, int, int, int]) -> np.ndarray:
+    """Which triangle is nearest the viewer at each pixel centre of a box of a view.
+
+    Parameters
+    ----------
+    screen : (V, 3) array_like
+        Vertex positions in the view's pixels (y down, z towards the viewer).
+    triangles : (T, 3) array_like of int
+    box : (x0, y0, x1, y1)
+        Pixels, ``x1 > x0`` and ``y1 > y0``.
+
+    Returns
+    -------
+    (y1 - y0, x1 - x0) ndarray of int
+        The index in ``triangles`` (-1 for none). Only the triangles that reach into the
+        box are rasterized.
+    """
+    s = np.asarray(screen, dtype=np.float64)
+    tri = np.asarray(triangles)
+    x0, y0, x1, y1 = box
+    corners = s[tri, :2]  # (T, 3, 2)
+    lo, hi = corners.min(axis=1), corners.max(axis=1)
+    near = np.flatnonzero((hi[:, 0] >= x0) & (lo[:, 0] <= x1)
+                          & (hi[:, 1] >= y0) & (lo[:, 1] <= y1))
+    owner = rasterize(s - [x0, y0, 0.0], tri[near], x1 - x0, y1 - y0).triangle
+    return np.where(owner >= 0, near[np.maximum(owner, 0)], -1)
 
 
 def sample_bilinear(texture: np.ndarray, uv: np.ndarray) -> np.ndarray:

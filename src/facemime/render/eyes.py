@@ -49,7 +49,13 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..model.vertices import EYES, Eye
-from .cpu import box_blur, coverage_fraction, rasterize, sample_bilinear, sample_positions
+from .cpu import (
+    box_blur,
+    coverage_fraction,
+    owners_in_box,
+    sample_bilinear,
+    sample_positions,
+)
 
 __all__ = ["Eye", "EyeLayers", "load_eyes", "aperture", "closure", "shut_lids",
            "eyeball_triangles", "lid_skin", "eye_layers", "push_behind",
@@ -896,19 +902,6 @@ def _slit_coverage(upper: np.ndarray, lower: np.ndarray, height: int, width: int
                              cull_back=False).astype(np.float64)
 
 
-def _owners(screen: np.ndarray, triangles: np.ndarray, x0: int, y0: int, x1: int,
-            y1: int) -> np.ndarray:
-    """(y1 - y0, x1 - x0) the triangle nearest the viewer at each pixel centre of a box
-    of the view (its index in ``triangles``; -1 for none), rasterizing only the
-    triangles that reach into the box."""
-    corners = screen[triangles, :2]  # (T, 3, 2)
-    lo, hi = corners.min(axis=1), corners.max(axis=1)
-    near = np.flatnonzero((hi[:, 0] >= x0) & (lo[:, 0] <= x1)
-                          & (hi[:, 1] >= y0) & (lo[:, 1] <= y1))
-    owner = rasterize(screen - [x0, y0, 0.0], triangles[near], x1 - x0, y1 - y0).triangle
-    return np.where(owner >= 0, near[np.maximum(owner, 0)], -1)
-
-
 def lash_overlays(screen: np.ndarray, layers: EyeLayers, width: int, height: int, *,
                   half_width: float = LASH_HALF_WIDTH, taper: float = LASH_TAPER,
                   opacity: float = LASH_OPACITY, slit_power: float = SLIT_POWER,
@@ -962,7 +955,7 @@ def lash_overlays(screen: np.ndarray, layers: EyeLayers, width: int, height: int
         half = w * (taper + (1.0 - taper) * np.sin(np.pi * along))
         slit = _slit_coverage(line - [x0, y0], opening - [x0, y0], y1 - y0, x1 - x0,
                               supersample)
-        owner = _owners(s, layers.triangles, x0, y0, x1, y1)
+        owner = owners_in_box(s, layers.triangles, (x0, y0, x1, y1))
         mine = (owner >= 0) & (layers.triangle_eye[np.maximum(owner, 0)] == e)
         alpha = opacity * np.maximum(c ** LASH_EASE * np.clip(half - d + 0.5, 0.0, 1.0),
                                      c ** slit_power * slit) * mine
@@ -1016,7 +1009,7 @@ def lid_edges(image: np.ndarray, screen: np.ndarray, layers: EyeLayers, *,
         y1 = int(min(height, np.ceil(points[:, 1].max()) + 3 * r + 1))
         if x1 <= x0 or y1 <= y0:
             continue
-        owner = _owners(s, tri, x0, y0, x1, y1)
+        owner = owners_in_box(s, tri, (x0, y0, x1, y1))
         mask = (owner >= 0) & mine[np.maximum(owner, 0)]
         if not mask.any():
             continue

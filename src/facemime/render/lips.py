@@ -30,7 +30,7 @@ import numpy as np
 
 from ..model.vertices import INNER_LIP_LEFT, INNER_LIP_MIDLINE, INNER_LIP_RIGHT, MOUTH_LOOP
 from ..tracking.track import MOUTH_OPENING
-from .cpu import polygon_mask, rasterize
+from .cpu import owners_in_box, polygon_mask
 from .eyes import polyline_distance
 from .mouth import lip_gap
 
@@ -189,7 +189,7 @@ def seam_overlay(screen: np.ndarray, triangles: np.ndarray, closure: float, widt
     d, along = polyline_distance(line - [x0, y0], y1 - y0, x1 - x0)
     w = half * (SEAM_TAPER + (1.0 - SEAM_TAPER) * np.sin(np.pi * along))
     tris = np.asarray(triangles)
-    owner = rasterize(s - [x0, y0, 0.0], tris, x1 - x0, y1 - y0).triangle
+    owner = owners_in_box(s, tris, (x0, y0, x1, y1))
     lip = np.asarray(np.isin(tris, MOUTH_LOOP).any(axis=1))
     mine = (owner >= 0) & lip[np.maximum(owner, 0)]
     alpha = SEAM_OPACITY * closure ** 2 * np.clip(w - d + 0.5, 0.0, 1.0) * mine
