@@ -60,6 +60,17 @@ def test_gaze_of_synthetic_eyes_is_fitted_back():
     assert np.abs(still - gaze).max() > 5
 
 
+def test_gaze_takes_rotation_matrices_as_angles():
+    """The head's rotation as matrices (what the live loop holds) gives the gaze the
+    angles give, to 1e-9 degrees."""
+    rng = np.random.default_rng(20261216)
+    rotation = rng.uniform(-25, 25, (40, 3))
+    gaze = rng.uniform(-20, 20, (40, 2, 2))
+    landmarks = _synthetic_landmarks(rotation, gaze)
+    np.testing.assert_allclose(gaze_angles(landmarks, rotation_matrix_degrees(rotation)),
+                               gaze_angles(landmarks, rotation), atol=1e-9)
+
+
 def test_gaze_is_nan_without_landmarks():
     lm = _synthetic_landmarks(np.zeros((3, 3)), np.zeros((3, 2, 2)))
     lm[1] = np.nan

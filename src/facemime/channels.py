@@ -33,7 +33,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Mapping
 from dataclasses import dataclass
-from functools import cache
+from functools import cache, cached_property, lru_cache
 from typing import Any
 
 import numpy as np
@@ -97,6 +97,16 @@ class ChannelMap:
                 if unit in index:
                     out[c, index[unit]] = coefficient
         return out
+
+    @cached_property
+    def gaze_columns(self) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """The ``eyeLook*`` rows as arrays: each one's channel index, eye, angle, and
+        ``sign / full_deg`` (made once a map: the live loop asks every frame)."""
+        rows = list(self.gaze.items())
+        return (np.array([self.names.index(n) for n, _ in rows], dtype=np.int64),
+                np.array([r.eye for _, r in rows], dtype=np.int64),
+                np.array([r.angle for _, r in rows], dtype=np.int64),
+                np.array([r.sign / r.full_deg for _, r in rows]))
 
     def fitted(self) -> np.ndarray:
         """(52,) bool: channels the fit moves (terms or gaze)."""
@@ -243,11 +253,11 @@ def raw_fit_channels(relative: np.ndarray, unit_ids: tuple[str, ...],
     weights = table.weights(tuple(unit_ids)) if weights is None else weights
     values = np.clip(np.nan_to_num(np.asarray(relative, dtype=np.float64)) @ weights.T, 0, 1)
     if gaze is not None:
+        column, eye, angle, per_degree = table.gaze_columns
         g = np.asarray(gaze, dtype=np.float64)
-        for name, row in table.gaze.items():
-            values[:, table.names.index(name)] = np.nan_to_num(
-                np.clip(row.sign * g[:, row.eye, row.angle] / row.full_deg, 0, 1))
+        values[:, column] = np.nan_to_num(np.clip(g[:, eye, angle] * per_degree, 0, 1))
     return values
+
 
 
 def fit_channels(performance: Performance, table: ChannelMap | None = None) -> np.ndarray:
@@ -399,11 +409,28 @@ def scores_in_arkit_order(scores: np.ndarray, names: tuple[str, ...]) -> np.ndar
     UsageError
         If no name is ARKit's.
     """
+    index = _arkit_index(tuple(names))
+    table = np.asarray(scores, dtype=np.float64).reshape(-1, len(names))
+    out = np.zeros((len(table), len(ARKIT_NAMES)))
+    found = index >= 0
+    out[:, found] = table[:, index[found]]
+    return out
+
+
+@lru_cache(maxsize=8)
+def _arkit_index(names: tuple[str, ...]) -> np.ndarray:
+    """(52,) where each of ARKit's names is among ``names`` (-1 where it is not).
+
+    Raises
+    ------
+    UsageError
+        If none is.
+    """
     if not any(n in names for n in ARKIT_NAMES):
         raise UsageError("the performance's scores are not ARKit's blendshapes")
-    table = np.asarray(scores, dtype=np.float64).reshape(-1, len(names))
-    return np.column_stack([table[:, names.index(n)] if n in names
-                            else np.zeros(len(table)) for n in ARKIT_NAMES])
+    index = np.array([names.index(n) if n in names else -1 for n in ARKIT_NAMES], np.int64)
+    index.setflags(write=False)
+    return index
 
 
 def arkit_channels(performance: Performance, source: str = "fit", *,

@@ -87,8 +87,9 @@ def eye_directions(iris: np.ndarray, outer: np.ndarray, inner: np.ndarray,
     rotation : (n, 3, 3) array_like
         The head's rotation, head axes to camera axes (y up, z towards the camera); a
         rotation (orthonormal), as :func:`facemime.model.candide.rotation_matrix` makes.
-    corner_axis : (3,) array_like
-        The eye's unit corner-to-corner direction (outer minus inner) in head axes.
+    corner_axis : (3,) or (n, 3) array_like
+        The eye's unit corner-to-corner direction (outer minus inner) in head axes (one
+        a row: both eyes of a frame in one call).
 
     Returns
     -------
@@ -102,11 +103,14 @@ def eye_directions(iris: np.ndarray, outer: np.ndarray, inner: np.ndarray,
     out = np.full((len(iris), 3), np.nan)
     if not good.any():
         return out
-    iris, outer, inner, rotation = iris[good], outer[good], inner[good], rotation[good]
+    axis = np.broadcast_to(np.asarray(corner_axis, dtype=np.float64), (len(good), 3))
+    if not good.all():
+        iris, outer, inner, rotation = iris[good], outer[good], inner[good], rotation[good]
+        axis = axis[good]
     m = _P @ rotation  # (n, 2, 3)
     corner = outer - inner
     sw = np.linalg.norm(corner, axis=1) / np.maximum(
-        np.linalg.norm(m @ np.asarray(corner_axis, dtype=np.float64), axis=1), 1e-9)
+        np.linalg.norm(np.einsum("nij,nj->ni", m, axis), axis=1), 1e-9)
     z = np.array([0.0, 0.0, 1.0])
     offset = iris - 0.5 * (outer + inner)
     b = (offset / np.maximum(sw, 1e-9)[:, None] + CENTRE_BEHIND * (m @ z)) / IRIS_ARM
@@ -164,19 +168,20 @@ def gaze_angles(landmarks: np.ndarray, rotation: np.ndarray,
     if raw.ndim != 3 or raw.shape[1] < 478:
         raise ValueError(f"landmarks must be (n, 478, 2|3) with the iris points, got {raw.shape}")
 
-    def lm(index: int) -> np.ndarray:  # float64 only where read (12 KB a frame otherwise)
-        return np.asarray(raw[:, index, :2], dtype=np.float64)
+    def both(indices: tuple[int, int]) -> np.ndarray:
+        # (2n, 2) eye by eye, float64 only where read (12 KB a frame otherwise)
+        return np.asarray(raw[:, list(indices), :2], dtype=np.float64
+                          ).transpose(1, 0, 2).reshape(-1, 2)
 
+    n = len(raw)
     r = np.asarray(rotation, dtype=np.float64)
     if r.ndim == 2:
         r = rotation_matrix_degrees(r)
     axes = np.asarray(axes, dtype=np.float64)
-    out = np.full((len(raw), 2, 2), np.nan)
-    for e in range(2):
-        outer, inner = EYE_CORNERS[e]
-        d = eye_directions(lm(IRIS_CENTRES[e]), lm(outer), lm(inner), r, axes[e])
-        out[:, e] = angles_from_directions(d)
-    return out
+    outer, inner = zip(*EYE_CORNERS, strict=True)
+    d = eye_directions(both(IRIS_CENTRES), both(outer), both(inner),
+                       np.concatenate([r, r]), np.repeat(axes, n, axis=0))
+    return angles_from_directions(d).reshape(2, n, 2).transpose(1, 0, 2)
 
 
 def iris_offset(angles: np.ndarray, width: float) -> np.ndarray:

@@ -463,7 +463,9 @@ def _solve_chunk(problem: PoseProblem, observed: np.ndarray, rotation: np.ndarra
         if it == settle and settle:  # the head's pose is known now: weigh the points by it
             weight = _weights(problem, state.rotation, point_weight)
             cost = _cost(problem, observed - state.pred, weight, state.b)
-        sub, obs, w = state.subset(active), observed[active], weight[active]
+        everyone = len(active) == n  # (a live frame, or a chunk's first steps: no copies)
+        sub, obs, w = ((state, observed, weight) if everyone
+                       else (state.subset(active), observed[active], weight[active]))
         hessian, gradient = _normal_equations(problem, sub, obs, w)
         _hold_bound_units(hessian, gradient, sub, problem)
         hessian[:, diagonal, diagonal] *= 1.0 + damping[active, None]
@@ -478,7 +480,10 @@ def _solve_chunk(problem: PoseProblem, observed: np.ndarray, rotation: np.ndarra
         old_cost = cost[active]
         better = new_cost <= old_cost
         gain = np.where(better, (old_cost - new_cost) / np.maximum(old_cost, 1e-300), 0.0)
-        state.put(active, trial, better)
+        if everyone and better.all():
+            state = trial
+        else:
+            state.put(active, trial, better)
         cost[active] = np.where(better, new_cost, old_cost)
         steps[active] += better
         damping[active] = np.where(better, np.maximum(damping[active] / 3.0, 1e-7),

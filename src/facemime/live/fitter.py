@@ -234,8 +234,8 @@ class LiveFitter:
                               [fit.scale[0] / c.face_scale],
                               fit.actions[0] * self.problem.size])
         out = self._pose.step(row, time)
-        rotation = rotations.euler_degrees(
-            c.rotation @ rotations.rotation_from_vector(np.radians(out[:3])))
+        matrix = c.rotation @ rotations.rotation_from_vector(np.radians(out[:3]))
+        rotation = rotations.euler_degrees(matrix)
         position = out[3:6] * c.face_scale
         scale = float(out[6] * c.face_scale)
         size = np.where(self.problem.size > 0, self.problem.size, 1.0)
@@ -246,7 +246,7 @@ class LiveFitter:
                 np.array([fit.residual[0] / eye]),
                 inside_fraction(obs[..., :2], *self.frame_size))[0])
         gaze = self._gaze.step(
-            gaze_angles(landmarks, rotation[None], self.axes).reshape(4), time).reshape(2, 2)
+            gaze_angles(landmarks, matrix[None], self.axes).reshape(4), time).reshape(2, 2)
         names = self.blendshape_names
         scores = (scores_in_arkit_order(np.asarray(face.blendshapes)[None], names)[0]
                   if names else np.full(52, np.nan))
