@@ -8,8 +8,13 @@ import pytest
 from facemime.render import compose
 from facemime.render.compose import ViewSettings, front_view, profile_frame, profile_view
 from facemime.render.head import (
+    EAR_COLUMNS,
+    EAR_RINGS,
+    EAR_TINT,
     RINGS,
+    SKULL,
     border_loop,
+    ear_shading,
     head_band,
     head_colours,
     head_mesh,
@@ -86,7 +91,7 @@ def test_colours_come_from_the_photo(candide, audrey):
     assert colours.hair @ luma < 80 < colours.skin @ luma
     assert colours.skull[-1].mean(axis=0) @ luma < 90  # the back of the head: hair
     band = head_band(colours)
-    assert band.shape[:2] == (len(RINGS) + 2, colours.skull.shape[1])
+    assert band.shape[:2] == (len(RINGS) + 2 + 2 * len(EAR_RINGS), colours.skull.shape[1])
 
 
 def test_bald_head_takes_the_skin(candide, landmarker_path):
@@ -174,3 +179,87 @@ def test_other_turns_draw_a_head(candide, audrey, yaw):
         covered.append(int((np.abs(view.astype(int) - compose.BACKGROUND).sum(axis=2)
                             > 12).sum()))
     assert covered[1] > 1.3 * covered[0], covered
+
+
+def test_ears_stand_on_the_sides_of_the_skull(candide):
+    """Each ear lies on its own side of the skull, behind the mask's border, between the
+    nose's and the brows' height; it stands off the skull (never inside it), most at its
+    back, and faces outwards."""
+    tri = candide.oriented_triangles()
+    g = candide.deform()
+    head = head_mesh(g, g, tri)
+    size = len(EAR_RINGS) * (EAR_COLUMNS + 1)
+    ears = head.vertices[-2 * size:].reshape(2, len(EAR_RINGS), EAR_COLUMNS + 1, 3)
+    border = g[list(border_loop(tri))]
+    k = np.array([np.ptp(border[:, 0]) / 1.22, np.ptp(border[:, 1]) / 1.91,
+                  np.ptp(border[:, 0]) / 1.22])
+    centre, radii = np.array(SKULL[0]) * k, np.array(SKULL[1]) * k
+    for e, side in enumerate((1.0, -1.0)):
+        ear = ears[e].reshape(-1, 3)
+        assert (side * ear[:, 0] > 0.4).all()
+        assert ear[:, 2].max() < border[:, 2].min() - 0.2  # behind the mask's border
+        assert -0.4 < ear[:, 1].min() and ear[:, 1].max() < 0.5
+        lengths = np.ptp(ear, axis=0)
+        assert 0.5 < lengths[1] < 0.8 and 0.25 < lengths[2] < 0.5  # taller than wide
+        reach = np.linalg.norm((ear - centre) / radii, axis=1)
+        assert reach.min() > 0.999  # on or off the skull, never inside it
+        rim = ears[e, EAR_RINGS.index(0.84)]
+        off = np.linalg.norm((rim - centre) / radii, axis=1)
+        assert off[rim[:, 2].argmin()] > off[rim[:, 2].argmax()]  # most at the back
+    first = len(head.vertices) - 2 * size
+    mine = head.triangles[(head.triangles >= first).all(axis=1)]
+    a, b, c = (head.vertices[mine[:, i]] for i in range(3))
+    normal = np.cross(b - a, c - a)
+    middle = (a + b + c) / 3
+    assert len(mine) > 2 * EAR_COLUMNS * (len(EAR_RINGS) - 1)
+    assert (normal[:, 0] * np.sign(middle[:, 0]) > 0).mean() > 0.9  # outwards
+
+
+@pytest.mark.parametrize(("photo", "seen"), [("audrey.jpg", False),
+                                            ("SeanConnery.jpg", True),
+                                            ("obama4_crop.jpg", False)])
+def test_ears_take_the_skin(candide, landmarker_path, photo, seen):
+    """The ears are skin-coloured (the skin's hue), darker in their bowl: SeanConnery.jpg
+    shows its right ear beside the face (that colour: lit, lighter than the face's median
+    skin); audrey.jpg's shows
+    shadow and hair there, and obama4_crop.jpg is cut at the ears, so they take the
+    skin's, a little redder. Never the hair's: audrey's ears are not dark holes."""
+    from conftest import shared_file
+    from facemime.retarget.target import Target
+
+    target = Target.from_photo(shared_file("data", "images", photo), candide,
+                               landmarker=landmarker_path)
+    colours = head_colours(target.image, target.uv, candide.oriented_triangles())
+    rim = EAR_RINGS.index(0.84)
+    tinted = colours.skin * np.array(EAR_TINT)
+    for e in range(2):
+        ear = colours.ears[e, rim, 0]
+        chroma = ear / ear.sum() - colours.skin / colours.skin.sum()
+        assert np.linalg.norm(chroma) < 0.04, (e, ear, colours.skin)  # skin's hue
+        assert np.linalg.norm(ear - colours.hair) > 20 or \
+            np.linalg.norm(colours.hair - colours.skin) < 40
+    shade = ear_shading().reshape(len(EAR_RINGS), -1)
+    assert (shade[0] < shade[rim]).all() and shade.max() <= 1.0  # the bowl in shadow
+    # The right ear (the image's left) of Sean Connery is the photo's, not the tint.
+    right = colours.ears[1, rim, 0]
+    assert (np.linalg.norm(right - tinted) > 3) == seen
+
+
+def test_profile_shows_an_ear(candide, audrey, renderer):
+    """audrey.jpg turned 70 degrees: where the near ear's middle lies in the view, the
+    view is skin-light, not the dark hair of the skull around it."""
+    tri = candide.oriented_triangles()
+    rest = candide.deform(sigma=audrey.shape_units, alpha=audrey.rest_alpha)
+    size = 256
+    scale, centre = profile_frame(rest, 70, size, triangles=tri)
+    view = profile_view(audrey, rest, tri, ViewSettings(size=size, renderer=renderer),
+                        (scale, centre), rest=rest).astype(float)
+    head = head_mesh(rest, rest, tri)
+    n = len(EAR_RINGS) * (EAR_COLUMNS + 1)
+    turned = head.vertices[-2 * n:].reshape(2, -1, 3) @ compose.rotation_matrix(
+        np.radians(70.0), 0.0, 0.0).T
+    near = turned[int(np.argmax(turned[..., 2].mean(axis=1)))]  # towards the viewer
+    x, y = ((near[:, :2] - centre) * [scale, -scale] + size / 2).mean(axis=0)
+    luma = view[int(y) - 2:int(y) + 3, int(x) - 2:int(x) + 3] @ [0.299, 0.587, 0.114]
+    colours = head_colours(audrey.image, audrey.uv, tri)
+    assert luma.mean() > colours.hair @ [0.299, 0.587, 0.114] + 40, luma.mean()

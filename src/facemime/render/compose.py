@@ -46,7 +46,7 @@ from .eyes import (
     push_behind,
 )
 from .gaze import eye_openings, gaze_patches, gaze_texture, iris_shift, paste_patches
-from .head import BAND_CELL, head_band, head_colours, head_mesh
+from .head import BAND_CELL, ear_shading, head_band, head_colours, head_mesh, split_ears
 from .lips import SEAM_SHADE, face_image, lip_closure, seam_overlay
 from .mouth import (
     LOOP,
@@ -656,12 +656,17 @@ def profile_view(target: Target, g: np.ndarray, triangles: np.ndarray,
     renderer = get_renderer(settings.renderer)
     texture = _look(texture, target, rest, gaze, tf, reuse=renderer.name == "cpu")
     n_faced = len(vertices)
-    head_drawn = None
+    head_drawn = ear_drawn = None
     if with_head and rest is not None:
-        head = head_mesh(g, rest, triangles)
-        vertices = np.concatenate([vertices, head.vertices])
-        head_drawn = head.triangles + n_faced
-        uv = np.concatenate([uv, band_at + (head.cell + 0.5) * BAND_CELL])
+        # The ear facing the view is drawn with the face (sharp edges), the skull and
+        # neck behind them (:func:`_draw_behind`).
+        skull, ear = split_ears(head_mesh(g, rest, triangles), r)
+        vertices = np.concatenate([vertices, ear.vertices, skull.vertices])
+        ear_drawn = ear.triangles + n_faced
+        head_drawn = skull.triangles + n_faced + len(ear.vertices)
+        drawn = np.concatenate([drawn, ear_drawn])
+        uv = np.concatenate([uv, band_at + (ear.cell + 0.5) * BAND_CELL,
+                             band_at + (skull.cell + 0.5) * BAND_CELL])
     p = vertices @ r.T
     scale, centre = framing
     screen = np.stack([(p[:, 0] - centre[0]) * scale + size / 2,
@@ -688,10 +693,12 @@ def profile_view(target: Target, g: np.ndarray, triangles: np.ndarray,
             lit = 0.45 + 0.55 * np.clip(
                 vertex_normals(p[n_layered:n_faced], mouth.triangles) @ light, 0.0, 1.0)
             shading = np.concatenate([shading, np.where(mouth.part == 0, 1.0, 1.05 * lit)])
-        if head_drawn is not None:  # the head, lit by its own normals
-            head_normals = vertex_normals(p[n_faced:], head_drawn - n_faced)
-            shading = np.concatenate([shading, 1.05 * (0.45 + 0.55 * np.clip(
-                head_normals @ light, 0.0, 1.0))])
+        if head_drawn is not None and ear_drawn is not None:  # lit by their own normals
+            n_ear = n_faced + len(ear.vertices)
+            for part, tris, shade in ((p[n_faced:n_ear], ear_drawn - n_faced, ear_shading()),
+                                      (p[n_ear:], head_drawn - n_ear, 1.0)):
+                shading = np.concatenate([shading, shade * 1.05 * (0.45 + 0.55 * np.clip(
+                    vertex_normals(part, tris) @ light, 0.0, 1.0))])
     if mouth is not None:  # and darker as the opening closes
         mouth_shade = np.full(len(mouth.vertices), mouth.light)
         extra = np.ones(len(p) - n_faced)

@@ -14,6 +14,10 @@ model coordinates (x to the subject's left, y up, z towards the camera):
   rest mask.
 * **a neck**: an elliptic tube (:data:`NECK`) from inside the skull down below the
   chin.
+* **ears** (:func:`ear_grid`): on each side of the skull, behind the jaw between brow
+  and nose height, a shell over an elliptic outline (:data:`EAR`) that stands off the
+  skull most at its back and along its rim (the helix), least in its bowl (the concha),
+  leaning back, as ears do.
 
 The grids are open at one column (its first column repeated as its last), so that their
 texture coordinates never wrap. Sizes are the mean head's in CANDIDE's units (the mask is
@@ -29,7 +33,10 @@ border, over the top and the sides), and the rings behind blend to
 the hair's colour (the photo above the forehead, neither background nor skin; the skin's
 where there is none: a bald head) over the top, the sides and the back, and to the
 skin's under the jaw; the neck runs from the skin's to the photo's below the chin
-(clothes, or more neck). The views light it by its own normals. The front view does not
+(clothes, or more neck); each ear takes the photo's colour beside the face at its
+height where that is skin (a frontal photo shows the ears there), else the skin's a
+little redder (the views darken its bowl); the hair's where the photo shows hair there (the
+ear is under it). The views light it by its own normals. The front view does not
 draw the head: it composites the mask into the photo, which has its own.
 """
 
@@ -42,8 +49,10 @@ import numpy as np
 
 from .cpu import sample_bilinear
 
-__all__ = ["border_loop", "head_mesh", "head_colours", "head_band", "HeadMesh",
-           "HeadColours", "SKULL", "NECK", "RINGS", "BAND_CELL"]
+__all__ = ["border_loop", "head_mesh", "split_ears", "ear_shading", "head_colours",
+           "head_band", "HeadMesh", "HeadColours", "ear_grid", "SKULL", "NECK", "RINGS",
+           "BAND_CELL", "EAR", "EAR_RINGS", "EAR_RELIEF", "EAR_COLUMNS", "EAR_SPREAD",
+           "EAR_TINT", "EAR_SHADE"]
 
 #: The skull: an ellipsoid's centre and radii (model units, the mean shape's: the
 #: mask's border runs over its front; its back 1.5 units behind the face).
@@ -52,6 +61,22 @@ SKULL = ((0.0, 0.25, -0.55), (0.62, 1.2, 0.98))
 NECK = ((0.0, -0.5), (0.42, 0.46), (-0.5, -2.2))
 #: Where along the way from the border to the back of the head each ring lies.
 RINGS = (0.0, 0.08, 0.25, 0.45, 0.7, 1.0)
+#: An ear (the mean shape's, model units: the mask is 1.91 units from chin to
+#: forehead, an ear about a third of that): its middle's height and depth (``y, z``:
+#: between the eyes' and the nose's height, 0.8 behind the eyes' outer corners), half
+#: its length and width, how far it leans back (degrees from upright) and how far its
+#: rim stands off the skull at the back.
+EAR = ((0.04, -0.92), (0.33, 0.18), 18.0, 0.13)
+#: The ear's rings, as fractions of the way from its middle to its outline, and how far
+#: each stands off, as a fraction of the rim's (the bowl low, the antihelix, the helix
+#: highest, its edge rolled over).
+EAR_RINGS = (0.0, 0.35, 0.62, 0.84, 1.0)
+EAR_RELIEF = (0.15, 0.08, 0.55, 1.0, 0.7)
+#: Columns of the ear's outline.
+EAR_COLUMNS = 16
+#: How far around the ear (degrees, seen from the skull's centre) the skull's vertices
+#: are looked at for where its surface lies (:func:`ear_grid`).
+EAR_SPREAD = 35.0
 #: Columns of the neck's tube.
 NECK_COLUMNS = 16
 #: How far beyond the border the photo is looked at, fractions of the face's height in
@@ -123,6 +148,9 @@ class HeadMesh:
         from the skull's centre, or the neck's axis).
     cell : (H, 2) ndarray of int64
         Each vertex's (column, row) in :func:`head_band`.
+
+    The ears follow the neck: ``len(EAR_RINGS)`` rings of ``EAR_COLUMNS + 1`` each, the
+    subject's left ear first.
     """
 
     vertices: np.ndarray
@@ -146,6 +174,57 @@ def _grid(columns: int, rows: int, first: int) -> list[tuple[int, int, int]]:
             a = first + j * columns + i
             out += [(a, a + 1, a + 1 + columns), (a, a + 1 + columns, a + columns)]
     return out
+
+
+def ear_grid(centre: np.ndarray, radii: np.ndarray, k: np.ndarray, side: float,
+             skull: np.ndarray | None = None) -> np.ndarray:
+    """(len(EAR_RINGS), EAR_COLUMNS + 1, 3) one ear's vertices on a skull.
+
+    Parameters
+    ----------
+    centre, radii : (3,) ndarray
+        The skull's ellipsoid, model units.
+    k : (3,) ndarray
+        The head's size over the mean shape's, per axis.
+    side : {1.0, -1.0}
+        The subject's left (+x) or right ear.
+    skull : (N, 3) ndarray, optional
+        The skull's vertices: the ear stands on the ellipsoid grown to the farthest of
+        them within :data:`EAR_SPREAD` degrees of it (the first rings keep the border's
+        distance, outside the ellipsoid), so that no facet cuts into it.
+    """
+    (y, z), (half_length, half_width), lean, rim = EAR
+    middle = np.array([0.0, y * k[1], z * k[2]])
+    # Onto the skull's surface, at the ear's height and depth.
+    q = ((middle - centre) / radii)[1:]
+    middle[0] = side * radii[0] * np.sqrt(max(1.0 - float(q @ q), 0.05))
+    if skull is not None:
+        n = (np.asarray(skull, dtype=np.float64) - centre) / radii
+        reach = np.linalg.norm(n, axis=1)
+        towards = (middle - centre) / radii
+        near = n @ towards > np.cos(np.radians(EAR_SPREAD)) * reach * np.linalg.norm(towards)
+        grow = max(1.0, float(reach[near].max())) if near.any() else 1.0
+        middle = centre + (middle - centre) * grow
+    normal = (middle - centre) / radii ** 2
+    normal /= np.linalg.norm(normal)
+    a = np.radians(lean)
+    up = np.array([0.0, np.cos(a), -np.sin(a)])  # the top leans back
+    up -= (up @ normal) * normal
+    up /= np.linalg.norm(up)
+    back = np.cross(normal, up)
+    if back[2] > 0:  # towards the back of the head
+        back = -back
+    theta = np.linspace(0.0, 2 * np.pi, EAR_COLUMNS + 1)
+    along, across = np.cos(theta), np.sin(theta)  # up the ear, and towards its back
+    # Wider at the top than at the lobe; standing off most at the back.
+    width = half_width * k[2] * (1.0 + 0.18 * along)
+    stand = rim * k[0] * (0.35 + 0.65 * np.clip(0.5 + 0.5 * across, 0.0, 1.0))
+    rings = []
+    for r, relief in zip(EAR_RINGS, EAR_RELIEF, strict=True):
+        offset = ((r * half_length * k[1] * along)[:, None] * up
+                  + (r * width * across)[:, None] * back)
+        rings.append(middle + offset + (relief * stand)[:, None] * normal)
+    return np.stack(rings)
 
 
 def head_mesh(g: np.ndarray, rest: np.ndarray, triangles: np.ndarray) -> HeadMesh:
@@ -191,15 +270,28 @@ def head_mesh(g: np.ndarray, rest: np.ndarray, triangles: np.ndarray) -> HeadMes
                              cz * k[2] + rz * k[2] * np.cos(s)]) for y in (top, bottom)]
     first = len(skull)
     tris += _grid(NECK_COLUMNS + 1, 2, first)
-    vertices = np.concatenate([skull, *tube])
+    fixed = np.concatenate(rings[1:])  # the rings fixed to the rest mask
+    ears = [ear_grid(centre, radii, k, side, fixed) for side in (1.0, -1.0)]
+    ear_first = first + 2 * (NECK_COLUMNS + 1)
+    ear_size = len(EAR_RINGS) * (EAR_COLUMNS + 1)
+    for e in range(2):
+        start = ear_first + e * ear_size
+        fan = np.array(_grid(EAR_COLUMNS + 1, len(EAR_RINGS), start))
+        # The middle is one point: one vertex, so that its normal is the whole fan's.
+        fan[fan < start + EAR_COLUMNS + 1] = start
+        tris += [tuple(t) for t in fan]
+    vertices = np.concatenate([skull, *tube, *(ear.reshape(-1, 3) for ear in ears)])
     tri = np.array(tris, dtype=np.int64)
-    # Wind every triangle outwards: away from the skull's centre, or the neck's axis.
+    # Wind every triangle outwards: away from the skull's centre, or the neck's axis;
+    # an ear's away from the head's middle plane (x = 0).
     a, b3, c = (vertices[tri[:, i]] for i in range(3))
     normal = np.cross(b3 - a, c - a)
     middle = (a + b3 + c) / 3
-    neck = np.asarray((tri >= first).all(axis=1))[:, None]
+    neck = np.asarray(((tri >= first) & (tri < ear_first)).all(axis=1))[:, None]
     axis = np.where(neck, np.column_stack([np.full(len(tri), cx * k[0]), middle[:, 1],
                                            np.full(len(tri), cz * k[2])]), centre)
+    ear = np.asarray((tri >= ear_first).all(axis=1))
+    axis[ear] = middle[ear] * [0.0, 1.0, 1.0]
     inward = np.einsum("ij,ij->i", normal, middle - axis) < 0
     tri[inward] = tri[inward][:, [0, 2, 1]]
     # A ring collapsed to a point (the back pole) leaves slivers of no area: drop them.
@@ -208,8 +300,50 @@ def head_mesh(g: np.ndarray, rest: np.ndarray, triangles: np.ndarray) -> HeadMes
     skull_cells = np.stack(np.meshgrid(np.arange(m + 1), np.arange(len(RINGS))), -1)
     neck_cells = np.stack(np.meshgrid(np.arange(NECK_COLUMNS + 1),
                                       len(RINGS) + np.arange(2)), -1)
-    cell = np.concatenate([skull_cells.reshape(-1, 2), neck_cells.reshape(-1, 2)])
+    ear_cells = np.stack(np.meshgrid(np.arange(EAR_COLUMNS + 1),
+                                     len(RINGS) + 2 + np.arange(2 * len(EAR_RINGS))), -1)
+    cell = np.concatenate([skull_cells.reshape(-1, 2), neck_cells.reshape(-1, 2),
+                           ear_cells.reshape(-1, 2)])
     return HeadMesh(vertices, tri, cell)
+
+
+def ear_shading() -> np.ndarray:
+    """(len(EAR_RINGS) * (EAR_COLUMNS + 1),) how much an ear's vertices are darkened
+    (:data:`EAR_SHADE`, ring by ring: its bowl in shadow), over the light. A factor of
+    the shading, not of the colour: the renderers interpolate it alike, where a step of
+    colour between neighbouring texels of the band is sampled a little differently."""
+    return np.repeat(np.asarray(EAR_SHADE, dtype=np.float64), EAR_COLUMNS + 1)
+
+
+def split_ears(head: HeadMesh, rotation: np.ndarray) -> tuple[HeadMesh, HeadMesh]:
+    """The head without its ears, and the ear that faces a view turned by ``rotation``.
+
+    The head is drawn at half the view's resolution (its colours are smooth) and the face
+    over it; an ear is a small shape of sharp edges, drawn with the face (at its
+    resolution, over the skull). The far ear, on the far side of the skull, is left out.
+
+    Parameters
+    ----------
+    head : HeadMesh
+    rotation : (3, 3) array_like
+        Model axes to the view's (z towards the viewer).
+
+    Returns
+    -------
+    skull, ear : HeadMesh
+        Each with its own vertices, triangles indexing them and band cells.
+    """
+    size = len(EAR_RINGS) * (EAR_COLUMNS + 1)
+    first = len(head.vertices) - 2 * size
+    turned = np.asarray(rotation, dtype=np.float64) @ np.array([1.0, 0.0, 0.0])
+    e = 0 if turned[2] >= 0 else 1  # the subject's left ear (+x) faces the viewer
+    start = first + e * size
+    tri = head.triangles
+    skull = HeadMesh(head.vertices[:first], tri[(tri < first).all(axis=1)], head.cell[:first])
+    mine = ((tri >= start) & (tri < start + size)).all(axis=1)
+    ear = HeadMesh(head.vertices[start:start + size], tri[mine] - start,
+                   head.cell[start:start + size])
+    return skull, ear
 
 
 @dataclass(frozen=True, eq=False)
@@ -224,12 +358,16 @@ class HeadColours:
         The neck's top and bottom rings'.
     skin, hair : (3,) ndarray
         The face's median colour and the hair's (the skin's on a bald head).
+    ears : (2, len(EAR_RINGS), EAR_COLUMNS + 1, 3) ndarray
+        Each ear's vertices', the subject's left ear first (one colour an ear: the
+        views shade it, :func:`ear_shading`).
     """
 
     skull: np.ndarray
     neck: np.ndarray
     skin: np.ndarray
     hair: np.ndarray
+    ears: np.ndarray
 
 
 def _colours_at(image: np.ndarray, points: np.ndarray) -> np.ndarray:
@@ -260,6 +398,43 @@ def _region_colour(image: np.ndarray, points: np.ndarray, background: np.ndarray
     if skin is not None:  # skin by its hue, whatever the light on it
         keep &= np.linalg.norm(_chroma(c) - _chroma(skin[None]), axis=1) > SKIN_CHROMA
     return np.median(c[keep], axis=0) if keep.sum() >= max(3, 0.1 * len(c)) else None
+
+
+#: Where an ear's colour is looked for beside the face: border points whose outward
+#: direction is within this of sideways (``|up|``), from this far to that far beyond
+#: them (fractions of the face's height).
+EAR_SIDE, EAR_REACH = 0.35, (0.02, 0.1)
+#: An ear seen as skin when this share of those samples is; under the hair when this
+#: share is neither background nor skin and their median is the hair's colour (within
+#: :data:`BACKGROUND_DISTANCE`).
+EAR_SKIN_SHARE, EAR_HAIR_SHARE = 0.3, 0.5
+#: An ear the photo does not show takes the skin's colour times this (a little redder),
+#: and each of its rings is shaded by these (its bowl in shadow, :func:`ear_shading`).
+EAR_TINT = (1.02, 0.94, 0.92)
+EAR_SHADE = (0.72, 0.78, 0.95, 1.0, 0.92)
+
+
+def _ear_colour(image: np.ndarray, edge: np.ndarray, out: np.ndarray, height: float,
+                background: np.ndarray, skin: np.ndarray, hair: np.ndarray
+                ) -> np.ndarray:
+    """(3,) an ear's colour from the photo beside the face at the given border points."""
+    if not len(edge):
+        return skin * np.array(EAR_TINT)
+    steps = np.linspace(*EAR_REACH, 5)[None, :, None]
+    points = (edge[:, None] + out[:, None] * steps * height).reshape(-1, 2)
+    h, w = image.shape[:2]
+    inside = ((points >= 0) & (points <= [w - 1, h - 1])).all(axis=1)
+    c = _colours_at(image, points)
+    seen = inside & _unlike(c, background, BACKGROUND_DISTANCE)
+    skin_like = seen & (np.linalg.norm(_chroma(c) - _chroma(skin[None]), axis=1)
+                        <= SKIN_CHROMA)
+    if skin_like.mean() >= EAR_SKIN_SHARE:
+        return np.median(c[skin_like], axis=0)
+    other = seen & ~skin_like
+    if other.mean() >= EAR_HAIR_SHARE and \
+            np.linalg.norm(np.median(c[other], axis=0) - hair) <= BACKGROUND_DISTANCE:
+        return hair
+    return skin * np.array(EAR_TINT)
 
 
 def _inward(image: np.ndarray, edge: np.ndarray, out: np.ndarray, height: float,
@@ -340,14 +515,25 @@ def head_colours(image: np.ndarray, uv: np.ndarray, triangles: np.ndarray) -> He
     skull = np.stack([np.concatenate([r, r[:1]]) for r in rows])
     neck = np.stack([np.broadcast_to(0.9 * skin, (NECK_COLUMNS + 1, 3)),
                      np.broadcast_to(clothes, (NECK_COLUMNS + 1, 3))])
-    return HeadColours(skull=skull, neck=np.array(neck), skin=skin, hair=hair)
+    # The ears: the subject's left one beside the image's right of the face; one colour
+    # each (the views shade its bowl, :func:`ear_shading`).
+    sideways = np.abs(up) < EAR_SIDE
+    ears = np.zeros((2, len(EAR_RINGS), EAR_COLUMNS + 1, 3))
+    for e, right_of_image in enumerate((True, False)):
+        mine = sideways & ((out[:, 0] > 0) == right_of_image)
+        colour = _ear_colour(img, edge[mine], out[mine], height, background, skin, hair)
+        ears[e] = colour
+    return HeadColours(skull=skull, neck=np.array(neck), skin=skin, hair=hair, ears=ears)
 
 
 def head_band(colours: HeadColours) -> np.ndarray:
     """(rows * BAND_CELL, columns * BAND_CELL, 3) float32: a block of texels a vertex, the
-    skull's rings then the neck's (:attr:`HeadMesh.cell` indexes it)."""
-    m = max(colours.skull.shape[1], colours.neck.shape[1])
-    band = np.zeros((colours.skull.shape[0] + 2, m, 3))
-    band[:colours.skull.shape[0], :colours.skull.shape[1]] = colours.skull
-    band[colours.skull.shape[0]:, :colours.neck.shape[1]] = colours.neck
+    skull's rings, the neck's, then the ears' (:attr:`HeadMesh.cell` indexes it)."""
+    ears = colours.ears.reshape(-1, *colours.ears.shape[2:])
+    m = max(colours.skull.shape[1], colours.neck.shape[1], ears.shape[1])
+    rows = colours.skull.shape[0]
+    band = np.zeros((rows + 2 + len(ears), m, 3))
+    band[:rows, :colours.skull.shape[1]] = colours.skull
+    band[rows:rows + 2, :colours.neck.shape[1]] = colours.neck
+    band[rows + 2:, :ears.shape[1]] = ears
     return np.repeat(np.repeat(band, BAND_CELL, axis=0), BAND_CELL, axis=1).astype(np.float32)
