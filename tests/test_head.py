@@ -263,3 +263,52 @@ def test_profile_shows_an_ear(candide, audrey, renderer):
     luma = view[int(y) - 2:int(y) + 3, int(x) - 2:int(x) + 3] @ [0.299, 0.587, 0.114]
     colours = head_colours(audrey.image, audrey.uv, tri)
     assert luma.mean() > colours.hair @ [0.299, 0.587, 0.114] + 40, luma.mean()
+
+
+def test_a_collar_under_the_jaw_takes_the_skin(candide, audrey):
+    """audrey.jpg's fitted jaw runs over her black turtleneck: in the head's first ring
+    the lower border takes her skin (by its hue), not the black, and the profile's
+    texture paints the collar inside the mask below the mouth over with skin, leaving
+    the photo above the mouth and outside the mask as it was."""
+    from facemime.model.vertices import MOUTH_LOOP
+    from facemime.render.cpu import rasterize
+    from facemime.render.head import _chroma, _collar, collar_fill
+
+    tri = candide.oriented_triangles()
+    colours = head_colours(audrey.image, audrey.uv, tri)
+    luma = np.array([0.299, 0.587, 0.114])
+    assert colours.neck[1, 0] @ luma < 40  # the turtleneck below the chin
+    border = list(border_loop(tri))
+    edge = audrey.uv[border]
+    low = edge[:, 1] > np.percentile(edge[:, 1], 75)  # the chin and the jaw's lowest
+    ring = colours.skull[0, :-1][low]
+    assert (ring @ luma > 100).all(), ring @ luma
+    assert (np.linalg.norm(_chroma(ring) - _chroma(colours.skin[None]), axis=1) < 0.06).all()
+
+    filled = collar_fill(audrey.image, audrey.uv, tri, colours)
+    photo = np.asarray(audrey.image, dtype=np.float32)
+    h, w = photo.shape[:2]
+    screen = np.column_stack([audrey.uv, np.zeros(len(audrey.uv))])
+    inside = rasterize(screen, tri, w, h, cull_back=False).triangle >= 0
+    below = np.arange(h)[:, None] > audrey.uv[list(MOUTH_LOOP), 1].max()
+    before = _collar(photo, colours.neck[1, 0], colours.skin) & inside & below
+    after = _collar(filled, colours.neck[1, 0], colours.skin) & inside & below
+    assert before.sum() > 300 and after.sum() < 0.05 * before.sum(), (before.sum(), after.sum())
+    changed = np.abs(filled - photo).max(axis=2) > 0
+    assert not changed[~(inside & below)].any()
+
+
+def test_a_beard_is_not_a_collar(candide, landmarker_path):
+    """SeanConnery.jpg: his grey beard lies at the mask's lower border and his collar is
+    white below it: the texture keeps the beard (almost no pixel changes)."""
+    from conftest import shared_file
+    from facemime.render.head import collar_fill
+    from facemime.retarget.target import Target
+
+    target = Target.from_photo(shared_file("data", "images", "SeanConnery.jpg"), candide,
+                               landmarker=landmarker_path)
+    tri = candide.oriented_triangles()
+    colours = head_colours(target.image, target.uv, tri)
+    filled = collar_fill(target.image, target.uv, tri, colours)
+    changed = np.abs(filled - np.asarray(target.image, np.float32)).max(axis=2) > 0
+    assert changed.sum() < 0.002 * changed.size, changed.sum()

@@ -46,7 +46,15 @@ from .eyes import (
     push_behind,
 )
 from .gaze import eye_openings, gaze_patches, gaze_texture, iris_shift, paste_patches
-from .head import BAND_CELL, ear_shading, head_band, head_colours, head_mesh, split_ears
+from .head import (
+    BAND_CELL,
+    collar_fill,
+    ear_shading,
+    head_band,
+    head_colours,
+    head_mesh,
+    split_ears,
+)
 from .lips import SEAM_SHADE, face_image, lip_closure, seam_overlay
 from .mouth import (
     LOOP,
@@ -212,11 +220,17 @@ def _profile_texture_of(target: Target, triangles: bytes, n: int
                         ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     tri = np.frombuffer(triangles, np.int64).reshape(n, 3)
     with_mouth, to_pixels = _with_mouth(target, None, None)
-    band = head_band(head_colours(target.image, target.uv, tri))
+    colours = head_colours(target.image, target.uv, tri)
+    band = head_band(colours)
     h, w = with_mouth.shape[:2]
     bh, bw = band.shape[:2]
     out = np.zeros((h + 4 + bh, max(w, bw), 3), np.float32)
     out[:h, :w] = with_mouth
+    # The photo's part with any collar under the jaw painted over with skin: the head's
+    # view sees the jaw's underside (at the texture's scale).
+    f = _texture_scale(target)
+    ph, pw = _texture(target).shape[:2]
+    out[:ph, :pw] = collar_fill(out[:ph, :pw], target.uv * f, tri, colours)
     out[h + 4:, :bw] = band
     out.setflags(write=False)
     return out, to_pixels, np.array([0.0, h + 4.0])

@@ -47,9 +47,11 @@ from functools import cache
 
 import numpy as np
 
-from .cpu import sample_bilinear
+from ..model.vertices import MOUTH_LOOP
+from .cpu import rasterize, sample_bilinear
 
 __all__ = ["border_loop", "head_mesh", "split_ears", "ear_shading", "head_colours",
+           "collar_fill", "COLLAR_DISTANCE", "COLLAR_SHADE",
            "head_band", "HeadMesh", "HeadColours", "ear_grid", "SKULL", "NECK", "RINGS",
            "BAND_CELL", "EAR", "EAR_RINGS", "EAR_RELIEF", "EAR_COLUMNS", "EAR_SPREAD",
            "EAR_TINT", "EAR_SHADE"]
@@ -90,6 +92,14 @@ BACKGROUND_DISTANCE, SKIN_CHROMA = 35.0, 0.06
 #: How far inside the border ring 0 looks for the face where the photo at the border
 #: is the background or off the photo, a fraction of the face's height in it.
 INWARD_REACH = 0.2
+#: A colour is the clothes (a collar, a turtleneck the fitted jaw runs over) within this
+#: RGB distance of the photo's colour below the chin, and unlike the skin's hue
+#: (:data:`SKIN_CHROMA`): the head's first ring and the mask's texture take the skin
+#: there (:func:`collar_fill`); a beard or shadow on skin is kept.
+COLLAR_DISTANCE = 35.0
+#: The skin pulled down over a collar darkens by this much at the mask's lower edge
+#: (the jaw's underside, in shadow).
+COLLAR_SHADE = 0.15
 #: Texels a vertex's colour takes in the band: one, at whose centre its texture
 #: coordinate lies, so that the renderers' bilinear sampling blends neighbours smoothly.
 BAND_CELL = 1
@@ -437,11 +447,22 @@ def _ear_colour(image: np.ndarray, edge: np.ndarray, out: np.ndarray, height: fl
     return skin * np.array(EAR_TINT)
 
 
+def _collar(colours: np.ndarray, clothes: np.ndarray, skin: np.ndarray) -> np.ndarray:
+    """(...,) bool: colours (..., 3) of the clothes below the chin (within
+    :data:`COLLAR_DISTANCE`) and unlike the skin's hue (a beard, or shadow on skin, is
+    kept)."""
+    c = np.asarray(colours, dtype=np.float64)
+    return ((np.linalg.norm(c - clothes, axis=-1) < COLLAR_DISTANCE)
+            & (np.linalg.norm(_chroma(c) - _chroma(skin), axis=-1) > SKIN_CHROMA))
+
+
 def _inward(image: np.ndarray, edge: np.ndarray, out: np.ndarray, height: float,
-            background: np.ndarray, skin: np.ndarray) -> np.ndarray:
-    """(N, 3) the photo at each border point, or, where that is background or off the
-    photo, at the first point inward (up to :data:`INWARD_REACH` of the face's height)
-    that is skin (by its hue, as :data:`SKIN_CHROMA`); ``skin`` where none is."""
+            background: np.ndarray, skin: np.ndarray,
+            clothes: np.ndarray | None = None) -> np.ndarray:
+    """(N, 3) the photo at each border point, or, where that is background, off the
+    photo or (given ``clothes``) a collar (:func:`_collar`), at the first point inward
+    (up to :data:`INWARD_REACH` of the face's height) that is skin (by its hue, as
+    :data:`SKIN_CHROMA`); ``skin`` where none is."""
     h, w = image.shape[:2]
     steps = np.linspace(0.0, INWARD_REACH, 11)
     points = edge[:, None] - steps[None, :, None] * height * out[:, None]  # (N, S, 2)
@@ -451,6 +472,8 @@ def _inward(image: np.ndarray, edge: np.ndarray, out: np.ndarray, height: float,
     seen = inside & _unlike(flat, background, BACKGROUND_DISTANCE).reshape(inside.shape)
     skin_like = (np.linalg.norm(_chroma(flat) - _chroma(skin[None]), axis=1)
                  <= SKIN_CHROMA).reshape(inside.shape)
+    if clothes is not None:
+        seen &= ~_collar(flat, clothes, skin).reshape(inside.shape)
     # The photo at the border where it shows something; else the skin nearest inside.
     good = np.where(seen[:, :1], seen, seen & skin_like)
     first = good.argmax(axis=1)
@@ -499,7 +522,7 @@ def head_colours(image: np.ndarray, uv: np.ndarray, triangles: np.ndarray) -> He
     # Ring 0: the photo at the mask's edge; where that is the background or past the
     # photo's edge (the border can lie beyond the face), the face's own skin nearest it
     # inside (what the mask shows there); ring 1: just beyond, unless background.
-    ring0 = _inward(img, edge, out, height, background, skin)
+    ring0 = _inward(img, edge, out, height, background, skin, clothes)
     beyond = _colours_at(img, edge + out * EDGE_REACH * height)
     # (over the top only: beside the cheeks a photo shows ears, hair or the backdrop)
     keep = _unlike(beyond, background, BACKGROUND_DISTANCE) & (up > 0.5)
@@ -524,6 +547,74 @@ def head_colours(image: np.ndarray, uv: np.ndarray, triangles: np.ndarray) -> He
         colour = _ear_colour(img, edge[mine], out[mine], height, background, skin, hair)
         ears[e] = colour
     return HeadColours(skull=skull, neck=np.array(neck), skin=skin, hair=hair, ears=ears)
+
+
+def collar_fill(image: np.ndarray, uv: np.ndarray, triangles: np.ndarray,
+                colours: HeadColours) -> np.ndarray:
+    """The photo with the clothes the mask's jaw lies on painted over with skin.
+
+    A fitted mask's lower border can run over a collar or a turtleneck (audrey.jpg):
+    from the front the view composites into the photo, which shows the same there, but
+    a turned view sees the jaw's underside, black. In each column of the mask below the
+    mouth, the run of pixels like the clothes (:data:`COLLAR_DISTANCE` of
+    ``colours.neck[1]``, the photo below the chin) that reaches the mask's lower edge
+    takes the colour just above it (the skin at the chin's edge, smoothed across the
+    columns), darkening by :data:`COLLAR_SHADE` towards the edge.
+
+    Parameters
+    ----------
+    image : (h, w, 3) array_like
+        The photo (any dtype; the result is float32).
+    uv : (V, 2) array_like
+        The mask's vertices in it, pixels.
+    triangles : (T, 3) array_like of int
+    colours : HeadColours
+        :func:`head_colours` of the photo.
+
+    Returns
+    -------
+    (h, w, 3) ndarray of float32
+        A copy (the photo itself where no collar is found).
+    """
+    out = np.array(image, dtype=np.float32)
+    uv = np.asarray(uv, dtype=np.float64)
+    h, w = out.shape[:2]
+    top = float(uv[list(MOUTH_LOOP), 1].max())
+    x0, y0 = int(max(0, np.floor(uv[:, 0].min()))), int(max(0, np.ceil(top)))
+    x1, y1 = int(min(w, np.ceil(uv[:, 0].max()) + 1)), int(min(h, np.ceil(uv[:, 1].max()) + 1))
+    if x1 - x0 < 3 or y1 - y0 < 3:
+        return out
+    screen = np.column_stack([uv - [x0, y0], np.zeros(len(uv))])
+    inside = rasterize(screen, np.asarray(triangles), x1 - x0, y1 - y0,
+                       cull_back=False).triangle >= 0
+    view = out[y0:y1, x0:x1]
+    skin = colours.skin
+    collar = _collar(view, colours.neck[1, 0], skin) & inside
+    # The run that reaches the mask's lower edge in each column: collar (or outside)
+    # from the edge up.
+    from_edge = np.cumprod((collar | ~inside)[::-1], axis=0)[::-1].astype(bool) & inside
+    columns = np.flatnonzero(from_edge.any(axis=0) & inside.any(axis=0))
+    if not len(columns):
+        return out
+    starts = from_edge[:, columns].argmax(axis=0)  # the run's first row
+    ends = inside.shape[0] - 1 - inside[::-1, columns].argmax(axis=0)  # the edge's
+    above = np.clip(starts - 1, 0, None)
+    reference = np.where(((starts > 0) & inside[above, columns])[:, None],
+                         view[above, columns], skin)
+    # Smooth across the columns (a stray dark pixel above a run leaves no streak).
+    k = max(1, (x1 - x0) // 40)
+    kernel = np.ones(2 * k + 1) / (2 * k + 1)
+    padded = np.pad(reference, ((k, k), (0, 0)), mode="edge")
+    reference = np.stack([np.convolve(padded[:, c], kernel, mode="valid")
+                          for c in range(3)], axis=1)
+    rows = np.arange(inside.shape[0])[:, None]
+    depth = np.clip((rows - starts) / np.maximum(ends - starts, 1), 0.0, 1.0)
+    fill = reference[None] * (1.0 - COLLAR_SHADE * depth)[..., None]  # (rows, n, 3)
+    mine = from_edge[:, columns]
+    part = view[:, columns]
+    part[mine] = fill[mine]
+    view[:, columns] = part
+    return out
 
 
 def head_band(colours: HeadColours) -> np.ndarray:
