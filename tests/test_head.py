@@ -312,3 +312,28 @@ def test_a_beard_is_not_a_collar(candide, landmarker_path):
     filled = collar_fill(target.image, target.uv, tri, colours)
     changed = np.abs(filled - np.asarray(target.image, np.float32)).max(axis=2) > 0
     assert changed.sum() < 0.002 * changed.size, changed.sum()
+
+
+def test_the_ear_is_drawn_once_while_the_profile_holds_still(candide, audrey, renderer):
+    """The ear, fixed to the rest mask, projects the same in every frame of a profile: it
+    is drawn once and remembered (the frames are pixel for pixel those drawn afresh); a
+    view turned otherwise draws it anew."""
+    tri = candide.oriented_triangles()
+    rest = candide.deform(sigma=audrey.shape_units, alpha=audrey.rest_alpha)
+    alpha = audrey.rest_alpha.copy()
+    alpha[candide.action_unit_index("AUV11")] += 0.5
+    g = candide.deform(sigma=audrey.shape_units, alpha=alpha)
+    s = ViewSettings(size=200, renderer=renderer)
+    framing = profile_frame(rest, 70, 200, triangles=tri)
+    compose._STILL.clear()
+    first = profile_view(audrey, rest, tri, s, framing, rest=rest)
+    assert len(compose._STILL) == 1
+    second = profile_view(audrey, g, tri, s, framing, rest=rest)
+    assert len(compose._STILL) == 1  # the same ear: not drawn again
+    compose._STILL.clear()
+    np.testing.assert_array_equal(second, profile_view(audrey, g, tri, s, framing, rest=rest))
+    assert np.abs(first.astype(int) - second).sum() > 0  # the jaw moved
+    turned = ViewSettings(size=200, renderer=renderer, yaw=50)
+    profile_view(audrey, g, tri, turned, profile_frame(rest, 50, 200, triangles=tri),
+                 rest=rest)
+    assert len(compose._STILL) == 2

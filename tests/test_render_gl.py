@@ -7,7 +7,6 @@ import pytest
 
 from conftest import shared_file
 from facemime.errors import UsageError
-from facemime.model.candide import rotation_matrix
 from facemime.render import get_renderer
 from facemime.render.cpu import render_textured
 from test_render_cpu import _bumpy_grid, _checker, _screen
@@ -187,37 +186,21 @@ def _shut(candide, target, amount=1.2):
 @pytest.mark.parametrize("amount", [0.6, 1.2])
 def test_gl_matches_cpu_on_closing_eyes(gl, candide, audrey, amount):
     """Eyes half and fully shut (the eyeball layer under the lids, the lash line): the two
-    renderers agree as closely as on the plain views, in both views (the 99th percentile
-    of the difference within 2 grey levels), but for the profile's ear: the two
-    antialias its raised edges over the dark hair of the skull a little differently
-    (55 more pixels off by more than 2; within 10 at the 99th percentile of a box about
-    it, 4.5% of the view)."""
+    renderers agree as closely as on the plain views, in both views."""
     from facemime.render.compose import ViewSettings, front_view, profile_frame, profile_view
-    from facemime.render.head import head_mesh, split_ears
 
     rest = candide.deform(sigma=audrey.shape_units, alpha=audrey.rest_alpha)
     g = _shut(candide, audrey, amount)
     tri = candide.oriented_triangles()
-    scale, centre = framing = profile_frame(rest, 70, 256)
+    framing = profile_frame(rest, 70, 256)
     views = {}
     for name in ("cpu", "gl"):
         settings = ViewSettings(size=256, renderer=name)
         views[name] = (front_view(audrey, g, tri, settings, rest=rest).astype(int),
                        profile_view(audrey, g, tri, settings, framing, rest=rest).astype(int))
-    turn = rotation_matrix(np.radians(70.0), 0.0, 0.0)
-    ear = split_ears(head_mesh(g, rest, tri), turn)[1].vertices @ turn.T
-    x0, y0 = np.floor((ear[:, :2] - centre) * [scale, -scale] + 128).min(axis=0).astype(int) - 2
-    x1, y1 = np.ceil((ear[:, :2] - centre) * [scale, -scale] + 128).max(axis=0).astype(int) + 3
-    for k, (cpu_view, gl_view) in enumerate(zip(views["cpu"], views["gl"], strict=True)):
+    for cpu_view, gl_view in zip(views["cpu"], views["gl"], strict=True):
         d = np.abs(cpu_view - gl_view)
-        outside = np.ones(d.shape[:2], bool)
-        if k == 1:
-            outside[max(y0, 0):y1, max(x0, 0):x1] = False
-            assert (~outside).mean() < 0.06  # a box about the ear
-            assert np.percentile(d[~outside], 99) <= 10 and d[~outside].mean() < 2
-        # No more than 1% of the view's values (its 99th percentile) off by over 2 but
-        # for the ear's.
-        assert d.mean() < 0.5 and (d[outside] > 2).sum() <= 0.01 * d.size
+        assert d.mean() < 0.5 and np.percentile(d, 99) <= 2
 
 
 def test_shader_composite_matches_the_numpy_one_with_closing_eyes(gl, candide, audrey,

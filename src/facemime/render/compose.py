@@ -672,13 +672,12 @@ def profile_view(target: Target, g: np.ndarray, triangles: np.ndarray,
     n_faced = len(vertices)
     head_drawn = ear_drawn = None
     if with_head and rest is not None:
-        # The ear facing the view is drawn with the face (sharp edges), the skull and
-        # neck behind them (:func:`_draw_behind`).
+        # The ear facing the view is drawn at the face's resolution (sharp edges), over
+        # the skull and neck and under the face (:func:`_draw_behind`).
         skull, ear = split_ears(head_mesh(g, rest, triangles), r)
         vertices = np.concatenate([vertices, ear.vertices, skull.vertices])
         ear_drawn = ear.triangles + n_faced
         head_drawn = skull.triangles + n_faced + len(ear.vertices)
-        drawn = np.concatenate([drawn, ear_drawn])
         uv = np.concatenate([uv, band_at + (ear.cell + 0.5) * BAND_CELL,
                              band_at + (skull.cell + 0.5) * BAND_CELL])
     p = vertices @ r.T
@@ -721,7 +720,7 @@ def profile_view(target: Target, g: np.ndarray, triangles: np.ndarray,
     out = plain(size, size).copy()  # outside the window nothing is covered
     if head_drawn is not None:
         _draw_behind(out, renderer, screen, drawn, head_drawn, uv, texture, shading,
-                     settings.supersample)
+                     settings.supersample, ear=ear_drawn)
     else:
         window, (x0, y0) = renderer.render_over(
             screen, drawn, uv, texture, size, size,
@@ -735,25 +734,29 @@ def profile_view(target: Target, g: np.ndarray, triangles: np.ndarray,
 
 def _draw_behind(out: np.ndarray, renderer: Renderer, screen: np.ndarray, face: np.ndarray,
                  head: np.ndarray, uv: np.ndarray, texture: np.ndarray,
-                 shading: np.ndarray | None, supersample: int) -> None:
-    """Draw the head, then the face over it, into ``out`` (a view's uint8 canvas).
+                 shading: np.ndarray | None, supersample: int,
+                 ear: np.ndarray | None = None) -> None:
+    """Draw the head, then the ear, then the face over them, into ``out`` (a view's uint8
+    canvas).
 
     The head lies behind the face wherever both are drawn, so painting it first and the
     face over it is what the z-buffer would show. Its colours are smooth (a band, lit),
     so it is drawn at :data:`HEAD_RESOLUTION` of the view's resolution and doubled back
-    (bilinear): a quarter of the pixels, where it covers twice the face's area.
+    (bilinear): a quarter of the pixels, where it covers twice the face's area. The ear
+    (``ear``: triangles of the vertices between the face's and the head's) has sharp
+    edges: it is drawn at the view's resolution in a window of its own, so that the
+    face's window stays the face's.
     """
     size_y, size_x = out.shape[:2]
     f = HEAD_RESOLUTION
     n = int(head.min())  # the head's vertices come after the face's: each pass its own
-    shade = (None, None) if shading is None else (shading[n:], shading[:n])
+    m = n if ear is None or not len(ear) else int(ear.min())  # the ear's lie between
+    shade = (None, None, None) if shading is None else (shading[n:], shading[:m],
+                                                        shading[m:n])
     small = np.asarray(screen, dtype=np.float64)[n:] * f
     hw, hh = max(1, int(np.ceil(size_x * f))), max(1, int(np.ceil(size_y * f)))
     head_colour, head_cover, (hx, hy) = renderer.render_window(
         small, head - n, uv[n:], texture, hw, hh, shading=shade[0], supersample=supersample)
-    colour, coverage, (x0, y0) = renderer.render_window(
-        screen[:n], face, uv[:n], texture, size_x, size_y, shading=shade[1],
-        supersample=supersample)
     # The head over the (plain) background at its own resolution, doubled into the view.
     h, w = head_cover.shape
     if head_cover.size:
@@ -763,11 +766,58 @@ def _draw_behind(out: np.ndarray, renderer: Renderer, screen: np.ndarray, face: 
         big = _double(flat)[:size_y - by0, :size_x - bx0]
         out[by0:by0 + big.shape[0], bx0:bx0 + big.shape[1]] = np.clip(
             np.rint(big), 0, 255).astype(np.uint8)
-    fh, fw = coverage.shape
-    part = out[y0:y0 + fh, x0:x0 + fw].astype(np.float32)
-    part *= 1 - coverage[..., None]
-    part += colour
-    out[y0:y0 + fh, x0:x0 + fw] = np.clip(np.rint(part), 0, 255).astype(np.uint8)
+    passes = [(screen[:m], face, uv[:m], shade[1], False)]
+    if ear is not None and m < n:
+        passes.insert(0, (screen[m:n], np.asarray(ear) - m, uv[m:n], shade[2], True))
+    for points, tris, coords, light, still in passes:
+        if still:
+            colour, coverage, (x0, y0) = _still_pass(
+                points, tris, coords, texture, size_x, size_y, shading=light,
+                supersample=supersample, renderer=renderer)
+        else:
+            colour, coverage, (x0, y0) = renderer.render_window(
+                points, tris, coords, texture, size_x, size_y, shading=light,
+                supersample=supersample)
+        fh, fw = coverage.shape
+        part = out[y0:y0 + fh, x0:x0 + fw].astype(np.float32)
+        part *= 1 - coverage[..., None]
+        part += colour
+        out[y0:y0 + fh, x0:x0 + fw] = np.clip(np.rint(part), 0, 255).astype(np.uint8)
+
+
+_STILL: dict[bytes, tuple[np.ndarray, np.ndarray, tuple[int, int]]] = {}
+_STILL_LOCK = threading.Lock()
+
+
+def _still_pass(points: np.ndarray, triangles: np.ndarray, uv: np.ndarray,
+                texture: np.ndarray, width: int, height: int, *,
+                shading: np.ndarray | None, supersample: int, renderer: Renderer
+                ) -> tuple[np.ndarray, np.ndarray, tuple[int, int]]:
+    """``renderer.render_window`` of a part that is drawn the same from frame to frame
+    (the ear: fixed to the rest mask, in a profile that holds still), remembered by what
+    it draws (its screen positions, triangles, texture coordinates and the texels there,
+    its shading, the view's size): drawn once, not every frame."""
+    uv = np.asarray(uv, dtype=np.float64)
+    h, w = texture.shape[:2]
+    at = np.clip(np.rint(uv).astype(np.int64), 0, [w - 1, h - 1])
+    parts = [renderer.name.encode(), np.asarray(points, np.float64).tobytes(),
+             np.asarray(triangles, np.int64).tobytes(), uv.tobytes(),
+             np.ascontiguousarray(texture[at[:, 1], at[:, 0]]).tobytes(),
+             b"" if shading is None else np.asarray(shading, np.float64).tobytes(),
+             np.array([width, height, supersample, h, w], np.int64).tobytes()]
+    key = b"|".join(parts)
+    with _STILL_LOCK:
+        held = _STILL.get(key)
+    if held is None:
+        held = renderer.render_window(points, triangles, uv, texture, width, height,
+                                      shading=shading, supersample=supersample)
+        for array in held[:2]:
+            array.setflags(write=False)
+        with _STILL_LOCK:
+            if len(_STILL) >= 8:
+                _STILL.clear()
+            _STILL[key] = held
+    return held
 
 
 #: The head's drawing resolution in a profile, as a fraction of the view's (doubled back,

@@ -43,7 +43,7 @@ draw the head: it composites the mask into the photo, which has its own.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from functools import cache
+from functools import cache, lru_cache
 
 import numpy as np
 
@@ -177,13 +177,36 @@ def _slerp(a: np.ndarray, b: np.ndarray, t: float) -> np.ndarray:
     return np.where(sin > 1e-6, out, b if t >= 0.5 else a)
 
 
-def _grid(columns: int, rows: int, first: int) -> list[tuple[int, int, int]]:
-    out = []
-    for j in range(rows - 1):
-        for i in range(columns - 1):
-            a = first + j * columns + i
-            out += [(a, a + 1, a + 1 + columns), (a, a + 1 + columns, a + columns)]
-    return out
+def _grid(columns: int, rows: int, first: int) -> np.ndarray:
+    """(2 (rows - 1) (columns - 1), 3) the triangles of a grid of vertices, row by row."""
+    j, i = np.meshgrid(np.arange(rows - 1), np.arange(columns - 1), indexing="ij")
+    a = (first + j * columns + i).reshape(-1, 1)
+    quads = np.concatenate([a, a + 1, a + 1 + columns, a, a + 1 + columns, a + columns],
+                           axis=1)
+    return quads.reshape(-1, 3).astype(np.int64)
+
+
+@lru_cache(maxsize=16)
+def _ears(key: bytes) -> tuple[np.ndarray, np.ndarray]:
+    """Both ears of a head (:func:`ear_grid`), from the bytes of its skull's centre,
+    radii and size (3 each) and its fixed rings' vertices: made once a target (the
+    views ask every frame)."""
+    values = np.frombuffer(key, np.float64)
+    centre, radii, k, fixed = values[:3], values[3:6], values[6:9], values[9:].reshape(-1, 3)
+    left, right = (ear_grid(centre, radii, k, side, fixed) for side in (1.0, -1.0))
+    left.setflags(write=False)
+    right.setflags(write=False)
+    return left, right
+
+
+@cache
+def _ear_fans() -> np.ndarray:
+    """(T, 3) an ear's triangles, its first vertex index 0: the middle ring welded into
+    its first vertex, so that its normal is the whole fan's."""
+    fan = _grid(EAR_COLUMNS + 1, len(EAR_RINGS), 0)
+    fan[fan < EAR_COLUMNS + 1] = 0
+    fan.setflags(write=False)
+    return fan
 
 
 def ear_grid(centre: np.ndarray, radii: np.ndarray, k: np.ndarray, side: float,
@@ -272,26 +295,21 @@ def head_mesh(g: np.ndarray, rest: np.ndarray, triangles: np.ndarray) -> HeadMes
         rings.append(centre + radii * _slerp(d0, back, t) * (r0 + (1 - r0) * grow))
     m = len(border)
     skull = np.concatenate([np.concatenate([ring, ring[:1]]) for ring in rings])
-    tris = _grid(m + 1, len(RINGS), 0)
+    tris = [_grid(m + 1, len(RINGS), 0)]
     (cx, cz), (rx, rz), (top, bottom) = NECK
     s = np.linspace(0, 2 * np.pi, NECK_COLUMNS + 1)
     tube = [np.column_stack([cx * k[0] + rx * k[0] * np.sin(s),
                              np.full(len(s), centre[1] + (y - SKULL[0][1]) * k[1]),
                              cz * k[2] + rz * k[2] * np.cos(s)]) for y in (top, bottom)]
     first = len(skull)
-    tris += _grid(NECK_COLUMNS + 1, 2, first)
+    tris.append(_grid(NECK_COLUMNS + 1, 2, first))
     fixed = np.concatenate(rings[1:])  # the rings fixed to the rest mask
-    ears = [ear_grid(centre, radii, k, side, fixed) for side in (1.0, -1.0)]
+    ears = _ears(np.concatenate([centre, radii, k, fixed.reshape(-1)]).tobytes())
     ear_first = first + 2 * (NECK_COLUMNS + 1)
     ear_size = len(EAR_RINGS) * (EAR_COLUMNS + 1)
-    for e in range(2):
-        start = ear_first + e * ear_size
-        fan = np.array(_grid(EAR_COLUMNS + 1, len(EAR_RINGS), start))
-        # The middle is one point: one vertex, so that its normal is the whole fan's.
-        fan[fan < start + EAR_COLUMNS + 1] = start
-        tris += [tuple(t) for t in fan]
+    tris += [_ear_fans() + ear_first + e * ear_size for e in range(2)]
     vertices = np.concatenate([skull, *tube, *(ear.reshape(-1, 3) for ear in ears)])
-    tri = np.array(tris, dtype=np.int64)
+    tri = np.concatenate(tris)
     # Wind every triangle outwards: away from the skull's centre, or the neck's axis;
     # an ear's away from the head's middle plane (x = 0).
     a, b3, c = (vertices[tri[:, i]] for i in range(3))
