@@ -318,11 +318,10 @@ def test_the_ear_is_drawn_once_while_the_profile_holds_still(candide, audrey, re
     """The ear, fixed to the rest mask, projects the same in every frame of a profile: it
     is drawn once and remembered (the frames are pixel for pixel those drawn afresh); a
     view turned otherwise draws it anew."""
+    from media import target_meshes
+
     tri = candide.oriented_triangles()
-    rest = candide.deform(sigma=audrey.shape_units, alpha=audrey.rest_alpha)
-    alpha = audrey.rest_alpha.copy()
-    alpha[candide.action_unit_index("AUV11")] += 0.5
-    g = candide.deform(sigma=audrey.shape_units, alpha=alpha)
+    rest, g = target_meshes(audrey, candide, "AUV11", 0.5)
     s = ViewSettings(size=200, renderer=renderer)
     framing = profile_frame(rest, 70, 200, triangles=tri)
     compose._STILL.clear()
