@@ -336,3 +336,18 @@ def test_the_ear_is_drawn_once_while_the_profile_holds_still(candide, audrey, re
     profile_view(audrey, g, tri, turned, profile_frame(rest, 50, 200, triangles=tri),
                  rest=rest)
     assert len(compose._STILL) == 2
+
+
+def test_a_grey_photos_ears_are_grey(candide, landmarker_path):
+    """takeo.ppm is a grey photo: its ears take no tint (each one's R, G and B within a
+    grey level of each other), where a coloured skin's are a little redder."""
+    from conftest import shared_file
+    from facemime.render.head import _tinted
+    from facemime.retarget.target import Target
+
+    target = Target.from_photo(shared_file("data", "images", "takeo.ppm"), candide,
+                               landmarker=landmarker_path)
+    colours = head_colours(target.image, target.uv, candide.oriented_triangles())
+    assert (np.ptp(colours.ears, axis=-1) < 1.0).all()
+    skin = np.array([205.0, 117.0, 102.0])  # audrey.jpg's
+    np.testing.assert_allclose(_tinted(skin), skin * np.array(EAR_TINT))

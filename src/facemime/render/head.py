@@ -439,7 +439,20 @@ EAR_SKIN_SHARE, EAR_HAIR_SHARE = 0.3, 0.5
 #: An ear the photo does not show takes the skin's colour times this (a little redder),
 #: and each of its rings is shaded by these (its bowl in shadow, :func:`ear_shading`).
 EAR_TINT = (1.02, 0.94, 0.92)
+#: ... in full from this saturation of the skin on (``(max - min) / max`` of its RGB; the
+#: shared photos' skins are 0.2 to 0.5), less below it, none on a grey photo.
+TINT_SATURATION = 0.2
 EAR_SHADE = (0.72, 0.78, 0.95, 1.0, 0.92)
+
+
+def _tinted(skin: np.ndarray) -> np.ndarray:
+    """(3,) the skin's colour as an ear the photo does not show: times :data:`EAR_TINT`
+    by as much as the skin has colour (its saturation over :data:`TINT_SATURATION`): a
+    grey photo's ears stay grey."""
+    skin = np.asarray(skin, dtype=np.float64)
+    saturation = float((skin.max() - skin.min()) / max(float(skin.max()), 1.0))
+    share = min(1.0, saturation / TINT_SATURATION)
+    return skin * (1.0 + share * (np.array(EAR_TINT) - 1.0))
 
 
 def _ear_colour(image: np.ndarray, edge: np.ndarray, out: np.ndarray, height: float,
@@ -447,7 +460,7 @@ def _ear_colour(image: np.ndarray, edge: np.ndarray, out: np.ndarray, height: fl
                 ) -> np.ndarray:
     """(3,) an ear's colour from the photo beside the face at the given border points."""
     if not len(edge):
-        return skin * np.array(EAR_TINT)
+        return _tinted(skin)
     steps = np.linspace(*EAR_REACH, 5)[None, :, None]
     points = (edge[:, None] + out[:, None] * steps * height).reshape(-1, 2)
     h, w = image.shape[:2]
@@ -462,7 +475,7 @@ def _ear_colour(image: np.ndarray, edge: np.ndarray, out: np.ndarray, height: fl
     if other.mean() >= EAR_HAIR_SHARE and \
             np.linalg.norm(np.median(c[other], axis=0) - hair) <= BACKGROUND_DISTANCE:
         return hair
-    return skin * np.array(EAR_TINT)
+    return _tinted(skin)
 
 
 def _collar(colours: np.ndarray, clothes: np.ndarray, skin: np.ndarray) -> np.ndarray:
