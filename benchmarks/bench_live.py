@@ -86,8 +86,8 @@ def _session(video: Path, calibration_path: Path):
 
     model = load_candide()
     calibration = Calibration.from_performance(Performance.load(calibration_path), "clip")
-    source = LiveSource(input_of(str(video), realtime=True))
     landmarker = Landmarker(resolve_landmarker().path, video=True, num_faces=1)
+    source = LiveSource(input_of(str(video), realtime=True))  # decoding from here on
     fitter = LiveFitter(model, calibration, (source.width, source.height))
     return model, calibration, source, landmarker, fitter
 
@@ -180,9 +180,9 @@ def mediapipe_live_stream(video: Path, seconds: float) -> dict:
         running_mode=vision.RunningMode.LIVE_STREAM, num_faces=1,
         output_face_blendshapes=True, output_facial_transformation_matrixes=True,
         result_callback=done)
-    source = LiveSource(input_of(str(video), realtime=True))
     handed = 0
     with vision.FaceLandmarker.create_from_options(options) as landmarker:
+        source = LiveSource(input_of(str(video), realtime=True))  # once MediaPipe is up
         last = -1
         for frame in source:
             ms = max(int(frame.time * 1000), last + 1)

@@ -495,3 +495,31 @@ def test_preview_shows_camera_mesh_and_the_face(browser, with_rig, tmp_path, can
         page.close()
         proc.wait(timeout=60)
     assert proc.returncode == 0
+
+
+def test_the_tracker_is_up_before_the_source_decodes(wink_video, tmp_path, monkeypatch):
+    """MediaPipe takes a few tenths of a second to load: ``live`` loads it before it
+    opens the source, whose frames would otherwise be decoded meanwhile and dropped (an
+    8 s real-time run of the OpenFace clip dropped 16 and 20 of its first frames so,
+    none since)."""
+    import facemime.live.source as source_module
+    import facemime.tracking.tracker as tracker_module
+
+    made: list[str] = []
+    real_source, real_landmarker = source_module.LiveSource, tracker_module.Landmarker
+
+    class Source(real_source):
+        def __init__(self, *args, **kwargs):
+            made.append("source")
+            super().__init__(*args, **kwargs)
+
+    class Tracker(real_landmarker):
+        def __init__(self, *args, **kwargs):
+            made.append("landmarker")
+            super().__init__(*args, **kwargs)
+
+    monkeypatch.setattr(source_module, "LiveSource", Source)
+    monkeypatch.setattr(tracker_module, "Landmarker", Tracker)
+    assert main(["live", "--input", str(wink_video), "--calibrate", "1", "-q",
+                 "--record", str(tmp_path / "live.json")]) == 0
+    assert made[:2] == ["landmarker", "source"], made

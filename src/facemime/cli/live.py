@@ -150,13 +150,19 @@ def run_live(args: argparse.Namespace) -> int:
         calibration = Calibration.from_performance(recording, Path(args.neutral_from).name)
     live_input = (camera_input(args.camera) if args.camera is not None
                   else input_of(args.input, realtime=args.realtime))
-    source = LiveSource(live_input, stall_s=args.timeout)
+    # MediaPipe first: it takes a few tenths of a second to load, and a source already
+    # decoding would drop (and count) the frames it delivers meanwhile.
+    landmarker = Landmarker(landmarker_path, video=True, num_faces=1)
+    try:
+        source = LiveSource(live_input, stall_s=args.timeout)
+    except BaseException:
+        landmarker.close()
+        raise
     status = _status_writer(args)
     outputs = _outputs(args, source.fps)
     recorder = Recorder() if record is not None else None
     stats = LiveStats()
     fitter = None
-    landmarker = Landmarker(landmarker_path, video=True, num_faces=1)
     try:
         if calibration is None:
             calibration = calibrate_on_stream(iter(source), landmarker, model,
