@@ -193,10 +193,13 @@ def mediapipe_live_stream(video: Path, seconds: float) -> dict:
             handed += 1
             if frame.time >= seconds:
                 break
+        # Counted here: the source goes on decoding (and replacing) while the last
+        # results come in.
+        decoded, dropped = source.decoded, source.dropped
         time.sleep(0.5)
     source.close()
-    return {"latency": np.array(latency), "handed": handed, "decoded": source.decoded,
-            "dropped": source.dropped}
+    return {"latency": np.array(latency), "handed": handed, "decoded": decoded,
+            "dropped": dropped}
 
 
 def still_jitter(raw: np.ndarray, smoothed: np.ndarray) -> tuple[float, int]:
