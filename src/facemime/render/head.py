@@ -347,8 +347,9 @@ def split_ears(head: HeadMesh, rotation: np.ndarray) -> tuple[HeadMesh, HeadMesh
     """The head without its ears, and the ear that faces a view turned by ``rotation``.
 
     The head is drawn at half the view's resolution (its colours are smooth) and the face
-    over it; an ear is a small shape of sharp edges, drawn with the face (at its
-    resolution, over the skull). The far ear, on the far side of the skull, is left out.
+    over it; an ear is a small shape of sharp edges, drawn at the view's resolution in a
+    pass of its own, over the skull and under the face. The far ear, on the far side of
+    the skull, is left out.
 
     Parameters
     ----------
@@ -417,6 +418,12 @@ def _chroma(colours: np.ndarray) -> np.ndarray:
     return c / np.maximum(c.sum(axis=-1, keepdims=True), 1.0)
 
 
+def _skin_hued(colours: np.ndarray, skin: np.ndarray) -> np.ndarray:
+    """(...,) bool: colours (..., 3) of the skin's hue (within :data:`SKIN_CHROMA` of its
+    chroma), whatever the light on them."""
+    return np.linalg.norm(_chroma(colours) - _chroma(skin), axis=-1) <= SKIN_CHROMA
+
+
 def _region_colour(image: np.ndarray, points: np.ndarray, background: np.ndarray,
                    skin: np.ndarray | None) -> np.ndarray | None:
     """The median colour of the samples at ``points`` that are neither background nor
@@ -424,7 +431,7 @@ def _region_colour(image: np.ndarray, points: np.ndarray, background: np.ndarray
     c = _colours_at(image, points.reshape(-1, 2))
     keep = _unlike(c, background, BACKGROUND_DISTANCE)
     if skin is not None:  # skin by its hue, whatever the light on it
-        keep &= np.linalg.norm(_chroma(c) - _chroma(skin[None]), axis=1) > SKIN_CHROMA
+        keep &= ~_skin_hued(c, skin)
     return np.median(c[keep], axis=0) if keep.sum() >= max(3, 0.1 * len(c)) else None
 
 
@@ -467,8 +474,7 @@ def _ear_colour(image: np.ndarray, edge: np.ndarray, out: np.ndarray, height: fl
     inside = ((points >= 0) & (points <= [w - 1, h - 1])).all(axis=1)
     c = _colours_at(image, points)
     seen = inside & _unlike(c, background, BACKGROUND_DISTANCE)
-    skin_like = seen & (np.linalg.norm(_chroma(c) - _chroma(skin[None]), axis=1)
-                        <= SKIN_CHROMA)
+    skin_like = seen & _skin_hued(c, skin)
     if skin_like.mean() >= EAR_SKIN_SHARE:
         return np.median(c[skin_like], axis=0)
     other = seen & ~skin_like
@@ -484,7 +490,7 @@ def _collar(colours: np.ndarray, clothes: np.ndarray, skin: np.ndarray) -> np.nd
     kept)."""
     c = np.asarray(colours, dtype=np.float64)
     return ((np.linalg.norm(c - clothes, axis=-1) < COLLAR_DISTANCE)
-            & (np.linalg.norm(_chroma(c) - _chroma(skin), axis=-1) > SKIN_CHROMA))
+            & ~_skin_hued(c, skin))
 
 
 def _inward(image: np.ndarray, edge: np.ndarray, out: np.ndarray, height: float,
@@ -501,8 +507,7 @@ def _inward(image: np.ndarray, edge: np.ndarray, out: np.ndarray, height: float,
     colours = _colours_at(image, points.reshape(-1, 2)).reshape(*points.shape[:2], 3)
     flat = colours.reshape(-1, 3)
     seen = inside & _unlike(flat, background, BACKGROUND_DISTANCE).reshape(inside.shape)
-    skin_like = (np.linalg.norm(_chroma(flat) - _chroma(skin[None]), axis=1)
-                 <= SKIN_CHROMA).reshape(inside.shape)
+    skin_like = _skin_hued(flat, skin).reshape(inside.shape)
     if clothes is not None:
         seen &= ~_collar(flat, clothes, skin).reshape(inside.shape)
     # The photo at the border where it shows something; else the skin nearest inside.
