@@ -25,7 +25,7 @@ VIEWER_JS := src/facemime/viewer/static/viewer.js
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[test,demo,ray]'
+	$(PY) -m pip install --quiet -e '.[test,demo,ray,live]'
 	$(PY) -m pip check
 	touch $@
 

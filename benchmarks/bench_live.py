@@ -17,13 +17,17 @@ packets to receivers on 127.0.0.1. Prints, for that run:
   and the smoothing's lag (frames, by cross-correlation of the jaw channel: goal at most
   1).
 
+The frames are tracked as ``facemime live --tracker`` would (``--tracker``, default
+auto: MediaPipe's landmark model on LiteRT between MediaPipe's acquisitions where
+``ai-edge-litert`` is installed, else MediaPipe's landmarker on every frame).
+
 Then, on the same frames in the same run, MediaPipe's FaceLandmarker in LIVE_STREAM mode
 alone: the latency from a frame handed to it to its result (what a tracker built on it
 would add before any fit or packet), and the frames it dropped.
 
 Usage::
 
-    python benchmarks/bench_live.py [--seconds 300]
+    python benchmarks/bench_live.py [--seconds 300] [--tracker auto|litert|mediapipe]
 """
 
 from __future__ import annotations
@@ -77,27 +81,33 @@ class Sink:
                 continue
 
 
-def _session(video: Path, calibration_path: Path):
+def _session(video: Path, calibration_path: Path, tracker: str):
+    """What ``facemime live --tracker TRACKER`` sets up: the model, the calibration, the
+    source (decoding), MediaPipe's landmarker, what tracks the frames (it, or LiteRT
+    acquiring with it) and the fitter."""
     from facemime.live.fitter import Calibration, LiveFitter
     from facemime.live.source import LiveSource, input_of
     from facemime.model.files import load_candide, resolve_landmarker
     from facemime.performance import Performance
+    from facemime.tracking.lite import LiteTracker
     from facemime.tracking.tracker import Landmarker
 
     model = load_candide()
     calibration = Calibration.from_performance(Performance.load(calibration_path), "clip")
-    landmarker = Landmarker(resolve_landmarker().path, video=True, num_faces=1)
+    path = resolve_landmarker().path
+    landmarker = Landmarker(path, video=True, num_faces=1)
+    frames = LiteTracker(path, landmarker) if tracker == "litert" else landmarker
     source = LiveSource(input_of(str(video), realtime=True))  # decoding from here on
     fitter = LiveFitter(model, calibration, (source.width, source.height))
-    return model, calibration, source, landmarker, fitter
+    return model, calibration, source, landmarker, frames, fitter
 
 
-def live_run(video: Path, calibration_path: Path, seconds: float) -> dict:
+def live_run(video: Path, calibration_path: Path, seconds: float, tracker: str) -> dict:
     """The measured run: the loop, its three outputs and a clock, nothing kept."""
     from facemime.live.outputs import IfmOutput, LiveLinkOutput, VmcOutput
     from facemime.live.session import LiveStats, run_live
 
-    _, _, source, landmarker, fitter = _session(video, calibration_path)
+    _, _, source, landmarker, frames, fitter = _session(video, calibration_path, tracker)
     sinks = [Sink() for _ in range(3)]
     outputs = [VmcOutput(("127.0.0.1", sinks[0].port)),
                LiveLinkOutput(("127.0.0.1", sinks[1].port), source.fps),
@@ -114,7 +124,7 @@ def live_run(video: Path, calibration_path: Path, seconds: float) -> dict:
     stats = LiveStats()
     cpu0 = resource.getrusage(resource.RUSAGE_SELF)
     wall0 = time.perf_counter()
-    run_live(source, landmarker, fitter, [*outputs, Clock()], duration_s=seconds,
+    run_live(source, frames, fitter, [*outputs, Clock()], duration_s=seconds,
              stats=stats)
     wall = time.perf_counter() - wall0
     cpu1 = resource.getrusage(resource.RUSAGE_SELF)
@@ -127,14 +137,15 @@ def live_run(video: Path, calibration_path: Path, seconds: float) -> dict:
             "marks": marks, "received": [s.count for s in sinks]}
 
 
-def jitter_run(video: Path, calibration_path: Path, seconds: float) -> dict:
+def jitter_run(video: Path, calibration_path: Path, seconds: float, tracker: str) -> dict:
     """A second run (its latency not counted): each frame's channels smoothed, and
     unsmoothed from a second fitter whose filters pass everything."""
     from facemime.fitting.smoothing import OneEuro, SmoothingParameters
     from facemime.live.fitter import LiveFitter
     from facemime.live.session import run_live
 
-    model, calibration, source, landmarker, fitter = _session(video, calibration_path)
+    model, calibration, source, landmarker, frames, fitter = _session(video, calibration_path,
+                                                                       tracker)
     raw_fitter = LiveFitter(model, calibration, (source.width, source.height))
     passing = SmoothingParameters(np.array([1e6]), np.array([0.0]), np.array([1e6]))
     raw_fitter._pose = OneEuro(passing, raw_fitter._pose.hat.size)
@@ -154,7 +165,7 @@ def jitter_run(video: Path, calibration_path: Path, seconds: float) -> dict:
         def send(self, frame) -> None:
             smoothed.append(frame.channels)
 
-    run_live(source, landmarker, fitter, [Tap()], duration_s=seconds)
+    run_live(source, frames, fitter, [Tap()], duration_s=seconds)
     source.close()
     landmarker.close()
     return {"raw": np.array(raw), "smoothed": np.array(smoothed)}
@@ -227,7 +238,14 @@ def still_jitter(raw: np.ndarray, smoothed: np.ndarray) -> tuple[float, int]:
 def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seconds", type=float, default=300.0)
+    parser.add_argument("--tracker", choices=("auto", "litert", "mediapipe"), default="auto",
+                        help="what tracks the frames, as facemime live's --tracker "
+                             "(default auto: litert where installed)")
     args = parser.parse_args()
+    from facemime.tracking.lite import lite_available
+
+    tracker = ("litert" if lite_available() else "mediapipe") if args.tracker == "auto" \
+        else args.tracker
     os.environ.setdefault("FACEMIME_CANDIDE", str(SHARED / "models" / "candide3.wfm"))
     os.environ.setdefault("FACEMIME_LANDMARKER", str(SHARED / "models" / "face_landmarker.task"))
     from facemime.fitting import fit
@@ -238,8 +256,9 @@ def main() -> int:
         work = Path(folder)
         video = looped_video(CLIP, args.seconds + 2, work / "live.mp4")
         fit(track(CLIP), load_candide()).save(work / "calibration.json")
-        run = live_run(video, work / "calibration.json", args.seconds)
-        jitters = jitter_run(video, work / "calibration.json", min(args.seconds, 60.0))
+        run = live_run(video, work / "calibration.json", args.seconds, tracker)
+        jitters = jitter_run(video, work / "calibration.json", min(args.seconds, 60.0),
+                             tracker)
         stock = mediapipe_live_stream(video, args.seconds)
     s = run["stats"]
     lat = np.array(s.latency_ms)
@@ -252,8 +271,9 @@ def main() -> int:
     ratio, lag = still_jitter(jitters["raw"], jitters["smoothed"])
     dropped = s.dropped / max(s.decoded, 1)
     print(f"{CLIP.name} looped to {args.seconds:g} s, 640x480 at 30 fps, in real time")
-    print(f"facemime live: {s.processed} frames, latency p50 {np.percentile(lat, 50):.1f} ms, "
-          f"p95 {np.percentile(lat, 95):.1f} ms (goals 15, 25)")
+    print(f"facemime live (tracker {tracker}): {s.processed} frames, latency p50 "
+          f"{np.percentile(lat, 50):.1f} ms, p95 {np.percentile(lat, 95):.1f} ms "
+          "(goals 15, 25)")
     print(f"  first minute p95 {np.percentile(lat[first], 95):.1f} ms, last minute p95 "
           f"{np.percentile(lat[last], 95):.1f} ms (goal: within 10%)")
     print(f"  dropped {s.dropped} of {s.decoded} decoded ({100 * dropped:.2f}%, goal <= 1%)")

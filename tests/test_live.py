@@ -20,6 +20,7 @@ from facemime.cli import main
 from facemime.live.outputs import parse_address, vmc_names
 from facemime.live.protocols import ifm_name, ifm_packet, livelink_packet, vmc_bundle
 from facemime.live.source import LiveFrameIn, NewestFrame, StreamStalled
+from facemime.tracking.lite import lite_available
 
 # -- the packets, decoded independently -----------------------------------------------
 
@@ -236,7 +237,8 @@ def test_a_left_wink_arrives_on_the_left_in_every_protocol(wink_video, tmp_path,
                      "--record", str(tmp_path / "live.json")])
         assert code == 0, capsys.readouterr().err
         vrm_code = main(["live", "--input", str(wink_video), "--calibrate", "1", "-q",
-                         "--vmc", f"127.0.0.1:{receivers['vrm'].port}", "--vmc-names", "vrm"])
+                         "--vmc", f"127.0.0.1:{receivers['vrm'].port}", "--vmc-names", "vrm",
+                         "--tracker", "mediapipe", "--record", str(tmp_path / "mp.json")])
         assert vrm_code == 0
     finally:
         for r in receivers.values():
@@ -273,19 +275,33 @@ def test_a_left_wink_arrives_on_the_left_in_every_protocol(wink_video, tmp_path,
     p = Performance.load(tmp_path / "live.json")
     assert p.method == "pose" and p.n_frames == counts["vmc"]
     assert p.neutral_frame_chosen == "from:first 1 s"
+    assert arkit_channels(p, "fit").channel("eyeBlinkLeft")[-3:].min() > 0.2
+    # tracked by LiteRT where it is installed: then without MediaPipe's scores
+    assert (p.blendshapes is None) == lite_available()
+    # MediaPipe's landmarker on every frame keeps them
+    p = Performance.load(tmp_path / "mp.json")
     assert arkit_channels(p, "mediapipe").channel("eyeBlinkLeft")[-3:].min() > 0.2
 
 
+@pytest.mark.parametrize("tracker", ["mediapipe", "litert"])
 def test_real_time_recording_matches_an_offline_causal_fit(tmp_path, candide, shared_track,
-                                                          capsys):
+                                                          capsys, tracker):
     """default.wmv played in real time, calibrated from its own offline fit: every frame
     sent (15 fps is within reach), and the recorded units match an offline fit of the
-    same track with causal smoothing: observed, the largest unit's median difference
-    1.8e-5 and 95th percentile 7.3e-5 (the FAP units range over 0.01-0.05, the AUVs
-    0.1-1), the rotation's median 0.003 degrees."""
+    same track with causal smoothing.
+
+    Tracked by MediaPipe, the same landmarks: observed, the largest unit's median
+    difference 2.6e-5 and 95th percentile 1.2e-4 (the FAP units range over 0.01-0.05,
+    the AUVs 0.1-1), the rotation's median 0.003 degrees. Tracked by LiteRT between
+    MediaPipe's acquisitions, landmarks within about 1% of the eye distance of
+    MediaPipe's (which smooths its own): observed, each unit's correlation with the
+    offline fit's 0.97 or more, its median difference at most 3.2% of its range
+    (FAP54), the rotation's median 0.10 degrees."""
     from facemime.fitting import FitOptions, fit
     from facemime.performance import Performance
 
+    if tracker == "litert" and not lite_available():
+        pytest.skip("ai-edge-litert is not installed (pip install 'facemime[live]')")
     track = shared_track("default.wmv")
     offline = fit(track, candide)
     offline.save(tmp_path / "offline.json")
@@ -293,7 +309,7 @@ def test_real_time_recording_matches_an_offline_causal_fit(tmp_path, candide, sh
                                             neutral=tmp_path / "offline.json"))
     code = main(["live", "--input", str(shared_file("data", "videos", "default.wmv")),
                  "--realtime", "--neutral-from", str(tmp_path / "offline.json"), "-q",
-                 "--record", str(tmp_path / "live.json")])
+                 "--tracker", tracker, "--record", str(tmp_path / "live.json")])
     assert code == 0, capsys.readouterr().err
     live = Performance.load(tmp_path / "live.json")
     assert live.n_frames >= 0.9 * track.n_frames
@@ -302,13 +318,23 @@ def test_real_time_recording_matches_an_offline_causal_fit(tmp_path, candide, sh
     ok = live.success & causal.success[index]
     # the live loop's One-Euro starts with its first frame: let it settle a second
     ok &= live.time > live.time[0] + 1.0
-    diff = np.abs(live.actions[ok] - causal.actions[index][ok])
+    got, want = live.actions[ok], causal.actions[index][ok]
+    diff = np.abs(got - want)
+    rot = np.abs(live.rotation[ok] - causal.rotation[index][ok])
+    if tracker == "litert":
+        span = np.ptp(causal.actions[causal.success], axis=0)
+        moving = span > 0
+        r = [np.corrcoef(got[:, k], want[:, k])[0, 1] for k in np.flatnonzero(moving)]
+        assert min(r) > 0.93, dict(zip(np.array(live.action_unit_ids)[moving], r,
+                                       strict=True))
+        assert (np.median(diff, axis=0)[moving] / span[moving]).max() < 0.06
+        assert np.median(rot) < 0.3
+        return
     # Frames dropped on a loaded machine feed the causal filter other samples than the
     # offline one's: then the agreement is looser (measured under load: 1.2e-3, AUV6).
     loose = 1.0 if live.n_frames == track.n_frames else 10.0
     assert np.median(diff, axis=0).max() < 2e-4 * loose, np.median(diff, axis=0)
     assert np.percentile(diff, 95, axis=0).max() < 5e-4 * loose, np.percentile(diff, 95, 0)
-    rot = np.abs(live.rotation[ok] - causal.rotation[index][ok])
     assert np.median(rot) < 0.05
 
 
@@ -337,6 +363,8 @@ def test_unreachable_destinations_warn_and_go_on(tmp_path, capsys):
     (["--input", "nothere.mp4", "--record", "r.json"], "no such video"),
     (["--input", "x.mp4", "--vmc", "h:99999"], "1-65535"),
     (["--input", "x.mp4", "--vmc", "--calibrate", "0"], "--calibrate must be > 0"),
+    (["--input", "x.mp4", "--vmc", "--tracker", "litert", "--channels", "blend"],
+     "--tracker mediapipe"),
 ])
 def test_refusals(args, message, capsys, tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
@@ -520,6 +548,16 @@ def test_the_tracker_is_up_before_the_source_decodes(wink_video, tmp_path, monke
 
     monkeypatch.setattr(source_module, "LiveSource", Source)
     monkeypatch.setattr(tracker_module, "Landmarker", Tracker)
+    if lite_available():  # LiteRT's model too
+        import facemime.tracking.lite as lite_module
+
+        class Lite(lite_module.LiteTracker):
+            def __init__(self, *args, **kwargs):
+                made.append("litert")
+                super().__init__(*args, **kwargs)
+
+        monkeypatch.setattr(lite_module, "LiteTracker", Lite)
     assert main(["live", "--input", str(wink_video), "--calibrate", "1", "-q",
                  "--record", str(tmp_path / "live.json")]) == 0
-    assert made[:2] == ["landmarker", "source"], made
+    first = ["landmarker", "litert", "source"] if lite_available() else ["landmarker", "source"]
+    assert made[:len(first)] == first, made

@@ -42,6 +42,12 @@ def add_parsers(sub, common: argparse.ArgumentParser) -> None:
     p.add_argument("--channels", choices=CHANNEL_SOURCES, default="fit",
                    help="ARKit's channels from the fit (default), MediaPipe's scores, or "
                         "each from the better")
+    p.add_argument("--tracker", choices=("auto", "litert", "mediapipe"), default="auto",
+                   help="litert: MediaPipe's landmark model on every core between "
+                        "MediaPipe's acquisitions of the face, without MediaPipe's scores "
+                        "(the live extra); mediapipe: MediaPipe's landmarker on every "
+                        "frame, with its scores; auto (default): litert where installed "
+                        "and the channels come from the fit")
     p.add_argument("--vmc", nargs="?", const="127.0.0.1:39539", metavar="HOST:PORT",
                    help="send the VMC protocol (OSC) to HOST:PORT (default 127.0.0.1:39539)")
     p.add_argument("--vmc-names", choices=("arkit", "vrm"), default="arkit",
@@ -106,6 +112,9 @@ def _check(args: argparse.Namespace) -> None:
         raise UsageError(f"--timeout must be > 0 seconds, got {args.timeout}")
     if args.duration is not None and not args.duration > 0:
         raise UsageError(f"--duration must be > 0 seconds, got {args.duration}")
+    if args.tracker == "litert" and args.channels != "fit":
+        raise UsageError(f"--channels {args.channels} takes MediaPipe's scores on every "
+                         "frame: --tracker mediapipe (litert tracks without them)")
     for name in ("vmc", "livelink", "ifm"):
         if getattr(args, name):
             parse_address(getattr(args, name), name)
@@ -154,6 +163,7 @@ def run_live(args: argparse.Namespace) -> int:
     # decoding would drop (and count) the frames it delivers meanwhile.
     landmarker = Landmarker(landmarker_path, video=True, num_faces=1)
     try:
+        tracker = _tracker(args, landmarker_path, landmarker)
         source = LiveSource(live_input, stall_s=args.timeout)
     except BaseException:
         landmarker.close()
@@ -171,7 +181,7 @@ def run_live(args: argparse.Namespace) -> int:
         sinks = [*outputs, *([recorder] if recorder is not None else [])]
         preview, face = _preview(args, model, calibration)
         try:
-            run_live(source, landmarker, fitter, sinks, duration_s=args.duration,
+            run_live(source, tracker, fitter, sinks, duration_s=args.duration,
                      status=status, stats=stats, preview=preview, face=face)
         finally:
             if preview is not None:
@@ -185,6 +195,7 @@ def run_live(args: argparse.Namespace) -> int:
         raise
     finally:
         source.close()
+        tracker.close()
         landmarker.close()
         for output in outputs:
             output.close()
@@ -193,6 +204,16 @@ def run_live(args: argparse.Namespace) -> int:
     saved = _save(recorder, record, fitter, source, live_input, landmarker)
     print(f"{live_input.label}: {stats.summary()}" + (f" -> {saved}" if saved else ""))
     return EXIT_OK
+
+
+def _tracker(args: argparse.Namespace, landmarker_path, landmarker):
+    """What tracks the loop's frames: ``landmarker`` itself, or a
+    :class:`~facemime.tracking.lite.LiteTracker` acquiring faces with it."""
+    from ..tracking.lite import LiteTracker, lite_available
+
+    lite = args.tracker == "litert" or (args.tracker == "auto" and args.channels == "fit"
+                                        and lite_available())
+    return LiteTracker(landmarker_path, landmarker) if lite else landmarker
 
 
 def _preview(args: argparse.Namespace, model, calibration):

@@ -187,7 +187,11 @@ class Recorder:
         pass
 
     def performance(self, fitter, source: dict, blendshape_names: tuple[str, ...]):
-        """The session as a :class:`~facemime.performance.Performance` (pose method)."""
+        """The session as a :class:`~facemime.performance.Performance` (pose method).
+
+        MediaPipe's scores are kept where every frame with a face has them (not where
+        :class:`~facemime.tracking.lite.LiteTracker` tracked it).
+        """
         import dataclasses
 
         from ..fitting.confidence import LOW_CONFIDENCE
@@ -216,6 +220,8 @@ class Recorder:
                            neutral_frame_chosen=f"from:{c.label}", source=source,
                            neutral_actions=c.reference)
         scores = np.array(r.scores)
+        if not np.isfinite(scores[success]).all():  # tracked without MediaPipe's scores
+            blendshape_names = ()
         order = [ARKIT_NAMES.index(n) if n in ARKIT_NAMES else None for n in blendshape_names]
         table = np.column_stack([scores[:, k] if k is not None else np.full(len(scores), 0.0)
                                  for k in order]) if blendshape_names else None
