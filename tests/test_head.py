@@ -351,3 +351,32 @@ def test_a_grey_photos_ears_are_grey(candide, landmarker_path):
     assert (np.ptp(colours.ears, axis=-1) < 1.0).all()
     skin = np.array([205.0, 117.0, 102.0])  # audrey.jpg's
     np.testing.assert_allclose(_tinted(skin), skin * np.array(EAR_TINT))
+
+
+def test_a_photo_cut_at_the_forehead_has_no_white_hair(candide, landmarker_path):
+    """terminator_crop.jpg is cut off above the brows: its top row is the lit forehead
+    (252, 229, 195 at the middle). The hair is looked for inside the photo only, so the
+    head takes the skin (it was the forehead's highlight, 253, 254, 238: a white skull)."""
+    from conftest import shared_file
+    from facemime.retarget.target import Target
+
+    target = Target.from_photo(shared_file("data", "images", "terminator_crop.jpg"), candide,
+                               landmarker=landmarker_path)
+    colours = head_colours(target.image, target.uv, candide.oriented_triangles())
+    assert np.linalg.norm(colours.hair - 0.95 * colours.skin) < 30, colours.hair
+    assert colours.skull[-1].mean() < 160  # the back of the head, not white
+
+
+def test_a_window_beside_the_jaw_is_not_the_head(candide, landmarker_path):
+    """breakingbad.jpg: beside and below the face (Walter White's) is a car's cyan
+    window. The first ring takes the skin inside the border there, not the window: no
+    column of the skull's first two rings is cyan (it was at the chin: 90, 182, 184)."""
+    from conftest import shared_file
+    from facemime.retarget.target import Target
+
+    target = Target.from_photo(shared_file("data", "images", "breakingbad.jpg"), candide,
+                               landmarker=landmarker_path)
+    colours = head_colours(target.image, target.uv, candide.oriented_triangles())
+    rings = colours.skull[:2].reshape(-1, 3)
+    cyan = (rings[:, 1] > rings[:, 0] + 40) & (rings[:, 2] > rings[:, 0] + 40)
+    assert not cyan.any(), rings[cyan]

@@ -426,13 +426,32 @@ def _skin_hued(colours: np.ndarray, skin: np.ndarray) -> np.ndarray:
 
 def _region_colour(image: np.ndarray, points: np.ndarray, background: np.ndarray,
                    skin: np.ndarray | None) -> np.ndarray | None:
-    """The median colour of the samples at ``points`` that are neither background nor
-    (given) skin; None when fewer than a tenth are."""
-    c = _colours_at(image, points.reshape(-1, 2))
-    keep = _unlike(c, background, BACKGROUND_DISTANCE)
+    """The median colour of the samples at ``points`` inside the photo that are neither
+    background nor (given) skin; None when fewer than a tenth of them are (a photo cut
+    off above the brows shows no hair: its top row is the forehead)."""
+    points = points.reshape(-1, 2)
+    h, w = image.shape[:2]
+    c = _colours_at(image, points)
+    keep = ((points >= 0) & (points <= [w - 1, h - 1])).all(axis=1)
+    keep &= _unlike(c, background, BACKGROUND_DISTANCE)
     if skin is not None:  # skin by its hue, whatever the light on it
         keep &= ~_skin_hued(c, skin)
     return np.median(c[keep], axis=0) if keep.sum() >= max(3, 0.1 * len(c)) else None
+
+
+#: Beside and below the face (the border's outward direction below this far up), a
+#: colour this far from the skin's chroma that is not dark (its mean RGB above
+#: FOREIGN_DARK) is not the head's but what is behind it (a car's window, a wall): the
+#: skin inside is taken there. Dark ones stay (a beard, hair, shadow).
+FOREIGN_UP, FOREIGN_CHROMA, FOREIGN_DARK = 0.5, 0.15, 80.0
+
+
+def _foreign(colours: np.ndarray, skin: np.ndarray) -> np.ndarray:
+    """(...,) bool: colours (..., 3) far from the skin's hue and not dark (see
+    :data:`FOREIGN_CHROMA`)."""
+    c = np.asarray(colours, dtype=np.float64)
+    return ((np.linalg.norm(_chroma(c) - _chroma(skin), axis=-1) > FOREIGN_CHROMA)
+            & (c.mean(axis=-1) > FOREIGN_DARK))
 
 
 #: Where an ear's colour is looked for beside the face: border points whose outward
@@ -497,7 +516,8 @@ def _inward(image: np.ndarray, edge: np.ndarray, out: np.ndarray, height: float,
             background: np.ndarray, skin: np.ndarray,
             clothes: np.ndarray | None = None) -> np.ndarray:
     """(N, 3) the photo at each border point, or, where that is background, off the
-    photo or (given ``clothes``) a collar (:func:`_collar`), at the first point inward
+    photo, beside or below the face a colour foreign to it (:func:`_foreign`) or (given
+    ``clothes``) a collar (:func:`_collar`), at the first point inward
     (up to :data:`INWARD_REACH` of the face's height) that is skin (by its hue, as
     :data:`SKIN_CHROMA`); ``skin`` where none is."""
     h, w = image.shape[:2]
@@ -510,6 +530,8 @@ def _inward(image: np.ndarray, edge: np.ndarray, out: np.ndarray, height: float,
     skin_like = _skin_hued(flat, skin).reshape(inside.shape)
     if clothes is not None:
         seen &= ~_collar(flat, clothes, skin).reshape(inside.shape)
+    low = -out[:, 1] < FOREIGN_UP  # y is down in the photo
+    seen &= ~(low[:, None] & _foreign(flat, skin).reshape(inside.shape))
     # The photo at the border where it shows something; else the skin nearest inside.
     good = np.where(seen[:, :1], seen, seen & skin_like)
     first = good.argmax(axis=1)
