@@ -353,18 +353,21 @@ def test_a_grey_photos_ears_are_grey(candide, landmarker_path):
     np.testing.assert_allclose(_tinted(skin), skin * np.array(EAR_TINT))
 
 
-def test_a_photo_cut_at_the_forehead_has_no_white_hair(candide, landmarker_path):
+def test_a_photo_cut_at_the_forehead_takes_the_hair_beside_it(candide, landmarker_path):
     """terminator_crop.jpg is cut off above the brows: its top row is the lit forehead
-    (252, 229, 195 at the middle). The hair is looked for inside the photo only, so the
-    head takes the skin (it was the forehead's highlight, 253, 254, 238: a white skull)."""
+    (252, 229, 195 at the middle), its dark hair shows beside the temples. The hair is
+    looked for inside the photo only, and where the photo ends above the brows, beside
+    the temples: dark (observed 72, 53, 52; it was the forehead's highlight, 253, 254,
+    238: a white skull)."""
     from conftest import shared_file
     from facemime.retarget.target import Target
 
     target = Target.from_photo(shared_file("data", "images", "terminator_crop.jpg"), candide,
                                landmarker=landmarker_path)
     colours = head_colours(target.image, target.uv, candide.oriented_triangles())
-    assert np.linalg.norm(colours.hair - 0.95 * colours.skin) < 30, colours.hair
-    assert colours.skull[-1].mean() < 160  # the back of the head, not white
+    luma = np.array([0.299, 0.587, 0.114])
+    assert colours.hair @ luma < 80 < colours.skin @ luma, colours.hair
+    assert colours.skull[-1].mean(axis=0) @ luma < 90  # the back of the head: hair
 
 
 def test_a_window_beside_the_jaw_is_not_the_head(candide, landmarker_path):

@@ -85,6 +85,9 @@ NECK_COLUMNS = 16
 #: it: the second ring's colour, the hair's (from above the forehead) and the neck's
 #: (below the chin).
 EDGE_REACH, HAIR_REACH, NECK_REACH = 0.03, (0.02, 0.16), (0.08, 0.3)
+#: Where a photo cut off above the brows shows the hair: beyond the border points whose
+#: outward direction is this far up (between the ears and the forehead).
+TEMPLE_UP = (0.2, 0.6)
 #: A sample counts as background within this RGB distance of any colour seen far from
 #: the face (:data:`FAR_REACH`), as skin within this distance of the face's median
 #: chroma (colour over its sum: a lit forehead is skin too).
@@ -404,6 +407,13 @@ def _colours_at(image: np.ndarray, points: np.ndarray) -> np.ndarray:
     return sample_bilinear(image, np.clip(points, 0, [w - 1, h - 1])).astype(np.float64)
 
 
+def _inside(image: np.ndarray, points: np.ndarray) -> np.ndarray:
+    """(N,) bool: which of ``points`` (..., 2) lie inside the photo."""
+    h, w = image.shape[:2]
+    p = np.asarray(points, dtype=np.float64).reshape(-1, 2)
+    return np.asarray(((p >= 0) & (p <= [w - 1, h - 1])).all(axis=1))
+
+
 def _unlike(colours: np.ndarray, others: np.ndarray, distance: float) -> np.ndarray:
     """(N,) bool: colours farther than ``distance`` from every one of ``others`` (M, 3)."""
     if not len(others):
@@ -430,10 +440,8 @@ def _region_colour(image: np.ndarray, points: np.ndarray, background: np.ndarray
     background nor (given) skin; None when fewer than a tenth of them are (a photo cut
     off above the brows shows no hair: its top row is the forehead)."""
     points = points.reshape(-1, 2)
-    h, w = image.shape[:2]
     c = _colours_at(image, points)
-    keep = ((points >= 0) & (points <= [w - 1, h - 1])).all(axis=1)
-    keep &= _unlike(c, background, BACKGROUND_DISTANCE)
+    keep = _inside(image, points) & _unlike(c, background, BACKGROUND_DISTANCE)
     if skin is not None:  # skin by its hue, whatever the light on it
         keep &= ~_skin_hued(c, skin)
     return np.median(c[keep], axis=0) if keep.sum() >= max(3, 0.1 * len(c)) else None
@@ -569,8 +577,14 @@ def head_colours(image: np.ndarray, uv: np.ndarray, triangles: np.ndarray) -> He
     # Hair: above the forehead; the neck: below the chin.
     top = edge[up > 0.5]
     steps = np.linspace(*HAIR_REACH, 8)[None, :, None]
-    hair = _region_colour(img, top[:, None] + out[up > 0.5][:, None] * steps * height,
-                          background, skin)
+    above = top[:, None] + out[up > 0.5][:, None] * steps * height
+    hair = _region_colour(img, above, background, skin)
+    if hair is None and not _inside(img, above).mean() >= 0.5:
+        # A photo cut off above the brows: the hair it shows is beside the temples
+        # (what lies far from the face there is the hair too, not a backdrop).
+        sides = (up > TEMPLE_UP[0]) & (up <= TEMPLE_UP[1])
+        hair = _region_colour(img, edge[sides, None] + out[sides, None] * steps * height,
+                              np.zeros((0, 3)), skin)
     hair = 0.95 * skin if hair is None else hair
     chin = edge[int(np.argmax(edge[:, 1]))]
     below = chin + np.column_stack([np.linspace(-0.1, 0.1, 5).repeat(6) * height,
