@@ -108,3 +108,18 @@ def test_tracked_landmarks_are_mediapipes(landmarker_path):
         assert tracker.detect(np.zeros_like(frames[0]), 5.0) == []
         (face,) = tracker.detect(frames[0], 5.1)
         assert tracker.acquired == 2 and np.isfinite(face.blendshapes).all()
+
+
+@pytest.mark.parametrize(("version", "usable"), [("2.4.1", True), ("3.0", True),
+                                                 ("1.4.0", False), (None, False)])
+def test_litert_is_used_from_its_version_on(monkeypatch, version, usable):
+    """LiteRT 1.4's two threads made the model slower than one: auto takes 2.4 on."""
+    import importlib.metadata
+
+    def installed(name):
+        if version is None:
+            raise importlib.metadata.PackageNotFoundError(name)
+        return version
+
+    monkeypatch.setattr(importlib.metadata, "version", installed)
+    assert lite_available() is usable

@@ -32,7 +32,7 @@ from .track import N_BLENDSHAPES, N_LANDMARKS
 from .tracker import Face, Landmarker, _native_stderr_silenced
 
 __all__ = ["LiteTracker", "crop_box", "crop_matrix", "crop_image", "crop_to_image",
-           "lite_available", "CROP_SCALE", "EYE_LINE", "LANDMARK_MODEL"]
+           "lite_available", "CROP_SCALE", "EYE_LINE", "LANDMARK_MODEL", "MIN_LITERT"]
 
 #: The crop is the landmarks' bounding box grown this many times.
 CROP_SCALE = 1.5
@@ -43,11 +43,22 @@ EYE_LINE = (33, 263)
 LANDMARK_MODEL = "face_landmarks_detector.tflite"
 
 
-def lite_available() -> bool:
-    """Whether LiteRT (``pip install 'facemime[live]'``) is installed."""
-    import importlib.util
+#: The oldest LiteRT tracked with: 1.4's threads make the model slower, not faster (12-13
+#: ms a frame on two threads, 5.5-6.5 ms on one, here; 2.4.1: 3.5-4.7 ms on two).
+MIN_LITERT = (2, 4)
 
-    return importlib.util.find_spec("ai_edge_litert") is not None
+
+def lite_available() -> bool:
+    """Whether LiteRT of :data:`MIN_LITERT` or later (``pip install 'facemime[live]'``)
+    is installed."""
+    import importlib.metadata
+
+    try:
+        version = importlib.metadata.version("ai-edge-litert")
+    except importlib.metadata.PackageNotFoundError:
+        return False
+    parts = [int(p) if p.isdigit() else 0 for p in version.split(".")[:2]]
+    return tuple(parts) >= MIN_LITERT
 
 
 def crop_box(landmarks: np.ndarray) -> tuple[np.ndarray, np.ndarray, float]:
@@ -149,7 +160,8 @@ class LiteTracker:
     def __init__(self, model_path: str | os.PathLike[str], acquire: Landmarker, *,
                  threads: int | None = None, min_confidence: float = 0.5) -> None:
         if not lite_available():
-            raise UsageError("the LiteRT tracker needs ai-edge-litert: pip install "
+            raise UsageError("the LiteRT tracker needs ai-edge-litert "
+                             f"{'.'.join(map(str, MIN_LITERT))} or later: pip install "
                              "'facemime[live]' (or use --tracker mediapipe)")
         from ai_edge_litert.interpreter import Interpreter
 
