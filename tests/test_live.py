@@ -245,6 +245,7 @@ def test_a_left_wink_arrives_on_the_left_in_every_protocol(wink_video, tmp_path,
             r.close()
     out = capsys.readouterr().out
     assert "frames sent" in out and "0 of 45 decoded frames dropped" in out
+    assert ("tracked by LiteRT (faces acquired by MediaPipe: 1)" in out) == lite_available()
     counts = {k: len(r.packets) for k, r in receivers.items()}
     assert counts["vmc"] == counts["livelink"] == counts["ifm"] >= 30, counts
     # VMC, ARKit names

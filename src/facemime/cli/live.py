@@ -202,7 +202,9 @@ def run_live(args: argparse.Namespace) -> int:
     if status is not None:
         sys.stderr.write("\n")
     saved = _save(recorder, record, fitter, source, live_input, landmarker)
-    print(f"{live_input.label}: {stats.summary()}" + (f" -> {saved}" if saved else ""))
+    tracked = (f", tracked by LiteRT (faces acquired by MediaPipe: {tracker.acquired})"
+               if tracker is not landmarker else "")
+    print(f"{live_input.label}: {stats.summary()}{tracked}" + (f" -> {saved}" if saved else ""))
     return EXIT_OK
 
 
