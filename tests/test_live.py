@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import signal
 import socket
 import struct
@@ -562,3 +563,22 @@ def test_the_tracker_is_up_before_the_source_decodes(wink_video, tmp_path, monke
                  "--record", str(tmp_path / "live.json")]) == 0
     first = ["landmarker", "litert", "source"] if lite_available() else ["landmarker", "source"]
     assert made[:len(first)] == first, made
+
+
+def test_frames_in_a_second():
+    from facemime.live.session import frames_in
+
+    assert frames_in([]) == 0.0 and frames_in([(1.0, 5)]) == 0.0
+    assert frames_in([(10.0, 100), (10.5, 115), (11.0, 130)]) == pytest.approx(30.0)
+
+
+def test_the_status_line_counts_frames_in_and_out(wink_video, tmp_path, capsys):
+    """Not a terminal: the status line is written every 5 s, the first at once; it says
+    the frames decoded and sent a second, the latency, the drops and the face."""
+    photo = shared_file("data", "images", "audrey.jpg")  # the video's face, at rest
+    assert main(["live", "--input", str(wink_video), "--neutral-from", str(photo),
+                 "--record", str(tmp_path / "r.json")]) == 0
+    lines = [line for line in capsys.readouterr().err.splitlines() if line.startswith("live:")]
+    assert lines, "no status line"
+    assert re.fullmatch(r"live: \d+ fps in, \d+ fps out, latency \d+ ms \(p95 \d+\), "
+                        r"\d+ dropped, face (found|lost)", lines[0]), lines[0]

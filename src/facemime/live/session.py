@@ -24,7 +24,7 @@ from ..errors import NoFaceError
 from .fitter import Calibration, LiveFitter
 from .source import LiveSource
 
-__all__ = ["LiveStats", "run_live", "calibrate_on_stream", "MIN_CALIBRATION_FRAMES"]
+__all__ = ["LiveStats", "run_live", "calibrate_on_stream", "frames_in", "MIN_CALIBRATION_FRAMES"]
 
 log = logging.getLogger(__name__)
 
@@ -107,6 +107,15 @@ def calibrate_on_stream(frames, landmarker, model, seconds: float,
     return Calibration.from_performance(performance, f"first {seconds:g} s")
 
 
+def frames_in(arrived: Sequence[tuple[float, int]]) -> float:
+    """Frames decoded a second over ``arrived``, ``(time, frames decoded so far)`` pairs
+    in time order (0 with fewer than two)."""
+    if len(arrived) < 2 or arrived[-1][0] <= arrived[0][0]:
+        return 0.0
+    (t0, n0), (t1, n1) = arrived[0], arrived[-1]
+    return (n1 - n0) / (t1 - t0)
+
+
 def run_live(source: LiveSource, landmarker, fitter: LiveFitter, outputs: Sequence,
              *, duration_s: float | None = None,
              status: Callable[[str], None] | None = None,
@@ -139,6 +148,7 @@ def run_live(source: LiveSource, landmarker, fitter: LiveFitter, outputs: Sequen
     fitter.blendshape_names = tuple(landmarker.blendshape_names or ())
     last_status = 0.0
     window: deque[float] = deque()  # the last second's send times, for the status line
+    arrived: deque[tuple[float, int]] = deque()  # (time, frames decoded so far), as long
     start_time = None
     for frame in source:
         if stats.processed == 0:
@@ -159,12 +169,17 @@ def run_live(source: LiveSource, landmarker, fitter: LiveFitter, outputs: Sequen
         stats.found += bool(faces)
         stats.decoded, stats.dropped = source.decoded, source.dropped
         window.append(done)
+        arrived.append((done, source.decoded))
         while window[0] <= done - 1.0:
             window.popleft()
+        while arrived[0][0] <= done - 1.0:
+            arrived.popleft()
         if status is not None and done - last_status >= 0.5:
             last_status = done
             recent = stats.latency_ms[-len(window):]
-            status(f"live: {len(window):d} fps out, latency {np.median(recent):.0f} ms "
+            fps_in = frames_in(arrived)
+            status(f"live: {fps_in:.0f} fps in, {len(window):d} fps out, latency "
+                   f"{np.median(recent):.0f} ms "
                    f"(p95 {np.percentile(recent, 95):.0f}), {stats.dropped} dropped, "
                    f"face {'found' if faces else 'lost'}")
         if duration_s is not None and frame.time - start_time >= duration_s:
