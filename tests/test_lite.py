@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import sys
 
 import numpy as np
@@ -93,6 +94,9 @@ def test_tracked_landmarks_are_mediapipes(landmarker_path):
         want = [reference.detect(f, i / 30)[0].landmarks for i, f in enumerate(frames)]
     with Landmarker(landmarker_path, video=True, num_faces=1) as acquire:
         tracker = LiteTracker(landmarker_path, acquire)
+        assert 1 <= tracker.threads <= 4
+        if hasattr(os, "sched_getaffinity"):  # the cores it may use, not the machine's
+            assert tracker.threads == min(4, len(os.sched_getaffinity(0)))
         errors = []
         for i, image in enumerate(frames):
             (face,) = tracker.detect(image, i / 30)

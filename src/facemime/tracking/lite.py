@@ -135,6 +135,15 @@ def crop_to_image(points: np.ndarray, matrix: np.ndarray) -> np.ndarray:
     return np.column_stack([xy, p[:, 2] * float(np.hypot(m[0, 0], m[1, 0]))])
 
 
+def _cores() -> int:
+    """The cores this process may run on (its affinity where the system says, as in a
+    container limited to some)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):  # macOS, Windows
+        return os.cpu_count() or 1
+
+
 class LiteTracker:
     """Faces tracked by the landmark model on LiteRT, acquired by MediaPipe's landmarker.
 
@@ -145,7 +154,7 @@ class LiteTracker:
     acquire : Landmarker
         MediaPipe's landmarker (VIDEO mode), for the frames where no face is tracked.
     threads : int, optional
-        LiteRT's threads (default: the machine's cores, at most 4).
+        LiteRT's threads (default: the cores the process may use, at most 4).
     min_confidence : float, default 0.5
         The face score (the model's) below which the face is lost.
 
@@ -167,7 +176,7 @@ class LiteTracker:
 
         self.acquire = acquire
         self.min_confidence = float(min_confidence)
-        self.threads = int(threads or max(1, min(4, os.cpu_count() or 1)))
+        self.threads = int(threads or max(1, min(4, _cores())))
         try:
             with zipfile.ZipFile(Path(model_path)) as bundle:
                 content = bundle.read(LANDMARK_MODEL)
