@@ -19,6 +19,7 @@ from facemime.render.compose import (
 )
 from facemime.render.cpu import rasterize, sample_bilinear
 from facemime.render.eyes import (
+    LASH_HALF_WIDTH,
     LASH_STRIP,
     LOWER_DROP,
     PATCH,
@@ -291,8 +292,9 @@ def test_lids_cover_the_eyeball_as_they_close(candide):
 
 
 def test_lash_line_only_where_the_eye_is_nearest(candide):
-    """The lash line of a shut eye runs along its margin; at rest there is none; where a
-    surface in front hides the eye, none is drawn there."""
+    """The lash line of a shut eye runs along its margin, hanging below it (its upper
+    edge on the margin); at rest there is none; where a surface in front hides the eye,
+    none is drawn there."""
     tri = candide.oriented_triangles()
     rest = candide.vertices
     uv = rest[:, :2] * [200, -200] + [300, 300]
@@ -306,7 +308,11 @@ def test_lash_line_only_where_the_eye_is_nearest(candide):
     for (alpha, (rows, cols)), eye in zip(lines, load_eyes(), strict=True):
         assert alpha.max() == pytest.approx(0.9, abs=0.01)
         middle = screen[eye.upper[1], :2]
-        assert alpha[int(middle[1]) - rows.start, int(middle[0]) - cols.start] > 0.8
+        w = LASH_HALF_WIDTH * np.ptp(screen[[eye.outer, eye.inner], 0])
+        x = int(middle[0]) - cols.start
+        y = middle[1] - rows.start
+        assert alpha[int(y + w), x] > 0.8  # its middle, a half-width below the margin
+        assert alpha[int(y - w), x] == 0  # nothing on the lid above
     # A card in front of the left eye's outer half (and past its corner), owned by no
     # eye, wound both ways so that one of them faces the viewer.
     outer, middle = screen[left.outer], screen[left.upper[1]]

@@ -137,6 +137,15 @@ LASH_HALF_WIDTH = 0.04
 LASH_TAPER = 0.3
 #: Opacity of the lash line on a shut eye (``c = 1``); it is ``LASH_OPACITY * c``.
 LASH_OPACITY = 0.9
+#: How far the lash line hangs below the margin, in its own half-widths (from
+#: ``c = LASH_RAMP`` on; less before): its upper edge on the margin, as a closing lid's
+#: lashes hang. Centred on the margin (0), half the line lay above it, on the lid, and
+#: MediaPipe put the lid at the line's upper edge: a mask closed by 0.3, 0.5, 0.7, 0.85
+#: and 1.0 read 0.22, 0.32, 0.57, 0.79, 0.91 closed on audrey.jpg (0.26, 0.43, 0.74,
+#: 0.93, 0.92 hanging), 0.19, 0.35, 0.68, 0.87, 0.83 on SeanConnery.jpg (0.40, 0.64,
+#: 0.81, 0.86, 0.90) and 0.18, 0.33, 0.53, 0.68, 0.70 on obama4_crop.jpg (0.29, 0.53,
+#: 0.71, 0.73, 0.67).
+LASH_DROP = 1.0
 #: The slit of a nearly shut eye (between the margins) takes the lash colour with opacity
 #: ``LASH_OPACITY * c ** SLIT_POWER``: in shadow, and behind the lashes, as the lids meet,
 #: while a half-open eye (``0.9 ** 6 = 0.53``, ``0.5 ** 6 = 0.016``) shows its iris.
@@ -911,7 +920,8 @@ def _slit_coverage(upper: np.ndarray, lower: np.ndarray, height: int, width: int
 def lash_overlays(screen: np.ndarray, layers: EyeLayers, width: int, height: int, *,
                   half_width: float = LASH_HALF_WIDTH, taper: float = LASH_TAPER,
                   opacity: float = LASH_OPACITY, slit_power: float = SLIT_POWER,
-                  supersample: int = 2) -> list[tuple[np.ndarray, tuple[slice, slice]]]:
+                  drop: float = LASH_DROP, supersample: int = 2
+                  ) -> list[tuple[np.ndarray, tuple[slice, slice]]]:
     """The lash lines of the closing eyes, as opacities to blend their colour with.
 
     For an eye of closure ``c > 0``: a line along its current upper margin
@@ -919,11 +929,11 @@ def lash_overlays(screen: np.ndarray, layers: EyeLayers, width: int, height: int
     each side in the middle and ``taper`` of that at the corners (``w(s) = half_width
     (taper + (1 - taper) sin(pi s))`` at ``s`` of the way), of opacity ``opacity *
     min(1, c / LASH_RAMP) ** LASH_EASE * clip(w - d + 1/2, 0, 1)`` for a pixel centre
-    ``d`` pixels away: an
-    edge antialiased over one pixel. The slit left between the margins takes ``opacity * c **
-    slit_power`` of its coverage (``supersample`` squared samples a pixel). Pixels whose
-    nearest surface, at their centre, is not the eye's own (the nose, in a profile) get
-    none.
+    ``d`` pixels away: an edge antialiased over one pixel. The line hangs ``drop`` of its
+    half-width below the margin (times ``min(1, c / LASH_RAMP)``). The slit left between
+    the margins takes ``opacity * c ** slit_power`` of its coverage (``supersample``
+    squared samples a pixel). Pixels whose nearest surface, at their centre, is not the
+    eye's own (the nose, in a profile) get none.
 
     Parameters
     ----------
@@ -932,9 +942,9 @@ def lash_overlays(screen: np.ndarray, layers: EyeLayers, width: int, height: int
         the viewer, the eyeball layer pushed behind (:func:`push_behind`).
     layers : EyeLayers
     width, height : int
-    half_width, taper, opacity, slit_power : float
+    half_width, taper, opacity, slit_power, drop : float
         See :data:`LASH_HALF_WIDTH`, :data:`LASH_TAPER`, :data:`LASH_OPACITY`,
-        :data:`SLIT_POWER`.
+        :data:`SLIT_POWER`, :data:`LASH_DROP`.
     supersample : int
 
     Returns
@@ -952,6 +962,11 @@ def lash_overlays(screen: np.ndarray, layers: EyeLayers, width: int, height: int
         line = s[list(eye.margin), :2]
         opening = s[[eye.outer, *eye.lower, eye.inner], :2]
         w = max(half_width * _eye_width(s, e), 0.5)
+        strength = min(1.0, float(c) / LASH_RAMP) ** LASH_EASE
+        if drop:  # the line hangs below the margin, by its own half-width there
+            at = np.linspace(0.0, 1.0, len(line))
+            below = drop * w * (taper + (1.0 - taper) * np.sin(np.pi * at))
+            line = line + np.outer(below * min(1.0, float(c) / LASH_RAMP), [0.0, 1.0])
         ends = np.concatenate([line, opening])
         x0, y0 = (int(max(0, np.floor(ends[:, i].min() - w - 2))) for i in (0, 1))
         x1 = int(min(width, np.ceil(ends[:, 0].max() + w + 2)))
@@ -964,7 +979,6 @@ def lash_overlays(screen: np.ndarray, layers: EyeLayers, width: int, height: int
                               supersample)
         owner = owners_in_box(s, layers.triangles, (x0, y0, x1, y1))
         mine = (owner >= 0) & (layers.triangle_eye[np.maximum(owner, 0)] == e)
-        strength = min(1.0, float(c) / LASH_RAMP) ** LASH_EASE
         alpha = opacity * np.maximum(strength * np.clip(half - d + 0.5, 0.0, 1.0),
                                      c ** slit_power * slit) * mine
         out.append((alpha, (slice(y0, y1), slice(x0, x1))))
