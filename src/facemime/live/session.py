@@ -147,8 +147,8 @@ def run_live(source: LiveSource, landmarker, fitter: LiveFitter, outputs: Sequen
     stats = stats or LiveStats()
     fitter.blendshape_names = tuple(landmarker.blendshape_names or ())
     last_status = 0.0
-    window: deque[float] = deque()  # the last second's send times, for the status line
-    arrived: deque[tuple[float, int]] = deque()  # (time, frames decoded so far), as long
+    # The last second's send times and the frames decoded by then, for the status line.
+    arrived: deque[tuple[float, int]] = deque()
     start_time = None
     for frame in source:
         if stats.processed == 0:
@@ -168,17 +168,13 @@ def run_live(source: LiveSource, landmarker, fitter: LiveFitter, outputs: Sequen
         stats.processed += 1
         stats.found += bool(faces)
         stats.decoded, stats.dropped = source.decoded, source.dropped
-        window.append(done)
         arrived.append((done, source.decoded))
-        while window[0] <= done - 1.0:
-            window.popleft()
         while arrived[0][0] <= done - 1.0:
             arrived.popleft()
         if status is not None and done - last_status >= 0.5:
             last_status = done
-            recent = stats.latency_ms[-len(window):]
-            fps_in = frames_in(arrived)
-            status(f"live: {fps_in:.0f} fps in, {len(window):d} fps out, latency "
+            recent = stats.latency_ms[-len(arrived):]
+            status(f"live: {frames_in(arrived):.0f} fps in, {len(arrived):d} fps out, latency "
                    f"{np.median(recent):.0f} ms "
                    f"(p95 {np.percentile(recent, 95):.0f}), {stats.dropped} dropped, "
                    f"face {'found' if faces else 'lost'}")

@@ -962,11 +962,12 @@ def lash_overlays(screen: np.ndarray, layers: EyeLayers, width: int, height: int
         line = s[list(eye.margin), :2]
         opening = s[[eye.outer, *eye.lower, eye.inner], :2]
         w = max(half_width * _eye_width(s, e), 0.5)
-        strength = min(1.0, float(c) / LASH_RAMP) ** LASH_EASE
+        ramp = min(1.0, float(c) / LASH_RAMP)
+        strength = ramp ** LASH_EASE
         if drop:  # the line hangs below the margin, by its own half-width there
             at = np.linspace(0.0, 1.0, len(line))
             below = drop * w * (taper + (1.0 - taper) * np.sin(np.pi * at))
-            line = line + np.outer(below * min(1.0, float(c) / LASH_RAMP), [0.0, 1.0])
+            line = line + np.outer(below * ramp, [0.0, 1.0])
         ends = np.concatenate([line, opening])
         x0, y0 = (int(max(0, np.floor(ends[:, i].min() - w - 2))) for i in (0, 1))
         x1 = int(min(width, np.ceil(ends[:, 0].max() + w + 2)))

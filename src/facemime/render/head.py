@@ -428,10 +428,15 @@ def _chroma(colours: np.ndarray) -> np.ndarray:
     return c / np.maximum(c.sum(axis=-1, keepdims=True), 1.0)
 
 
+def _hue_distance(colours: np.ndarray, skin: np.ndarray) -> np.ndarray:
+    """(...,) how far colours (..., 3) are from the skin's chroma, whatever the light."""
+    return np.linalg.norm(_chroma(colours) - _chroma(skin), axis=-1)
+
+
 def _skin_hued(colours: np.ndarray, skin: np.ndarray) -> np.ndarray:
     """(...,) bool: colours (..., 3) of the skin's hue (within :data:`SKIN_CHROMA` of its
     chroma), whatever the light on them."""
-    return np.linalg.norm(_chroma(colours) - _chroma(skin), axis=-1) <= SKIN_CHROMA
+    return _hue_distance(colours, skin) <= SKIN_CHROMA
 
 
 def _region_colour(image: np.ndarray, points: np.ndarray, background: np.ndarray,
@@ -458,8 +463,7 @@ def _foreign(colours: np.ndarray, skin: np.ndarray) -> np.ndarray:
     """(...,) bool: colours (..., 3) far from the skin's hue and not dark (see
     :data:`FOREIGN_CHROMA`)."""
     c = np.asarray(colours, dtype=np.float64)
-    return ((np.linalg.norm(_chroma(c) - _chroma(skin), axis=-1) > FOREIGN_CHROMA)
-            & (c.mean(axis=-1) > FOREIGN_DARK))
+    return (_hue_distance(c, skin) > FOREIGN_CHROMA) & (c.mean(axis=-1) > FOREIGN_DARK)
 
 
 #: Where an ear's colour is looked for beside the face: border points whose outward
@@ -497,8 +501,7 @@ def _ear_colour(image: np.ndarray, edge: np.ndarray, out: np.ndarray, height: fl
         return _tinted(skin)
     steps = np.linspace(*EAR_REACH, 5)[None, :, None]
     points = (edge[:, None] + out[:, None] * steps * height).reshape(-1, 2)
-    h, w = image.shape[:2]
-    inside = ((points >= 0) & (points <= [w - 1, h - 1])).all(axis=1)
+    inside = _inside(image, points)
     c = _colours_at(image, points)
     seen = inside & _unlike(c, background, BACKGROUND_DISTANCE)
     skin_like = seen & _skin_hued(c, skin)
@@ -528,10 +531,9 @@ def _inward(image: np.ndarray, edge: np.ndarray, out: np.ndarray, height: float,
     ``clothes``) a collar (:func:`_collar`), at the first point inward
     (up to :data:`INWARD_REACH` of the face's height) that is skin (by its hue, as
     :data:`SKIN_CHROMA`); ``skin`` where none is."""
-    h, w = image.shape[:2]
     steps = np.linspace(0.0, INWARD_REACH, 11)
     points = edge[:, None] - steps[None, :, None] * height * out[:, None]  # (N, S, 2)
-    inside = ((points >= 0) & (points <= [w - 1, h - 1])).all(axis=2)
+    inside = _inside(image, points).reshape(points.shape[:2])
     colours = _colours_at(image, points.reshape(-1, 2)).reshape(*points.shape[:2], 3)
     flat = colours.reshape(-1, 3)
     seen = inside & _unlike(flat, background, BACKGROUND_DISTANCE).reshape(inside.shape)

@@ -41,6 +41,11 @@ CROP_SCALE = 1.5
 EYE_LINE = (33, 263)
 #: The landmark model's member in the ``face_landmarker.task`` bundle.
 LANDMARK_MODEL = "face_landmarks_detector.tflite"
+#: A tracked face's scores and head matrix: MediaPipe's alone (shared, read-only).
+_NO_SCORES = np.full(N_BLENDSHAPES, np.nan, np.float32)
+_NO_MATRIX = np.full((4, 4), np.nan, np.float32)
+_NO_SCORES.setflags(write=False)
+_NO_MATRIX.setflags(write=False)
 
 
 #: The oldest LiteRT tracked with: 1.4's threads make the model slower, not faster (12-13
@@ -176,6 +181,10 @@ class LiteTracker:
 
         self.acquire = acquire
         self.min_confidence = float(min_confidence)
+        # The face score is sigmoid(logit): at least min_confidence where the logit is
+        # at least this.
+        p = min(max(self.min_confidence, 1e-12), 1.0 - 1e-12)
+        self._min_logit = float(np.log(p / (1.0 - p)))
         self.threads = int(threads or max(1, min(4, _cores())))
         try:
             with zipfile.ZipFile(Path(model_path)) as bundle:
@@ -242,10 +251,7 @@ class LiteTracker:
         matrix = crop_matrix(*crop_box(self._last), self.size)
         self._net.set_tensor(self._input, crop_image(image, matrix, self.size)[None])
         self._net.invoke()
-        logit = float(self._net.get_tensor(self._score).ravel()[0])
-        if not 1.0 / (1.0 + np.exp(-np.clip(logit, -60, 60))) >= self.min_confidence:
+        if not float(self._net.get_tensor(self._score).ravel()[0]) >= self._min_logit:
             return None
         points = self._net.get_tensor(self._points).reshape(N_LANDMARKS, 3)
-        return Face(crop_to_image(points, matrix).astype(np.float32),
-                    np.full(N_BLENDSHAPES, np.nan, np.float32),
-                    np.full((4, 4), np.nan, np.float32))
+        return Face(crop_to_image(points, matrix).astype(np.float32), _NO_SCORES, _NO_MATRIX)
