@@ -10,6 +10,7 @@ from conftest import shared_file
 from facemime.performance import Performance
 from facemime.retarget.animate import target_meshes
 from facemime.retarget.contacts import (
+    CATCH_UP,
     TOUCH_MARGIN,
     contact_alpha,
     contact_geometry,
@@ -88,7 +89,7 @@ def test_lips_touch_where_the_drivers_touch_and_never_cross(candide):
     """Whatever the driver does to its lips, the target's inner lips never cross; where
     the driver's touch (within TOUCH_MARGIN of its neutral's closed lips) the target's
     touch exactly, even when its photo was fitted with parted lips; open, the gap follows
-    the driver's."""
+    the driver's, catching up with all of it."""
     rng = np.random.default_rng(3)
     units = ("AUV11", "AUV0", "AUV9", "FAP4", "FAP5", "AUV2")
     actions = np.vstack([np.zeros(len(units)),
@@ -106,13 +107,33 @@ def test_lips_touch_where_the_drivers_touch_and_never_cross(candide):
     assert touching.sum() > 50
     np.testing.assert_allclose(gap_t[touching], 0.0, atol=1e-12)
     # The driver's neutral lips touch, so the target's do, though its photo's are apart;
-    # opened, the target's gap is the driver's opening past a touch (a gain of 1).
+    # opened, the target's gap is the driver's, less the touch's margin fading out.
     assert lip_gaps(g[0]) == pytest.approx(0.0, abs=1e-12)
     photo = lip_gaps(candide.deform(sigma=target.shape_units, alpha=target.rest_alpha))
     assert np.all(photo > 0.02)
     apart = gap_d > TOUCH_MARGIN
     assert apart.sum() > 50
-    np.testing.assert_allclose(gap_t[apart], (gap_d - TOUCH_MARGIN)[apart], atol=1e-9)
+    caught = gap_d - TOUCH_MARGIN * np.exp(-(gap_d - TOUCH_MARGIN) / CATCH_UP)
+    np.testing.assert_allclose(gap_t[apart], caught[apart], atol=1e-9)
+    wide = gap_d > TOUCH_MARGIN + 5 * CATCH_UP
+    assert wide.sum() > 20
+    np.testing.assert_allclose(gap_t[wide], gap_d[wide], atol=0.01 * TOUCH_MARGIN)
+
+
+def test_the_lips_part_continuously_and_in_order(candide):
+    """The target's gap rises from 0 at the driver's touch without a step, never falls
+    as the driver's opens, and is never wider than the driver's."""
+    units = ("AUV11",)
+    jaw = np.concatenate([[0.0], np.linspace(-0.2, 1.2, 400)])
+    driver = scripted(candide, units, jaw[:, None], np.zeros(candide.n_shape_units))
+    target = synthetic_target(candide, sigma_of(candide, SU11=-0.3), {})
+    gap_t = lip_gaps(target_meshes(driver, candide, target))[1:, 0]
+    gap_d = lip_gaps(candide.deform(alpha=candide.full_alpha(units, jaw[1:, None])))[:, 0]
+    assert np.all(np.diff(gap_t) >= -1e-12)
+    assert np.all(gap_t <= np.maximum(gap_d, 0.0) + 1e-12)
+    step = np.abs(np.diff(gap_t)).max()
+    assert step < 2.5 * np.abs(np.diff(gap_d)).max()
+    assert gap_t[-1] == pytest.approx(gap_d[-1], abs=0.05 * TOUCH_MARGIN)
 
 
 def _lower_lip_height(g: np.ndarray) -> np.ndarray:
@@ -147,7 +168,8 @@ def test_a_photo_with_parted_lips_closes_them_as_it_opened_them(candide):
     assert _lower_lip_height(stretched) > 1.5 * _lower_lip_height(photo)
     # Opened by the driver, the target's mouth opens by the driver's opening.
     gap_d = lip_gaps(candide.deform(alpha=candide.full_alpha(units, driver.actions[2:])))[0]
-    np.testing.assert_allclose(lip_gaps(g[2]), gap_d - TOUCH_MARGIN, atol=1e-9)
+    np.testing.assert_allclose(lip_gaps(g[2]), gap_d - TOUCH_MARGIN * np.exp(
+        -(gap_d - TOUCH_MARGIN) / CATCH_UP), atol=1e-9)
 
 
 def test_a_smile_lifts_the_corners_in_proportion_to_the_mouth(candide):

@@ -21,9 +21,10 @@ eyes
     (at most :data:`MAX_WIDENING`).
 lips
     The **inner-lip gap** at three pairs along the mouth (the midline and either side).
-    Beyond the driver's own closed level (its neutral's gap) and a margin, the driver's
-    opening is transferred as a displacement (mouth openings are of a size on all
-    faces); within it the target's lips touch exactly, and they never cross. A photo
+    Up to the driver's own closed level (its neutral's gap) and a margin the target's
+    lips touch exactly; beyond it the driver's gap is transferred as a displacement
+    (mouth openings are of a size on all faces), catching up smoothly from the touch to
+    the driver's whole gap (:data:`CATCH_UP`); they never cross. A photo
     fitted with parted lips (a smile showing teeth) closes first as it opened: its own
     opening units (:data:`OPENERS`: the jaw, the upper lip) are taken back in proportion
     to how much of their opening must close, so the jaw and chin rise with the lower lip
@@ -50,7 +51,7 @@ from ..model.candide import CandideModel
 from ..tracking.track import LEFT_LIDS, RIGHT_LIDS
 
 __all__ = ["ContactGeometry", "EYES", "LIP_PAIRS", "CORNERS", "OPENERS", "TOUCH",
-           "TOUCH_MARGIN",
+           "TOUCH_MARGIN", "CATCH_UP",
            "contact_geometry", "eye_apertures", "lip_gaps", "corner_lifts", "mouth_width",
            "lid_ratio", "contact_alpha"]
 
@@ -83,6 +84,14 @@ TOUCH = 0.03
 #: inner-lip gap may be and the lips still count as touching (model units): chosen, a
 #: third of :data:`TOUCH`.
 TOUCH_MARGIN = 0.01
+#: How fast an opening lip pair catches up with the driver's full gap (model units): past
+#: the touching level ``t0`` (the closed level and :data:`TOUCH_MARGIN`) the target's
+#: gap is ``gap - t0 exp(-(gap - t0) / CATCH_UP)``, so a slight parting of the driver's
+#: lips parts the target's, and a wide one is carried whole. The driver's closed level is
+#: where its fitted lips stop closing (a floor), not an offset of every opening: past the
+#: floor the fit's gap follows the tracked lips'. Chosen, :data:`TOUCH`: the catch-up
+#: is 95% done three of these past the touch, and its slope there at most 2.3.
+CATCH_UP = 0.03
 #: Rest apertures below this (model units) are taken as an eye shut at rest: no transfer.
 MIN_APERTURE = 0.01
 #: Widest opening transferred, as a fraction of the rest aperture: a driver resting with
@@ -165,13 +174,15 @@ def _touching_gap(driver_gap: np.ndarray, driver_rest: np.ndarray) -> np.ndarray
     neutral's gap: the mouth's rest frames are chosen closed; a neutral whose lips are
     apart, where a clip has no closed mouth, still counts its opening beyond ``TOUCH``:
     the target's lips part as far as the driver's are seen to, not relative to a
-    neutral that was never closed), and the target's gap is the driver's opening past
-    that and a margin, ``max(0, gap - closed - TOUCH_MARGIN)``: zero while the driver's
-    lips touch, whatever the target photo's own gap (a smile with teeth closes too), and
-    the driver's opening at a gain of 1 once they are apart.
+    neutral that was never closed) and touch up to ``t0 = closed + TOUCH_MARGIN``. The
+    target's gap is zero there, whatever the target photo's own gap (a smile with teeth
+    closes too), and past it ``gap - t0 exp(-(gap - t0) / CATCH_UP)``: continuous at the
+    touch, increasing, and the driver's whole gap once the lips are well apart.
     """
-    closed = np.clip(driver_rest, 0.0, TOUCH)
-    return np.maximum(driver_gap - closed - TOUCH_MARGIN, 0.0)
+    t0 = np.clip(driver_rest, 0.0, TOUCH) + TOUCH_MARGIN
+    over = np.asarray(driver_gap, dtype=np.float64) - t0
+    caught = driver_gap - t0 * np.exp(-np.maximum(over, 0.0) / CATCH_UP)
+    return np.where(over > 0.0, caught, 0.0)
 
 
 def lid_ratio(landmarks: np.ndarray, vertices: np.ndarray) -> np.ndarray:
