@@ -223,6 +223,85 @@ def test_closed_mouth_hides_the_inside(candide, audrey, renderer):
         assert (d > 8).sum() == 0, (view, int((d > 8).sum()))
 
 
+def _green_inside(monkeypatch):
+    """Paint the mouth's atlas pure green (and light it fully), so that a view shows
+    where its inside is drawn."""
+    real = compose.with_atlas
+
+    def green(texture, tone=1.0):
+        out, to_pixels = real(texture, tone)
+        out = np.array(out, copy=True)
+        out[np.asarray(texture).shape[0]:] = (0.0, 255.0, 0.0)
+        return out, to_pixels
+
+    monkeypatch.setattr(compose, "with_atlas", green)
+    monkeypatch.setattr(compose, "interior_light", lambda g, rest: 1.0, raising=False)
+    compose._with_mouth.cache_clear()
+
+
+def _closed_on_an_open_photo(candide, audrey):
+    """A photo fitted with its mouth open (jaw drop 0.6 at rest), its lips nearly closed
+    by the driver (the contacts take its jaw back): target, rest mask, mask."""
+    import dataclasses
+
+    alpha = audrey.rest_alpha.copy()
+    alpha[candide.action_unit_index("AUV11")] += 0.6
+    target = dataclasses.replace(audrey, rest_alpha=alpha)
+    return target, _rest(candide, target), _posed(candide, target, AUV11=-0.5)
+
+
+def _green(view: np.ndarray) -> np.ndarray:
+    view = view.astype(int)
+    return (view[..., 1] > view[..., 0] + 60) & (view[..., 1] > view[..., 2] + 60)
+
+
+@pytest.mark.parametrize("yaw", [0.0, 25.0])
+def test_the_inside_shows_only_through_the_opening(candide, audrey, renderer,
+                                                   monkeypatch, yaw):
+    """The inside, wider and taller than the opening, lies in front of the lower lip and
+    chin of a fit like :func:`_closed_on_an_open_photo`'s, the head turned; it is drawn
+    in the opening only (clipped to the projected inner-lip loop,
+    :data:`facemime.render.cpu.Clip`). Unclipped, it covered 580-780 pixels of skin
+    outside the opening: teeth over the lower lip, dark wedges over the chin."""
+    from scipy.ndimage import binary_dilation
+
+    _green_inside(monkeypatch)
+    target, rest, g = _closed_on_an_open_photo(candide, audrey)
+    assert mouth_open(g, rest)
+    rotation = np.asarray(target.rotation, dtype=np.float64) + [0.0, yaw, 0.0]
+    size = 512
+    view = front_view(target, g, candide.oriented_triangles(),
+                      ViewSettings(size=size, renderer=renderer),
+                      pose=(target.scale, rotation, target.translation), rest=rest)
+    compose._with_mouth.cache_clear()
+    h, w = target.image.shape[:2]
+    f, ox, oy = compose.fit_into(w, h, size)
+    screen = model_to_image(g, target.scale, rotation, target.translation) * f
+    screen[:, :2] += [ox, oy]
+    opening = binary_dilation(_opening(screen, size), iterations=2)
+    green = _green(view)
+    assert (green & opening).sum() > 50  # drawn where it belongs
+    assert (green & ~opening).sum() == 0
+
+
+def test_the_inside_stays_within_the_profile(candide, audrey, renderer, monkeypatch):
+    """The same fit in profile: the cavity, which juts out in front of its chin below the
+    lips, is not drawn there (unclipped, a dark wedge of 80-110 pixels on the background)."""
+    from scipy.ndimage import binary_dilation
+
+    _green_inside(monkeypatch)
+    target, rest, g = _closed_on_an_open_photo(candide, audrey)
+    settings = ViewSettings(size=384, renderer=renderer, light=False)
+    view = profile_view(target, g, candide.oriented_triangles(), settings,
+                        profile_frame(rest, settings.yaw, 384), rest=rest)
+    compose._with_mouth.cache_clear()
+    opening = binary_dilation(_opening(_profile_screen(g, rest, settings), 384), iterations=2)
+    screen = _profile_screen(g, rest, settings)
+    below = np.arange(384)[:, None] > screen[8, 1]  # CANDIDE-3 vertex 8: the lower lip's foot
+    green = _green(view)
+    assert (green & ~opening & below).sum() == 0
+
+
 def test_gl_matches_cpu_on_an_open_mouth(candide, audrey):
     if "gl" not in available_renderers():
         pytest.skip("no OpenGL context here; .ci/run installs Mesa's EGL")

@@ -14,11 +14,14 @@ from __future__ import annotations
 
 import logging
 from functools import lru_cache
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
 from ..errors import UsageError
+
+if TYPE_CHECKING:
+    from .cpu import Clip
 
 __all__ = ["get_renderer", "Renderer", "RENDERERS"]
 
@@ -32,7 +35,9 @@ class Renderer(Protocol):
     :class:`~.gl.GLRenderer`).
 
     ``screen`` is (V, 3) pixel positions and depth, ``triangles`` (T, 3), ``uv`` (V, 2)
-    texture pixels into ``texture`` (H, W, 3); ``shading`` an optional (V,) factor.
+    texture pixels into ``texture`` (H, W, 3); ``shading`` an optional (V,) factor;
+    ``clip`` an optional ``(first, polygon)``: the triangles from ``first`` on drawn only
+    inside the polygon (:data:`~.cpu.Clip`).
     """
 
     #: ``cpu`` or ``gl``.
@@ -43,14 +48,15 @@ class Renderer(Protocol):
 
     def render_textured(self, screen: np.ndarray, triangles: np.ndarray, uv: np.ndarray,
                         texture: np.ndarray, width: int, height: int, *,
-                        shading: np.ndarray | None = None, supersample: int = 2
-                        ) -> tuple[np.ndarray, np.ndarray]:
+                        shading: np.ndarray | None = None, supersample: int = 2,
+                        clip: Clip | None = None) -> tuple[np.ndarray, np.ndarray]:
         """(H, W, 3) premultiplied colour and (H, W) coverage of the whole frame."""
         ...
 
     def render_window(self, screen: np.ndarray, triangles: np.ndarray, uv: np.ndarray,
                       texture: np.ndarray, width: int, height: int, *,
-                      shading: np.ndarray | None = None, supersample: int = 2
+                      shading: np.ndarray | None = None, supersample: int = 2,
+                      clip: Clip | None = None
                       ) -> tuple[np.ndarray, np.ndarray, tuple[int, int]]:
         """Colour and coverage of only the window the mesh can touch, and its origin."""
         ...
@@ -58,7 +64,8 @@ class Renderer(Protocol):
     def render_over(self, screen: np.ndarray, triangles: np.ndarray, uv: np.ndarray,
                     texture: np.ndarray, width: int, height: int, *,
                     background: tuple[int, int, int], shading: np.ndarray | None = None,
-                    supersample: int = 2) -> tuple[np.ndarray, tuple[int, int]]:
+                    supersample: int = 2, clip: Clip | None = None
+                    ) -> tuple[np.ndarray, tuple[int, int]]:
         """The mesh's window over a plain background, uint8, and its origin."""
         ...
 

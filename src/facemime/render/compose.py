@@ -34,7 +34,7 @@ from ..model.candide import model_to_image, rotation_matrix, vertex_normals
 from ..model.vertices import MOUTH_LOOP
 from ..retarget.target import Target
 from . import RENDERERS, Renderer, get_renderer
-from .cpu import box_blur, coverage_mask, mesh_window
+from .cpu import Clip, box_blur, coverage_mask, mesh_window
 from .eyes import (
     EyeLayers,
     eye_layers,
@@ -313,13 +313,22 @@ def _draws_mouth(settings: ViewSettings, g: np.ndarray, rest: np.ndarray | None)
 
 def _add_mouth(vertices: np.ndarray, triangles: np.ndarray, uv: np.ndarray, g: np.ndarray,
                rest: np.ndarray, to_pixels: np.ndarray
-               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, MouthMesh]:
-    """The mesh to draw with the mouth's inside appended; and the mouth's own mesh."""
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, MouthMesh, int]:
+    """The mesh to draw with the mouth's inside appended; the mouth's own mesh; and the
+    index of its first triangle (those from it on are clipped to the opening,
+    :func:`_opening_clip`)."""
     mouth = mouth_interior(g, rest)
     first = len(vertices)
+    drawn = np.concatenate([triangles, lip_backs(triangles)])
     return (np.concatenate([vertices, mouth.vertices]),
-            np.concatenate([triangles, lip_backs(triangles), mouth.triangles + first]),
-            np.concatenate([uv, mouth.uv * to_pixels[0] + to_pixels[1]]), mouth)
+            np.concatenate([drawn, mouth.triangles + first]),
+            np.concatenate([uv, mouth.uv * to_pixels[0] + to_pixels[1]]), mouth, len(drawn))
+
+
+def _opening_clip(screen: np.ndarray, first: int) -> Clip:
+    """The mouth's inside (triangles ``first`` on) clipped to the projected inner-lip loop
+    (:data:`~facemime.render.cpu.Clip`): the mask's vertices come first in ``screen``."""
+    return first, np.asarray(screen, dtype=np.float64)[list(LOOP), :2]
 
 
 @lru_cache(maxsize=16)
@@ -542,11 +551,12 @@ def front_view(target: Target, g: np.ndarray, triangles: np.ndarray,
     vertices, triangles, uv, layers = _layered(target, g, triangles, rest)
     uv = uv * f
     synthetic = _draws_mouth(settings, g, rest)
-    texture, shading = photo, None
+    texture, shading, clip_from = photo, None, None
     if synthetic and rest is not None:  # (synthetic needs the rest mask)
         texture, to_pixels = _with_mouth(target, cw, ch)
         n = len(vertices)
-        vertices, triangles, uv, mouth = _add_mouth(vertices, triangles, uv, g, rest, to_pixels)
+        vertices, triangles, uv, mouth, clip_from = _add_mouth(vertices, triangles, uv, g,
+                                                               rest, to_pixels)
         shading = np.concatenate([np.ones(n), np.full(len(mouth.vertices), mouth.light)])
     texture, uv = _lids_into(texture, uv, target, layers)
     renderer = get_renderer(settings.renderer)
@@ -570,6 +580,7 @@ def front_view(target: Target, g: np.ndarray, triangles: np.ndarray,
     screen[:, 2] *= f
     if layers is not None:
         screen = push_behind(screen, layers)
+    clip = None if clip_from is None else _opening_clip(screen, clip_from)
     face_px = max(4.0, float(np.ptp(screen[:len(g), 0])))
     radius = max(1, int(face_px * 0.02))
     y0, x0 = int(round(oy)), int(round(ox))
@@ -593,10 +604,12 @@ def front_view(target: Target, g: np.ndarray, triangles: np.ndarray,
                                              (wx0, wy0, wx1, wy1), radius=radius,
                                              shading=shading,
                                              mouth=fill, mouth_box=box,
-                                             mouth_colour=MOUTH_COLOUR, supersample=k)
+                                             mouth_colour=MOUTH_COLOUR, supersample=k,
+                                             clip=clip)
         else:
             colour, coverage, (rx0, ry0) = renderer.render_window(
-                screen, triangles, uv, texture, cw, ch, shading=shading, supersample=k)
+                screen, triangles, uv, texture, cw, ch, shading=shading, supersample=k,
+                clip=clip)
             out[win] = _composite(photo[win], (colour, coverage, (rx0 - wx0, ry0 - wy0)),
                                   radius, fill, box)
         _blend_lashes(out, screen, target, layers)
@@ -658,14 +671,15 @@ def profile_view(target: Target, g: np.ndarray, triangles: np.ndarray,
     n_layered = len(vertices)
     tf = _texture_scale(target)
     uv = uv * tf
-    texture, mouth = _texture(target), None
+    texture, mouth, clip_from = _texture(target), None, None
     with_head = settings.head and rest is not None
     if with_head:
         texture, to_pixels, band_at = _profile_texture(target, triangles)
     if rest is not None and _draws_mouth(settings, g, rest):
         if not with_head:
             texture, to_pixels = _with_mouth(target, None, None)
-        vertices, drawn, uv, mouth = _add_mouth(vertices, drawn, uv, g, rest, to_pixels)
+        vertices, drawn, uv, mouth, clip_from = _add_mouth(vertices, drawn, uv, g, rest,
+                                                           to_pixels)
     texture, uv = _lids_into(texture, uv, target, layers)
     renderer = get_renderer(settings.renderer)
     texture = _look(texture, target, rest, gaze, tf, reuse=renderer.name == "cpu")
@@ -686,6 +700,7 @@ def profile_view(target: Target, g: np.ndarray, triangles: np.ndarray,
                        -(p[:, 1] - centre[1]) * scale + size / 2, p[:, 2] * scale], axis=1)
     if layers is not None:
         screen = push_behind(screen, layers)
+    clip = None if clip_from is None else _opening_clip(screen, clip_from)
     shading = None
     if settings.light:
         # The whole masks' normals: the eyeball layer is lit as the rest eye would be.
@@ -720,11 +735,12 @@ def profile_view(target: Target, g: np.ndarray, triangles: np.ndarray,
     out = plain(size, size).copy()  # outside the window nothing is covered
     if head_drawn is not None:
         _draw_behind(out, renderer, screen, drawn, head_drawn, uv, texture, shading,
-                     settings.supersample, ear=ear_drawn)
+                     settings.supersample, ear=ear_drawn, clip=clip)
     else:
         window, (x0, y0) = renderer.render_over(
             screen, drawn, uv, texture, size, size,
-            background=BACKGROUND, shading=shading, supersample=settings.supersample)
+            background=BACKGROUND, shading=shading, supersample=settings.supersample,
+            clip=clip)
         h, w = window.shape[:2]
         out[y0:y0 + h, x0:x0 + w] = window
     _blend_lashes(out, screen, target, layers)
@@ -735,7 +751,7 @@ def profile_view(target: Target, g: np.ndarray, triangles: np.ndarray,
 def _draw_behind(out: np.ndarray, renderer: Renderer, screen: np.ndarray, face: np.ndarray,
                  head: np.ndarray, uv: np.ndarray, texture: np.ndarray,
                  shading: np.ndarray | None, supersample: int,
-                 ear: np.ndarray | None = None) -> None:
+                 ear: np.ndarray | None = None, clip: Clip | None = None) -> None:
     """Draw the head, then the ear, then the face over them, into ``out`` (a view's uint8
     canvas).
 
@@ -745,7 +761,7 @@ def _draw_behind(out: np.ndarray, renderer: Renderer, screen: np.ndarray, face: 
     (bilinear): a quarter of the pixels, where it covers twice the face's area. The ear
     (``ear``: triangles of the vertices between the face's and the head's) has sharp
     edges: it is drawn at the view's resolution in a window of its own, so that the
-    face's window stays the face's.
+    face's window stays the face's. ``clip`` goes to the face's pass.
     """
     size_y, size_x = out.shape[:2]
     f = HEAD_RESOLUTION
@@ -777,7 +793,7 @@ def _draw_behind(out: np.ndarray, renderer: Renderer, screen: np.ndarray, face: 
         else:
             colour, coverage, (x0, y0) = renderer.render_window(
                 points, tris, coords, texture, size_x, size_y, shading=light,
-                supersample=supersample)
+                supersample=supersample, clip=clip)
         fh, fw = coverage.shape
         part = out[y0:y0 + fh, x0:x0 + fw].astype(np.float32)
         part *= 1 - coverage[..., None]

@@ -19,7 +19,15 @@ import numpy as np
 
 __all__ = ["Raster", "rasterize", "sample_bilinear", "render_textured", "render_window",
            "full_frame", "mesh_window", "coverage_mask", "coverage_fraction", "polygon_mask",
-           "box_blur", "owners_in_box"]
+           "box_blur", "owners_in_box", "Clip"]
+
+#: What a renderer may be told to clip: ``(first, polygon)``, the triangles from index
+#: ``first`` on drawn only inside ``polygon`` ((k, 2) float pixels, star-shaped: a fan
+#: from its centroid), by pixel centre. The mouth's inside is clipped to the projected
+#: inner-lip loop: a line of sight reaches it only through the opening, so it is seen
+#: only there, whatever the fit's chin or lower lip (which it may jut out in front of)
+#: and in every view.
+Clip = tuple[int, np.ndarray]
 
 
 @dataclass(frozen=True, eq=False)
@@ -174,11 +182,14 @@ def coverage_fraction(screen: np.ndarray, triangles: np.ndarray, width: int, hei
 
 
 def _fragments(screen: np.ndarray, triangles: np.ndarray, width: int, height: int,
-               cull_back: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+               cull_back: bool, clip: tuple[int, np.ndarray] | None = None
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
     """The visible fragment of every covered pixel: (pixel, triangle, w0, w1).
 
     Barycentrics and depth are linear along each span. Depth is resolved exactly, with
-    a max-reduction only over the pixels that more than one fragment covers.
+    a max-reduction only over the pixels that more than one fragment covers. With
+    ``clip = (first, mask)``, the fragments of triangles ``first`` on are kept only on
+    the pixels where the (height, width) ``mask`` is true, before depth is resolved.
     """
     empty = np.zeros(0, np.int64)
     spans = _spans(screen, triangles, width, height, cull_back)
@@ -198,6 +209,9 @@ def _fragments(screen: np.ndarray, triangles: np.ndarray, width: int, height: in
     z += np.repeat(spans.zrow.astype(np.float32), length)
     owner = np.repeat(spans.ids[spans.tri], length)
     pixel = np.repeat(spans.row * width, length) + px
+    if clip is not None:
+        keep = (owner < clip[0]) | clip[1].reshape(-1)[pixel]
+        pixel, owner, w0, w1, z = pixel[keep], owner[keep], w0[keep], w1[keep], z[keep]
     # Depth: a pixel covered once keeps its fragment; contested pixels keep the nearest
     # (ties: the fragment listed last).
     count = np.bincount(pixel, minlength=width * height)
@@ -369,6 +383,7 @@ def render_textured(
     *,
     shading: np.ndarray | None = None,
     supersample: int = 2,
+    clip: Clip | None = None,
 ) -> tuple[np.ndarray, np.ndarray]:
     """Render a textured mesh; return colour and coverage for compositing.
 
@@ -392,6 +407,10 @@ def render_textured(
         A brightness factor per vertex (lighting), interpolated across faces.
     supersample : int, default 2
         Coverage samples per pixel along each axis, for antialiased edges.
+    clip : (first, polygon), optional
+        Draw triangles ``first`` on only inside ``polygon`` ((k, 2) pixels, a fan from
+        its centroid; :func:`polygon_mask` of the pixel centres): the mouth's inside,
+        seen only through the opening (see :data:`Clip`).
 
     Returns
     -------
@@ -401,7 +420,8 @@ def render_textured(
         Fraction of each pixel the mesh covers, in [0, 1].
     """
     return full_frame(render_window(screen, triangles, uv, texture, width, height,
-                                    shading=shading, supersample=supersample), width, height)
+                                    shading=shading, supersample=supersample, clip=clip),
+                      width, height)
 
 
 def full_frame(window: tuple[np.ndarray, np.ndarray, tuple[int, int]], width: int,
@@ -426,6 +446,7 @@ def render_window(
     *,
     shading: np.ndarray | None = None,
     supersample: int = 2,
+    clip: Clip | None = None,
 ) -> tuple[np.ndarray, np.ndarray, tuple[int, int]]:
     """:func:`render_textured`, returning only the window the mesh can touch.
 
@@ -450,10 +471,19 @@ def render_window(
     local = s.copy()
     local[:, 0] -= x0
     local[:, 1] -= y0
-    cov = coverage_fraction(local, triangles, ww, wh, sample_positions(k))
-
-    pixel, ids, w0, w1 = _fragments(local, triangles, ww, wh, True)
     tri = np.asarray(triangles, dtype=np.int64)
+    inside = None
+    if clip is None or clip[0] >= len(tri):
+        cov = coverage_fraction(local, tri, ww, wh, sample_positions(k))
+    else:
+        # The clipped triangles cover a pixel where the mask holds its centre (as the GL
+        # renderer discards their fragments by pixel); the rest as always.
+        inside = (int(clip[0]), polygon_mask(clip[1], (x0, y0, x0 + ww, y0 + wh)))
+        cov = coverage_fraction(local, tri[:inside[0]], ww, wh, sample_positions(k))
+        more = coverage_fraction(local, tri[inside[0]:], ww, wh, sample_positions(k))
+        cov = np.where(inside[1], np.minimum(cov + more, np.float32(1.0)), cov)
+
+    pixel, ids, w0, w1 = _fragments(local, tri, ww, wh, True, inside)
     w2 = 1.0 - w0 - w1
     c0, c1, c2 = tri[ids, 0], tri[ids, 1], tri[ids, 2]
     uvs = np.asarray(uv, dtype=np.float64)
@@ -487,12 +517,13 @@ class CPURenderer:
     def render_over(self, screen: np.ndarray, triangles: np.ndarray, uv: np.ndarray,
                     texture: np.ndarray, width: int, height: int, *,
                     background: tuple[int, int, int], shading: np.ndarray | None = None,
-                    supersample: int = 2) -> tuple[np.ndarray, tuple[int, int]]:
+                    supersample: int = 2, clip: Clip | None = None
+                    ) -> tuple[np.ndarray, tuple[int, int]]:
         """The mesh's window over a plain background: ``colour + background (1 -
         coverage)`` of :func:`render_window`, as uint8, and the window's origin."""
         colour, coverage, origin = render_window(screen, triangles, uv, texture, width,
                                                  height, shading=shading,
-                                                 supersample=supersample)
+                                                 supersample=supersample, clip=clip)
         part = colour + np.array(background, dtype=np.float32) * (1 - coverage[..., None])
         return np.clip(np.rint(part), 0, 255).astype(np.uint8), origin
 

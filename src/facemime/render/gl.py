@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from .cpu import full_frame, mesh_window
+from .cpu import Clip, full_frame, mesh_window, polygon_mask
 
 __all__ = ["GLRenderer", "GLUnavailable", "create_gl_renderer"]
 
@@ -33,8 +33,10 @@ uniform float depth;    // |z| bound
 in vec3 position;       // pixels of the viewport, y down; z towards the viewer
 in vec2 uv;             // normalised texture coordinates
 in float shade;
+in float clipped;       // 1: drawn only where the clip mask holds (the mouth's inside)
 out vec2 v_uv;
 out float v_shade;
+out float v_clipped;
 void main() {
     // Row 0 of the image at the bottom of the framebuffer, where reading starts: the
     // rows read back run top-down and need no flip (front faces then wind clockwise).
@@ -42,16 +44,21 @@ void main() {
     gl_Position = vec4(ndc, -position.z / depth, 1.0);
     v_uv = uv;
     v_shade = shade;
+    v_clipped = clipped;
 }
 """
 
 _FRAGMENT = """
 #version 330
 uniform sampler2D tex;
+uniform sampler2D clip;  // the clip mask, a texel per pixel of the window
 in vec2 v_uv;
 in float v_shade;
+in float v_clipped;
 out vec4 colour;
 void main() {
+    // By pixel, as the CPU renderer keeps a clipped triangle's fragments by pixel centre.
+    if (v_clipped > 0.5 && texelFetch(clip, ivec2(gl_FragCoord.xy), 0).r < 0.5) discard;
     colour = vec4(texture(tex, v_uv).rgb * v_shade, 1.0);
 }
 """
@@ -216,16 +223,18 @@ class GLRenderer:
 
     def render_textured(self, screen: np.ndarray, triangles: np.ndarray, uv: np.ndarray,
                         texture: np.ndarray, width: int, height: int, *,
-                        shading: np.ndarray | None = None, supersample: int = 2
-                        ) -> tuple[np.ndarray, np.ndarray]:
+                        shading: np.ndarray | None = None, supersample: int = 2,
+                        clip: Clip | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Render a textured mesh; see :func:`facemime.render.cpu.render_textured`."""
         return full_frame(self.render_window(screen, triangles, uv, texture, width, height,
-                                             shading=shading, supersample=supersample),
+                                             shading=shading, supersample=supersample,
+                                             clip=clip),
                           width, height)
 
     def render_window(self, screen: np.ndarray, triangles: np.ndarray, uv: np.ndarray,
                       texture: np.ndarray, width: int, height: int, *,
-                      shading: np.ndarray | None = None, supersample: int = 2
+                      shading: np.ndarray | None = None, supersample: int = 2,
+                      clip: Clip | None = None
                       ) -> tuple[np.ndarray, np.ndarray, tuple[int, int]]:
         """Render only the window the mesh can touch; see
         :func:`facemime.render.cpu.render_window`."""
@@ -234,7 +243,8 @@ class GLRenderer:
         if ww == 0 or wh == 0:
             return (np.zeros((wh, ww, 3), np.float32), np.zeros((wh, ww), np.float32),
                     (x0, y0))
-        mesh = self._mesh_data(screen, triangles, uv, texture, shading, (x0, y0))
+        mesh = self._mesh_data(screen, triangles, uv, texture, shading, (x0, y0),
+                               (x0, y0, x1, y1), clip)
         raw = self._on_gl_thread(self._render, mesh, ww, wh, int(supersample),
                                  (0.0, 0.0, 0.0, 0.0), None)
         rgba = raw.astype(np.float32)
@@ -243,7 +253,8 @@ class GLRenderer:
     def render_over(self, screen: np.ndarray, triangles: np.ndarray, uv: np.ndarray,
                     texture: np.ndarray, width: int, height: int, *,
                     background: tuple[int, int, int], shading: np.ndarray | None = None,
-                    supersample: int = 2) -> tuple[np.ndarray, tuple[int, int]]:
+                    supersample: int = 2, clip: Clip | None = None
+                    ) -> tuple[np.ndarray, tuple[int, int]]:
         """The mesh's window drawn over a plain background, as 8-bit colour.
 
         What ``colour + background * (1 - coverage)`` of :meth:`render_window` gives,
@@ -260,7 +271,8 @@ class GLRenderer:
         ww, wh = max(x1 - x0, 0), max(y1 - y0, 0)
         if ww == 0 or wh == 0:
             return np.zeros((wh, ww, 3), np.uint8), (x0, y0)
-        mesh = self._mesh_data(screen, triangles, uv, texture, shading, (x0, y0))
+        mesh = self._mesh_data(screen, triangles, uv, texture, shading, (x0, y0),
+                               (x0, y0, x1, y1), clip)
         clear = (*(c / 255.0 for c in background), 0.0)
         raw = self._on_gl_thread(self._render, mesh, ww, wh, int(supersample), clear, None)
         return raw[..., :3], (x0, y0)
@@ -269,7 +281,7 @@ class GLRenderer:
                      photo: np.ndarray, window: tuple[int, int, int, int], *, radius: int,
                      mouth: np.ndarray, mouth_box: tuple[slice, slice],
                      mouth_colour: tuple[int, int, int], shading: np.ndarray | None = None,
-                     supersample: int = 2) -> np.ndarray:
+                     supersample: int = 2, clip: Clip | None = None) -> np.ndarray:
         """The front view's composite of a window of the photo, in shaders.
 
         The face is rendered with the photo as its texture, then blended into the
@@ -297,6 +309,8 @@ class GLRenderer:
         mouth_colour : (3,) int
         shading : (V,) ndarray, optional
             Per-vertex factor on the texture's colour (default 1).
+        clip : (first, polygon), optional
+            As :func:`facemime.render.cpu.render_textured`'s.
 
         Returns
         -------
@@ -304,7 +318,7 @@ class GLRenderer:
         """
         x0, y0, x1, y1 = window
         ww, wh = x1 - x0, y1 - y0
-        mesh = self._mesh_data(screen, triangles, uv, photo, shading, (x0, y0))
+        mesh = self._mesh_data(screen, triangles, uv, photo, shading, (x0, y0), window, clip)
         rows, cols = mouth_box
         box = (cols.start, rows.start, mouth.shape[1], mouth.shape[0])
         front = dict(radius=int(radius), origin=(x0, y0), mouth=np.asarray(mouth, "f4"),
@@ -317,16 +331,25 @@ class GLRenderer:
     @staticmethod
     def _mesh_data(screen: np.ndarray, triangles: np.ndarray, uv: np.ndarray,
                    texture: np.ndarray, shading: np.ndarray | None,
-                   origin: tuple[int, int]) -> tuple:
-        """(vertex rows, triangles, texture, depth bound) of a mesh in a window."""
+                   origin: tuple[int, int], window: tuple[int, int, int, int],
+                   clip: Clip | None = None) -> tuple:
+        """(vertex rows, triangles, texture, depth bound, clip mask or None) of a mesh in a
+        window. The clipped triangles' vertices are flagged (they are the mouth's own,
+        used by no other triangle); the mask is the polygon's by pixel centre, uint8."""
         s = np.asarray(screen, dtype=np.float64)
+        tri = np.asarray(triangles, dtype=np.int64)
         th, tw = texture.shape[:2]
         shade = np.ones(len(s)) if shading is None else np.asarray(shading, dtype=np.float64)
         uvn = np.asarray(uv, dtype=np.float64) / [tw, th]
+        flagged = np.zeros(len(s))
+        mask = None
+        if clip is not None and clip[0] < len(tri):
+            flagged[np.unique(tri[clip[0]:])] = 1.0
+            mask = polygon_mask(clip[1], window).astype(np.uint8) * np.uint8(255)
         data = np.column_stack([s[:, 0] - origin[0], s[:, 1] - origin[1], s[:, 2], uvn,
-                                shade]).astype("f4")
-        return (data, np.asarray(triangles, dtype=np.int64), texture,
-                float(np.abs(s[:, 2]).max(initial=0.0) * 1.01 + 1.0))
+                                shade, flagged]).astype("f4")
+        return (data, tri, texture, float(np.abs(s[:, 2]).max(initial=0.0) * 1.01 + 1.0),
+                mask)
 
     def _on_gl_thread(self, call, *args):
         """Run ``call(*args)`` on the GL thread, with this context current; its result."""
@@ -344,13 +367,18 @@ class GLRenderer:
                 ) -> np.ndarray:
         """(height, width, 4) uint8: the resolved mesh (colour premultiplied by coverage
         where ``clear`` is transparent black), or with ``front`` the front composite."""
-        data, tri, texture, depth = mesh
+        data, tri, texture, depth, mask = mesh
         big, small, resolved = self._framebuffers(width, height, k)
         ctx = self.ctx
         vbo = ctx.buffer(data.tobytes())
         ibo = ctx.buffer(tri.astype("i4").tobytes())
-        vao = ctx.vertex_array(self.program, [(vbo, "3f 2f 1f", "position", "uv", "shade")],
-                               index_buffer=ibo)
+        vao = ctx.vertex_array(self.program, [(vbo, "3f 2f 1f 1f", "position", "uv", "shade",
+                                               "clipped")], index_buffer=ibo)
+        if mask is None:  # nothing is flagged: any texture will do
+            mask = np.zeros((1, 1), np.uint8)
+        clip_tex = ctx.texture((mask.shape[1], mask.shape[0]), 1,
+                               np.ascontiguousarray(mask).tobytes())
+        clip_tex.filter = (self._moderngl.NEAREST, self._moderngl.NEAREST)
         raw = np.empty((height, width, 4), np.uint8)
         try:
             big.use()
@@ -363,6 +391,8 @@ class GLRenderer:
             self.program["depth"].value = depth
             self.program["tex"].value = 0
             self._texture(texture).use(0)
+            self.program["clip"].value = 1
+            clip_tex.use(1)
             vao.render(self._moderngl.TRIANGLES)
             # Resolving the samples averages them: colour premultiplied by coverage.
             ctx.copy_framebuffer(small, big)
@@ -375,6 +405,7 @@ class GLRenderer:
             vao.release()
             vbo.release()
             ibo.release()
+            clip_tex.release()
         return raw
 
     def _composite_front(self, resolved, width: int, height: int, front: dict):
