@@ -11,8 +11,6 @@ from facemime.performance import Performance
 from facemime.retarget.animate import target_meshes
 from facemime.retarget.contacts import (
     CATCH_UP,
-    CORNERS,
-    INNER_CORNERS,
     TOUCH_MARGIN,
     contact_alpha,
     contact_geometry,
@@ -190,33 +188,6 @@ def test_a_smile_lifts_the_corners_in_proportion_to_the_mouth(candide):
     plain = target_meshes(driver, candide, target, contacts=False)
     lift_p = (corner_lifts(plain) - corner_lifts(plain[0])) / mouth_width(plain[0])
     assert np.all(lift_p[1] < 0.8 * lift_d[1])  # the bare travel: less on a wider mouth
-    # The inner corners (where the lips meet) rise with the outer ones: beyond the bare
-    # motion, by the outer corners' correction and the driver's own raise (FAP59 0.01 on
-    # the subject's left in frame 1), which the bare motion gives the outer corners only.
-    rise = (g - plain)[1, [v for v, _ in CORNERS], 1]
-    inner = (g - plain)[1, [v for v, _ in INNER_CORNERS], 1]
-    assert rise.min() > 0.005
-    np.testing.assert_allclose(inner, rise + [0.01, 0.0], atol=1e-9)
-
-
-def test_inner_corners_follow_the_outer_corner_units(candide):
-    """inner_corners: each inner corner's unit gets the outer one's change from the photo's
-    rest (FAP59 -> FAP12, FAP60 -> FAP13), and nothing else; deformed, the inner corner
-    vertices move in y by what the outer corner units move the outer ones."""
-    from facemime.retarget.contacts import inner_corners
-
-    rest_alpha = np.zeros(candide.n_action_units)
-    rest_alpha[candide.action_unit_index("FAP59")] = 0.004
-    alpha = np.tile(rest_alpha, (2, 1))
-    alpha[1, candide.action_unit_index("FAP59")] += 0.02
-    alpha[1, candide.action_unit_index("FAP60")] -= 0.01
-    alpha[1, candide.action_unit_index("AUV11")] += 0.5  # the jaw: not shared
-    out = inner_corners(candide, alpha, rest_alpha)
-    assert np.allclose(out[0], 0.0)
-    moved = {candide.action_unit_ids[k]: out[1, k] for k in np.flatnonzero(out[1])}
-    assert moved == pytest.approx({"FAP12": 0.02, "FAP13": -0.01})
-    g = candide.deform(alpha=alpha[1] + out[1]) - candide.deform(alpha=alpha[1])
-    np.testing.assert_allclose(g[[v for v, _ in INNER_CORNERS], 1], [0.02, -0.01], atol=1e-12)
 
 
 def test_corrections_touch_only_their_units(candide):

@@ -44,7 +44,7 @@ from ..render.compose import (
 from ..render.draw import draw_mesh
 from ..render.mouth import LOOP
 from ..tracking.tracker import ProgressCallback
-from .contacts import contact_alpha, inner_corners
+from .contacts import contact_alpha
 from .target import Target
 
 __all__ = ["AnimationOptions", "animation_frames", "write_animation", "check_animation_output",
@@ -121,10 +121,8 @@ def target_meshes(performance: Performance, model: CandideModel, target: Target,
     target : Target
     contacts : bool, default True
         Transfer the eyes' closure fractions, the lips' touching and the corners' lift
-        in proportion to the mouth (:func:`facemime.retarget.contacts.contact_alpha`, the
-        inner lip corners raised with the outer ones:
-        :func:`~facemime.retarget.contacts.inner_corners`) instead of the bare
-        displacements.
+        in proportion to the mouth (:func:`facemime.retarget.contacts.contact_alpha`) instead of
+        the bare displacements.
     frames : slice, optional
         Only these frames (each frame's mask depends on the others only through the
         filled gaps, which are filled over the whole performance first).
@@ -197,9 +195,8 @@ def _alpha(performance: Performance, model: CandideModel, target: Target,
     driver = model.deform(sigma=performance.shape_units,
                           alpha=model.full_alpha(ids, neutral + actions))
     rest = model.deform(sigma=target.shape_units, alpha=target.rest_alpha)
-    alpha = alpha + contact_alpha(model, g, rest, driver, driver_rest,
-                                  target_lids=target.lid_ratio, target_alpha=target.rest_alpha)
-    return alpha + inner_corners(model, alpha, target.rest_alpha)
+    return alpha + contact_alpha(model, g, rest, driver, driver_rest,
+                                 target_lids=target.lid_ratio, target_alpha=target.rest_alpha)
 
 
 def _masks(performance: Performance, model: CandideModel, target: Target,

@@ -32,16 +32,12 @@ lips
     exact, moves the target's lower inner-lip vertex of each pair.
 corners
     The **lift of each lip corner** above the lips' midline, relative to the driver's
-    neutral, scaled by the ratio of the two mouths' widths. The inner lip corners, where
-    the lips meet, are raised as far as the outer ones (:func:`inner_corners`), so the
-    whole corner of the mouth lifts: raised alone, the outer corner bent the lips'
-    outline while the corner a viewer sees stayed (MediaPipe read 0.007 eye distances
-    of a 0.06 lift on the astronaut's photo, 0.029 with the inner corners).
+    neutral, scaled by the ratio of the two mouths' widths.
 
 Each correction is exact because it ends with a unit that moves only the measured vertices in
 y (the upper lids' FAP19/FAP20, the lower inner lip's FAP5/FAP10/FAP11, the outer corners'
-FAP59/FAP60, then the inner ones' FAP12/FAP13 by as much), added on top of the driver's
-units: the rest of the face keeps the driver's motion.
+FAP59/FAP60), added on top of the driver's units: the rest of the face keeps the driver's
+motion.
 """
 
 from __future__ import annotations
@@ -54,11 +50,10 @@ from ..model import vertices as named
 from ..model.candide import CandideModel
 from ..tracking.track import LEFT_LIDS, RIGHT_LIDS
 
-__all__ = ["ContactGeometry", "EYES", "LIP_PAIRS", "CORNERS", "INNER_CORNERS", "OPENERS",
-           "TOUCH",
+__all__ = ["ContactGeometry", "EYES", "LIP_PAIRS", "CORNERS", "OPENERS", "TOUCH",
            "TOUCH_MARGIN", "CATCH_UP",
            "contact_geometry", "eye_apertures", "lip_gaps", "corner_lifts", "mouth_width",
-           "lid_ratio", "contact_alpha", "inner_corners"]
+           "lid_ratio", "contact_alpha"]
 
 
 def _lid_pairs(eye: named.Eye) -> tuple[tuple[int, int], ...]:
@@ -80,10 +75,6 @@ LIP_PAIRS = ((named.INNER_LIP_MIDLINE, "FAP5"), (named.INNER_LIP_LEFT, "FAP10"),
 OPENERS = ("AUV11", "AUV0")
 #: The outer lip corners (the subject's left, right), each with its raising unit.
 CORNERS = ((named.MOUTH_CORNERS[0], "FAP59"), (named.MOUTH_CORNERS[1], "FAP60"))
-#: The inner lip corners (left, right: the ends of the inner-lip loop), each with its
-#: raising unit; they follow the outer corners' change of lift.
-INNER_CORNERS = ((named.MOUTH_LOOP[0], "FAP12"), (named.MOUTH_LOOP[len(named.MOUTH_LOOP) // 2],
-                                                  "FAP13"))
 #: Largest inner-lip gap (model units, about 0.03 of the eye-corner distance) of a
 #: driver's lips at rest that still counts as closed: where the tracked lips touch, the
 #: fitted mask's widest pair stays apart by up to this much (its 90th percentile there was
@@ -129,13 +120,12 @@ def lip_gaps(g: np.ndarray) -> np.ndarray:
     return np.stack([g[..., up, 1] - g[..., low, 1] for (up, low), _ in LIP_PAIRS], axis=-1)
 
 
-def corner_lifts(g: np.ndarray, corners: tuple[tuple[int, str], ...] = CORNERS) -> np.ndarray:
-    """(..., 2) height of each outer lip corner (or of ``corners``, e.g.
-    :data:`INNER_CORNERS`) above the inner lips' midline, model units."""
+def corner_lifts(g: np.ndarray) -> np.ndarray:
+    """(..., 2) height of each outer lip corner above the inner lips' midline, model units."""
     g = np.asarray(g, dtype=np.float64)
     upper, lower = named.INNER_LIP_MIDLINE
     middle = 0.5 * (g[..., upper, 1] + g[..., lower, 1])
-    return np.stack([g[..., v, 1] - middle for v, _ in corners], axis=-1)
+    return np.stack([g[..., v, 1] - middle for v, _ in CORNERS], axis=-1)
 
 
 def mouth_width(g: np.ndarray) -> np.ndarray:
@@ -156,14 +146,11 @@ class ContactGeometry:
         Change of each lip pair's gap per unit of its lower-lip unit.
     corner : (2,) ndarray
         Change of each corner's lift per unit of its raising unit.
-    inner : (2,) ndarray
-        The same for the inner corners (:data:`INNER_CORNERS`).
     """
 
     eye: np.ndarray
     lip: np.ndarray
     corner: np.ndarray
-    inner: np.ndarray
 
 
 def contact_geometry(model: CandideModel) -> ContactGeometry:
@@ -174,11 +161,10 @@ def contact_geometry(model: CandideModel) -> ContactGeometry:
     eye = np.array([eye_apertures(unit(uid))[i] for i, (uid, _) in enumerate(EYES)])
     lip = np.array([lip_gaps(unit(uid))[i] for i, (_, uid) in enumerate(LIP_PAIRS)])
     corner = np.array([corner_lifts(unit(uid))[i] for i, (_, uid) in enumerate(CORNERS)])
-    inner = np.array([corner_lifts(unit(uid), INNER_CORNERS)[i]
-                      for i, (_, uid) in enumerate(INNER_CORNERS)])
-    if any(np.any(np.abs(x) < 1e-9) for x in (eye, lip, corner, inner)):
+    if np.any(np.abs(eye) < 1e-9) or np.any(np.abs(lip) < 1e-9) or np.any(
+            np.abs(corner) < 1e-9):
         raise ValueError("the model's contact units do not move the contact vertices")
-    return ContactGeometry(eye, lip, corner, inner)
+    return ContactGeometry(eye, lip, corner)
 
 
 def _touching_gap(driver_gap: np.ndarray, driver_rest: np.ndarray) -> np.ndarray:
@@ -290,8 +276,8 @@ def contact_alpha(model: CandideModel, target_g: np.ndarray, target_rest: np.nda
     (n, K) ndarray
         To add to the target's alpha over all the model's units (nonzero only on the
         correcting units): its lids at the driver's closure fraction, its lips touching
-        where the driver's touch and never crossed, its corners (outer and inner) lifted
-        in proportion to its mouth width.
+        where the driver's touch and never crossed, its corners lifted in proportion to
+        its mouth width.
     """
     geo = contact_geometry(model)
     tg, tr = np.asarray(target_g, np.float64), np.asarray(target_rest, np.float64)
@@ -325,34 +311,4 @@ def contact_alpha(model: CandideModel, target_g: np.ndarray, target_rest: np.nda
     shift = (wanted - corner_lifts(tg)) / geo.corner
     for i, (_, uid) in enumerate(CORNERS):
         out[:, model.action_unit_index(uid)] += np.nan_to_num(shift[:, i])
-    return out
-
-
-def inner_corners(model: CandideModel, alpha: np.ndarray, rest_alpha: np.ndarray
-                  ) -> np.ndarray:
-    """(n, K) the inner lip corners raised as the outer ones are.
-
-    Parameters
-    ----------
-    model : CandideModel
-    alpha : (n, K) array_like
-        The target's units over all the model's, the contacts' corrections included.
-    rest_alpha : (K,) array_like
-        Its photo's own.
-
-    Returns
-    -------
-    (n, K) ndarray
-        To add to ``alpha``: on each inner corner's unit (:data:`INNER_CORNERS`), the
-        outer corner unit's change from the photo's rest (:data:`CORNERS`), scaled so
-        that the inner corner rises by as much as the outer one in y. The jaw and the
-        other units move both corners as they do; only the corner units' raise is
-        shared, and the corner of the mouth a viewer sees lifts with the smile.
-    """
-    alpha = np.asarray(alpha, dtype=np.float64)
-    out = np.zeros_like(alpha)
-    geo = contact_geometry(model)
-    for i, ((_, outer), (_, inner)) in enumerate(zip(CORNERS, INNER_CORNERS, strict=True)):
-        k, j = model.action_unit_index(outer), model.action_unit_index(inner)
-        out[:, j] = (alpha[:, k] - rest_alpha[k]) * geo.corner[i] / geo.inner[i]
     return out
