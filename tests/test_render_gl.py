@@ -132,6 +132,29 @@ def test_shader_composite_matches_the_numpy_one(gl, candide, audrey, pose, monke
                                  .sum()) - dark) <= 3
 
 
+def test_shader_composite_matches_the_numpy_one_with_the_mouths_inside(gl, candide, audrey,
+                                                                      monkeypatch):
+    """With the synthetic inside, clipped to the opening (its fragments discarded
+    against a mask texture), the shader composite equals numpy's composite of the same
+    GL render, the head turned; both draw the inside in the opening."""
+    import facemime.render.compose as compose
+
+    rest = candide.deform(sigma=audrey.shape_units, alpha=audrey.rest_alpha)
+    g = _open_mouth(candide, audrey, jaw=0.5)
+    tri = candide.oriented_triangles()
+    settings = compose.ViewSettings(size=320, renderer="gl")
+    head = (audrey.scale, audrey.rotation + [0.0, 20.0, 0.0], audrey.translation)
+    monkeypatch.setattr(gl, "composite_in_shaders", True)
+    shader = compose.front_view(audrey, g, tri, settings, pose=head, rest=rest).astype(int)
+    monkeypatch.setattr(gl, "composite_in_shaders", False)  # numpy's composite
+    by_numpy = compose.front_view(audrey, g, tri, settings, pose=head, rest=rest).astype(int)
+    d = np.abs(shader - by_numpy)
+    assert d.max() <= 1 and (d > 0).mean() < 1e-3
+    plain = compose.front_view(audrey, g, tri, compose.ViewSettings(
+        size=320, renderer="gl", mouth="dark"), pose=head, rest=rest).astype(int)
+    assert (np.abs(by_numpy - plain).max(axis=2) > 30).sum() > 100  # the inside is drawn
+
+
 def test_resolve_over_the_background_matches_blending_after(gl):
     """render_over (the background kept by the resolve) equals colour + bg (1 - cov)."""
     v, tri, uv = _bumpy_grid(13)
