@@ -300,6 +300,7 @@ def test_the_inside_stays_within_the_profile(candide, audrey, renderer, monkeypa
     below = np.arange(384)[:, None] > screen[8, 1]  # CANDIDE-3 vertex 8: the lower lip's foot
     green = _green(view)
     assert (green & ~opening & below).sum() == 0
+    assert (green & ~opening).sum() == 0  # nor anywhere else outside the opening
 
 
 def test_gl_matches_cpu_on_an_open_mouth(candide, audrey):
