@@ -477,11 +477,23 @@ def render_window(
         cov = coverage_fraction(local, tri, ww, wh, sample_positions(k))
     else:
         # The clipped triangles cover a pixel where the mask holds its centre (as the GL
-        # renderer discards their fragments by pixel); the rest as always.
-        inside = (int(clip[0]), polygon_mask(clip[1], (x0, y0, x0 + ww, y0 + wh)))
-        cov = coverage_fraction(local, tri[:inside[0]], ww, wh, sample_positions(k))
-        more = coverage_fraction(local, tri[inside[0]:], ww, wh, sample_positions(k))
-        cov = np.where(inside[1], np.minimum(cov + more, np.float32(1.0)), cov)
+        # renderer discards their fragments by pixel), measured in the polygon's box
+        # only; the rest as always.
+        first = int(clip[0])
+        cov = coverage_fraction(local, tri[:first], ww, wh, sample_positions(k))
+        poly = np.asarray(clip[1], dtype=np.float64) - [x0, y0]
+        bx0, by0 = (int(max(0, np.floor(poly[:, i].min()))) for i in (0, 1))
+        bx1 = int(min(ww, np.ceil(poly[:, 0].max()) + 1))
+        by1 = int(min(wh, np.ceil(poly[:, 1].max()) + 1))
+        mask = np.zeros((wh, ww), bool)
+        if bx1 > bx0 and by1 > by0:
+            box = (slice(by0, by1), slice(bx0, bx1))
+            mask[box] = polygon_mask(poly, (bx0, by0, bx1, by1))
+            more = coverage_fraction(local - [bx0, by0, 0.0], tri[first:], bx1 - bx0,
+                                     by1 - by0, sample_positions(k))
+            cov[box] = np.where(mask[box], np.minimum(cov[box] + more, np.float32(1.0)),
+                                cov[box])
+        inside = (first, mask)
 
     pixel, ids, w0, w1 = _fragments(local, tri, ww, wh, True, inside)
     w2 = 1.0 - w0 - w1
