@@ -174,6 +174,8 @@ class GLRenderer:
         self._targets: dict[tuple[int, int, int], tuple] = {}
         self._passes: dict[tuple[int, int], tuple] = {}
         self._textures: dict[int, tuple[np.ndarray, Any]] = {}  # id -> (image, texture)
+        #: The clip mask bound when nothing is clipped (one texel, made once).
+        self._no_clip = ctx.texture((1, 1), 1, bytes(1))
 
     def _framebuffers(self, width: int, height: int, k: int):
         """(multisampled, resolved) framebuffers at least ``width x height``, k x k samples.
@@ -374,11 +376,11 @@ class GLRenderer:
         ibo = ctx.buffer(tri.astype("i4").tobytes())
         vao = ctx.vertex_array(self.program, [(vbo, "3f 2f 1f 1f", "position", "uv", "shade",
                                                "clipped")], index_buffer=ibo)
-        if mask is None:  # nothing is flagged: any texture will do
-            mask = np.zeros((1, 1), np.uint8)
-        clip_tex = ctx.texture((mask.shape[1], mask.shape[0]), 1,
-                               np.ascontiguousarray(mask).tobytes())
-        clip_tex.filter = (self._moderngl.NEAREST, self._moderngl.NEAREST)
+        clip_tex = self._no_clip  # nothing flagged: never read
+        if mask is not None:
+            clip_tex = ctx.texture((mask.shape[1], mask.shape[0]), 1,
+                                   np.ascontiguousarray(mask).tobytes())
+            clip_tex.filter = (self._moderngl.NEAREST, self._moderngl.NEAREST)
         raw = np.empty((height, width, 4), np.uint8)
         try:
             big.use()
@@ -405,7 +407,8 @@ class GLRenderer:
             vao.release()
             vbo.release()
             ibo.release()
-            clip_tex.release()
+            if clip_tex is not self._no_clip:
+                clip_tex.release()
         return raw
 
     def _composite_front(self, resolved, width: int, height: int, front: dict):
@@ -459,6 +462,7 @@ class GLRenderer:
         self._targets.clear()
         self._passes.clear()
         self._quad.release()
+        self._no_clip.release()
         self._blur.release()
         self._composite.release()
         for _, tex in self._textures.values():
