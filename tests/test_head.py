@@ -11,6 +11,8 @@ from facemime.render.head import (
     EAR_COLUMNS,
     EAR_RINGS,
     EAR_TINT,
+    HAIRLINE,
+    NECK,
     RINGS,
     SKULL,
     border_loop,
@@ -91,7 +93,38 @@ def test_colours_come_from_the_photo(candide, audrey):
     assert colours.hair @ luma < 80 < colours.skin @ luma
     assert colours.skull[-1].mean(axis=0) @ luma < 90  # the back of the head: hair
     band = head_band(colours)
-    assert band.shape[:2] == (len(RINGS) + 2 + 2 * len(EAR_RINGS), colours.skull.shape[1])
+    assert band.shape[:2] == (len(RINGS) + len(NECK[2]) + 2 * len(EAR_RINGS),
+                              colours.skull.shape[1])
+
+
+def test_the_head_under_the_ears_is_skin(candide, audrey):
+    """audrey.jpg: the skull's columns from the jaw's angle down (their paths back pass
+    under the ear, the jaw and the throat) keep her skin's hue and light until behind
+    the neck; the hair is over the top, from the ears up and at the back of the head.
+    Before the hairline (:data:`HAIRLINE`) the columns at the jaw's angle took two
+    thirds of the hair's colour there: a dark band over the neck in profile. The neck
+    runs from the skin in the jaw's shadow through the skin to the clothes below."""
+    from facemime.render.head import _chroma
+
+    tri = candide.oriented_triangles()
+    colours = head_colours(audrey.image, audrey.uv, tri)
+    luma = np.array([0.299, 0.587, 0.114])
+    border = list(border_loop(tri))
+    out = audrey.uv[border] - audrey.uv.mean(axis=0)
+    up = -out[:, 1] / np.linalg.norm(out, axis=1)
+    below = up < HAIRLINE[0]
+    above = up > HAIRLINE[1]
+    assert below.sum() >= 5 and above.sum() >= 5
+    hair = colours.hair @ luma
+    under = colours.skull[2:RINGS.index(0.7) + 1, :-1][:, below]  # the rings behind the jaw
+    assert (under @ luma > hair + 60).all(), under @ luma
+    assert (np.linalg.norm(_chroma(under.reshape(-1, 3)) - _chroma(colours.skin[None]),
+                           axis=1) < 0.06).all()
+    over = colours.skull[RINGS.index(0.45):, :-1][:, above]
+    assert (np.abs(over @ luma - hair) < 15).all(), over @ luma
+    assert np.allclose(colours.skull[-1], colours.hair)  # the back of the head
+    top, middle, foot = colours.neck[:, 0] @ luma
+    assert top < middle and foot < 40  # the jaw's shadow; the black turtleneck
 
 
 def test_bald_head_takes_the_skin(candide, landmarker_path):
@@ -277,7 +310,7 @@ def test_a_collar_under_the_jaw_takes_the_skin(candide, audrey):
     tri = candide.oriented_triangles()
     colours = head_colours(audrey.image, audrey.uv, tri)
     luma = np.array([0.299, 0.587, 0.114])
-    assert colours.neck[1, 0] @ luma < 40  # the turtleneck below the chin
+    assert colours.neck[-1, 0] @ luma < 40  # the turtleneck below the chin
     border = list(border_loop(tri))
     edge = audrey.uv[border]
     low = edge[:, 1] > np.percentile(edge[:, 1], 75)  # the chin and the jaw's lowest
@@ -291,8 +324,8 @@ def test_a_collar_under_the_jaw_takes_the_skin(candide, audrey):
     screen = np.column_stack([audrey.uv, np.zeros(len(audrey.uv))])
     inside = rasterize(screen, tri, w, h, cull_back=False).triangle >= 0
     below = np.arange(h)[:, None] > audrey.uv[list(MOUTH_LOOP), 1].max()
-    before = _collar(photo, colours.neck[1, 0], colours.skin) & inside & below
-    after = _collar(filled, colours.neck[1, 0], colours.skin) & inside & below
+    before = _collar(photo, colours.neck[-1, 0], colours.skin) & inside & below
+    after = _collar(filled, colours.neck[-1, 0], colours.skin) & inside & below
     assert before.sum() > 300 and after.sum() < 0.05 * before.sum(), (before.sum(), after.sum())
     changed = np.abs(filled - photo).max(axis=2) > 0
     assert not changed[~(inside & below)].any()

@@ -31,9 +31,12 @@ the background), the second the photo's just beyond it over the forehead
 (where that is not the background: like any colour the photo shows far beyond the
 border, over the top and the sides), and the rings behind blend to
 the hair's colour (the photo above the forehead, neither background nor skin; the skin's
-where there is none: a bald head) over the top, the sides and the back, and to the
-skin's under the jaw; the neck runs from the skin's to the photo's below the chin
-(clothes, or more neck); each ear takes the photo's colour beside the face at its
+where there is none: a bald head) over the top, the sides from the ears up
+(:data:`HAIRLINE`) and the back, and to the skin's below the ears (the jaw's underside,
+the throat, the side of the neck), whose columns turn to the hair of the back of the
+head only behind the neck (:data:`NAPE`); the neck runs from the skin in the jaw's
+shadow (:data:`NECK_SHADOW`) through the skin's to the photo's below the chin (clothes,
+or more neck); each ear takes the photo's colour beside the face at its
 height where that is skin (a frontal photo shows the ears there), else the skin's a
 little redder (the views darken its bowl); the hair's where the photo shows hair there (the
 ear is under it). The views light it by its own normals. The front view does not
@@ -52,15 +55,21 @@ from .cpu import rasterize, sample_bilinear
 
 __all__ = ["border_loop", "head_mesh", "split_ears", "ear_shading", "head_colours",
            "collar_fill", "COLLAR_DISTANCE", "COLLAR_SHADE",
-           "head_band", "HeadMesh", "HeadColours", "ear_grid", "SKULL", "NECK", "RINGS",
+           "head_band", "HeadMesh", "HeadColours", "ear_grid", "SKULL", "NECK", "NECK_SHADOW",
+           "HAIRLINE", "NAPE", "RINGS",
            "BAND_CELL", "EAR", "EAR_RINGS", "EAR_RELIEF", "EAR_COLUMNS", "EAR_SPREAD",
            "EAR_TINT", "EAR_SHADE"]
 
 #: The skull: an ellipsoid's centre and radii (model units, the mean shape's: the
 #: mask's border runs over its front; its back 1.5 units behind the face).
 SKULL = ((0.0, 0.25, -0.55), (0.62, 1.2, 0.98))
-#: The neck: centre (x, z), radii (x, z), and the heights its tube runs between.
-NECK = ((0.0, -0.5), (0.42, 0.46), (-0.5, -2.2))
+#: The neck: centre (x, z), radii (x, z), and the heights of its tube's rings: its top
+#: inside the skull, a ring below the jaw (the tube leaves the skull between the two,
+#: at about -0.65 at the sides to -0.85 at the front and back), its foot.
+NECK = ((0.0, -0.5), (0.42, 0.46), (-0.5, -1.2, -2.2))
+#: The neck's top ring is the skin darkened by this much: the neck under the jaw, in
+#: its shadow.
+NECK_SHADOW = 0.25
 #: Where along the way from the border to the back of the head each ring lies.
 RINGS = (0.0, 0.08, 0.25, 0.45, 0.7, 1.0)
 #: An ear (the mean shape's, model units: the mask is 1.91 units from chin to
@@ -106,6 +115,16 @@ COLLAR_SHADE = 0.15
 #: Texels a vertex's colour takes in the band: one, at whose centre its texture
 #: coordinate lies, so that the renderers' bilinear sampling blends neighbours smoothly.
 BAND_CELL = 1
+#: The hairline at the sides of the head, as the outward direction's up component of
+#: the mask's border columns: below the first their paths back are skin (the jaw's
+#: underside, the side of the neck under the ear), above the second hair, blended
+#: between (the border's columns beside the ears lie at about 0.3 up, those at the jaw's
+#: angle at about -0.3).
+HAIRLINE = (-0.2, 0.25)
+#: How late the skin's columns turn to the hair of the back of the head: at ring
+#: fraction ``w`` their hair share is ``w ** (1 + NAPE (1 - s))``, ``s`` their share of
+#: the side's hair (:data:`HAIRLINE`): the hair starts behind the neck, at the nape.
+NAPE = 4.0
 #: Where the background is looked at: this far beyond the border (fractions of the
 #: face's height), over the top and the sides.
 FAR_REACH = 0.5
@@ -154,8 +173,8 @@ class HeadMesh:
     ----------
     vertices : (H, 3) ndarray
         Model coordinates: the skull's grid (``len(RINGS)`` rings of ``m + 1`` columns,
-        ``m`` the border's length, row by row), then the neck's (2 rings of
-        ``NECK_COLUMNS + 1``).
+        ``m`` the border's length, row by row), then the neck's (``len(NECK[2])``
+        rings of ``NECK_COLUMNS + 1``, top to foot).
     triangles : (T, 3) ndarray of int64
         Into ``vertices``, wound outwards (the normal ``(b - a) x (c - a)`` points away
         from the skull's centre, or the neck's axis).
@@ -299,16 +318,16 @@ def head_mesh(g: np.ndarray, rest: np.ndarray, triangles: np.ndarray) -> HeadMes
     m = len(border)
     skull = np.concatenate([np.concatenate([ring, ring[:1]]) for ring in rings])
     tris = [_grid(m + 1, len(RINGS), 0)]
-    (cx, cz), (rx, rz), (top, bottom) = NECK
+    (cx, cz), (rx, rz), heights = NECK
     s = np.linspace(0, 2 * np.pi, NECK_COLUMNS + 1)
     tube = [np.column_stack([cx * k[0] + rx * k[0] * np.sin(s),
                              np.full(len(s), centre[1] + (y - SKULL[0][1]) * k[1]),
-                             cz * k[2] + rz * k[2] * np.cos(s)]) for y in (top, bottom)]
+                             cz * k[2] + rz * k[2] * np.cos(s)]) for y in heights]
     first = len(skull)
-    tris.append(_grid(NECK_COLUMNS + 1, 2, first))
+    tris.append(_grid(NECK_COLUMNS + 1, len(heights), first))
     fixed = np.concatenate(rings[1:])  # the rings fixed to the rest mask
     ears = _ears(np.concatenate([centre, radii, k, fixed.reshape(-1)]).tobytes())
-    ear_first = first + 2 * (NECK_COLUMNS + 1)
+    ear_first = first + len(heights) * (NECK_COLUMNS + 1)
     ear_size = len(EAR_RINGS) * (EAR_COLUMNS + 1)
     tris += [_ear_fans() + ear_first + e * ear_size for e in range(2)]
     vertices = np.concatenate([skull, *tube, *(ear.reshape(-1, 3) for ear in ears)])
@@ -330,9 +349,10 @@ def head_mesh(g: np.ndarray, rest: np.ndarray, triangles: np.ndarray) -> HeadMes
     tri = tri[np.linalg.norm(np.cross(b3 - a, c - a), axis=1) > 1e-12]
     skull_cells = np.stack(np.meshgrid(np.arange(m + 1), np.arange(len(RINGS))), -1)
     neck_cells = np.stack(np.meshgrid(np.arange(NECK_COLUMNS + 1),
-                                      len(RINGS) + np.arange(2)), -1)
+                                      len(RINGS) + np.arange(len(heights))), -1)
     ear_cells = np.stack(np.meshgrid(np.arange(EAR_COLUMNS + 1),
-                                     len(RINGS) + 2 + np.arange(2 * len(EAR_RINGS))), -1)
+                                     len(RINGS) + len(heights)
+                                     + np.arange(2 * len(EAR_RINGS))), -1)
     cell = np.concatenate([skull_cells.reshape(-1, 2), neck_cells.reshape(-1, 2),
                            ear_cells.reshape(-1, 2)])
     return HeadMesh(vertices, tri, cell)
@@ -386,8 +406,10 @@ class HeadColours:
     ----------
     skull : (len(RINGS), m + 1, 3) ndarray
         Each skull vertex's, ring by ring.
-    neck : (2, NECK_COLUMNS + 1, 3) ndarray
-        The neck's top and bottom rings'.
+    neck : (len(NECK[2]), NECK_COLUMNS + 1, 3) ndarray
+        The neck's rings', top to foot: the skin in the jaw's shadow
+        (:data:`NECK_SHADOW`), the skin, the photo's below the chin (``neck[-1]``: the
+        clothes, or more neck).
     skin, hair : (3,) ndarray
         The face's median colour and the hair's (the skin's on a bald head).
     ears : (2, len(EAR_RINGS), EAR_COLUMNS + 1, 3) ndarray
@@ -601,17 +623,21 @@ def head_colours(image: np.ndarray, uv: np.ndarray, triangles: np.ndarray) -> He
     # (over the top only: beside the cheeks a photo shows ears, hair or the backdrop)
     keep = _unlike(beyond, background, BACKGROUND_DISTANCE) & (up > 0.5)
     ring1 = np.where(keep[:, None], beyond, ring0)
-    # Behind: hair over the top, sides and back, skin under the jaw, by the column's height.
-    low = np.clip(-up, 0.0, 1.0)[:, None]  # 1 at the chin, 0 at the ears and above
-    target = hair * (1 - low) + skin * low
+    # Behind: hair over the top and the sides from the ears up, skin below them (the
+    # jaw's underside, the throat, the side of the neck under the ear), by the column's
+    # height; the back of the head is hair, which the skin's columns reach only
+    # behind the neck (the nape).
+    side = np.clip((up - HAIRLINE[0]) / (HAIRLINE[1] - HAIRLINE[0]), 0.0, 1.0)[:, None]
+    target = hair * side + skin * (1 - side)
     rows = [ring0, ring1]
     for t in RINGS[2:]:
         w = (t - RINGS[1]) / (RINGS[-1] - RINGS[1])
-        behind = target * (1 - w) + hair * w  # the back of the head: hair
+        h = w ** (1.0 + NAPE * (1 - side))
+        behind = target * (1 - h) + hair * h
         rows.append(ring1 * (1 - min(1.0, 2.5 * w)) + behind * min(1.0, 2.5 * w))
     skull = np.stack([np.concatenate([r, r[:1]]) for r in rows])
-    neck = np.stack([np.broadcast_to(0.9 * skin, (NECK_COLUMNS + 1, 3)),
-                     np.broadcast_to(clothes, (NECK_COLUMNS + 1, 3))])
+    neck = np.stack([np.broadcast_to(c, (NECK_COLUMNS + 1, 3))
+                     for c in ((1 - NECK_SHADOW) * skin, 0.9 * skin, clothes)])
     # The ears: the subject's left one beside the image's right of the face; one colour
     # each (the views shade its bowl, :func:`ear_shading`).
     sideways = np.abs(up) < EAR_SIDE
@@ -631,7 +657,7 @@ def collar_fill(image: np.ndarray, uv: np.ndarray, triangles: np.ndarray,
     from the front the view composites into the photo, which shows the same there, but
     a turned view sees the jaw's underside, black. In each column of the mask below the
     mouth, the run of pixels like the clothes (:data:`COLLAR_DISTANCE` of
-    ``colours.neck[1]``, the photo below the chin) that reaches the mask's lower edge
+    ``colours.neck[-1]``, the photo below the chin) that reaches the mask's lower edge
     takes the colour just above it (the skin at the chin's edge, smoothed across the
     columns), darkening by :data:`COLLAR_SHADE` towards the edge.
 
@@ -663,7 +689,7 @@ def collar_fill(image: np.ndarray, uv: np.ndarray, triangles: np.ndarray,
                        cull_back=False).triangle >= 0
     view = out[y0:y1, x0:x1]
     skin = colours.skin
-    collar = _collar(view, colours.neck[1, 0], skin) & inside
+    collar = _collar(view, colours.neck[-1, 0], skin) & inside
     # The run that reaches the mask's lower edge in each column: collar (or outside)
     # from the edge up.
     from_edge = np.cumprod((collar | ~inside)[::-1], axis=0)[::-1].astype(bool) & inside
@@ -697,8 +723,9 @@ def head_band(colours: HeadColours) -> np.ndarray:
     ears = colours.ears.reshape(-1, *colours.ears.shape[2:])
     m = max(colours.skull.shape[1], colours.neck.shape[1], ears.shape[1])
     rows = colours.skull.shape[0]
-    band = np.zeros((rows + 2 + len(ears), m, 3))
+    necks = len(colours.neck)
+    band = np.zeros((rows + necks + len(ears), m, 3))
     band[:rows, :colours.skull.shape[1]] = colours.skull
-    band[rows:rows + 2, :colours.neck.shape[1]] = colours.neck
-    band[rows + 2:, :ears.shape[1]] = ears
+    band[rows:rows + necks, :colours.neck.shape[1]] = colours.neck
+    band[rows + necks:, :ears.shape[1]] = ears
     return np.repeat(np.repeat(band, BAND_CELL, axis=0), BAND_CELL, axis=1).astype(np.float32)
