@@ -416,3 +416,52 @@ def test_a_window_beside_the_jaw_is_not_the_head(candide, landmarker_path):
     rings = colours.skull[:2].reshape(-1, 3)
     cyan = (rings[:, 1] > rings[:, 0] + 40) & (rings[:, 2] > rings[:, 0] + 40)
     assert not cyan.any(), rings[cyan]
+
+
+def _border_dips(view: np.ndarray, screen: np.ndarray, border: list[int]) -> np.ndarray:
+    """How much darker the view is on the mask's border than the darker of its two sides
+    3 pixels away, at 7 points of each border edge whose sides are both drawn (neither
+    the plain background): grey levels, > 0 where a line shows."""
+    from facemime.render.compose import BACKGROUND
+
+    luma = np.asarray(view, dtype=float) @ [0.299, 0.587, 0.114]
+    flat = np.asarray(view, dtype=float)
+    b = screen[border]
+    out = []
+    for i in range(len(b)):
+        a, d = b[i], b[(i + 1) % len(b)] - b[i]
+        n = np.array([d[1], -d[0]]) / max(float(np.linalg.norm(d)), 1e-9)
+        for u in np.linspace(0.2, 0.8, 7):
+            q = a + u * d
+            sides = [np.rint(q + k * 3 * n).astype(int) for k in (1, -1)]
+            if any(np.abs(flat[y, x] - BACKGROUND).max() < 12 for x, y in sides):
+                continue
+            x, y = np.rint(q).astype(int)
+            out.append(min(luma[y1, x1] for x1, y1 in sides) - luma[y - 1:y + 2, x - 1:x + 2].min())
+    return np.array(out)
+
+
+@pytest.mark.parametrize("photo", ["SeanConnery.jpg", "obama4_crop.jpg"])
+def test_no_line_where_the_face_meets_the_head(candide, landmarker_path, renderer, photo):
+    """In profile the mask's border is the skull's first ring: drawn one over the other,
+    the two passes' edge pixels let the dark background through between them, a thin
+    line around the face (border 4 to 10 grey levels darker than its sides in
+    median, on these photos and both renderers). The head is painted whole under the
+    face's edge: under 2.5."""
+    from conftest import shared_file
+    from facemime.model.candide import rotation_matrix
+    from facemime.retarget.target import Target
+
+    target = Target.from_photo(shared_file("data", "images", photo), candide,
+                               landmarker=landmarker_path)
+    tri = candide.oriented_triangles()
+    rest = candide.deform(sigma=target.shape_units, alpha=target.rest_alpha)
+    settings = ViewSettings(size=384, renderer=renderer)
+    scale, centre = profile_frame(rest, settings.yaw, 384)
+    view = profile_view(target, rest, tri, settings, (scale, centre), rest=rest)
+    p = rest @ rotation_matrix(np.radians(settings.yaw), 0.0, 0.0).T
+    screen = np.stack([(p[:, 0] - centre[0]) * scale + 192,
+                       -(p[:, 1] - centre[1]) * scale + 192], axis=1)
+    dips = _border_dips(view, screen, list(border_loop(tri)))
+    assert len(dips) > 60
+    assert np.median(dips) < 2.5, np.median(dips)

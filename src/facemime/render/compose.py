@@ -762,6 +762,12 @@ def _draw_behind(out: np.ndarray, renderer: Renderer, screen: np.ndarray, face: 
     (``ear``: triangles of the vertices between the face's and the head's) has sharp
     edges: it is drawn at the view's resolution in a window of its own, so that the
     face's window stays the face's. ``clip`` goes to the face's pass.
+
+    The mask's border is the skull's first ring, so the face's edge pixels are the
+    skull's edge pixels too: each covers part of such a pixel, and painted one over the
+    other they let the background through the rest (a thin dark line around the face).
+    Under the face's edge the head is painted whole instead (its colour over its own
+    coverage), as a z-buffer drawing both at once would show it.
     """
     size_y, size_x = out.shape[:2]
     f = HEAD_RESOLUTION
@@ -775,6 +781,7 @@ def _draw_behind(out: np.ndarray, renderer: Renderer, screen: np.ndarray, face: 
         small, head - n, uv[n:], texture, hw, hh, shading=shade[0], supersample=supersample)
     # The head over the (plain) background at its own resolution, doubled into the view.
     h, w = head_cover.shape
+    whole = None  # the head painted whole, where it covers anything (view pixels)
     if head_cover.size:
         under = out[int(hy / f), int(hx / f)].astype(np.float32)  # the plain background
         flat = head_colour + under * (1 - head_cover[..., None])
@@ -782,6 +789,7 @@ def _draw_behind(out: np.ndarray, renderer: Renderer, screen: np.ndarray, face: 
         big = _double(flat)[:size_y - by0, :size_x - bx0]
         out[by0:by0 + big.shape[0], bx0:bx0 + big.shape[1]] = np.clip(
             np.rint(big), 0, 255).astype(np.uint8)
+        whole = (bx0, by0, head_cover, head_colour)
     passes = [(screen[:m], face, uv[:m], shade[1], False)]
     if ear is not None and m < n:
         passes.insert(0, (screen[m:n], np.asarray(ear) - m, uv[m:n], shade[2], True))
@@ -796,9 +804,60 @@ def _draw_behind(out: np.ndarray, renderer: Renderer, screen: np.ndarray, face: 
                 supersample=supersample, clip=clip)
         fh, fw = coverage.shape
         part = out[y0:y0 + fh, x0:x0 + fw].astype(np.float32)
+        if whole is not None and not still:
+            _head_whole(part, coverage, (x0, y0), whole)
         part *= 1 - coverage[..., None]
         part += colour
         out[y0:y0 + fh, x0:x0 + fw] = np.clip(np.rint(part), 0, 255).astype(np.uint8)
+
+
+#: How many pixels beside the face's edge the head is painted whole (:func:`_head_whole`):
+#: as far as the head's layer, doubled from half the view's resolution, fades.
+HEAD_EDGE = 2
+
+
+def _grown(mask: np.ndarray, pixels: int) -> np.ndarray:
+    """``mask`` grown by ``pixels`` in each direction (a square's reach)."""
+    out = mask.copy()
+    for _ in range(pixels):
+        grown = out.copy()
+        grown[1:] |= out[:-1]
+        grown[:-1] |= out[1:]
+        grown[:, 1:] |= grown[:, :-1].copy()
+        grown[:, :-1] |= grown[:, 1:].copy()
+        out = grown
+    return out
+
+
+def _head_whole(part: np.ndarray, coverage: np.ndarray, at: tuple[int, int],
+                whole: tuple[int, int, np.ndarray, np.ndarray]) -> None:
+    """Under the face's edge (pixels it partly covers and those :data:`HEAD_EDGE`
+    beside them, in its window ``part`` at ``at``), the head's own colour where it
+    covers anything (see :func:`_draw_behind`): ``whole`` is the head's layer at half
+    resolution (its left and top in the view, its coverage and premultiplied colour),
+    looked up as :func:`_double` doubles it."""
+    bx0, by0, cover, colour = whole
+    near = _grown(coverage > 0, HEAD_EDGE) & (coverage < 1)
+    ys, xs = np.nonzero(near)
+    y, x = ys + at[1] - by0, xs + at[0] - bx0  # in the doubled layer
+    h, w = cover.shape
+    inside = (y >= 0) & (x >= 0) & (y < 2 * h) & (x < 2 * w)
+    ys, xs, y, x = ys[inside], xs[inside], y[inside], x[inside]
+    c = _doubled_at(cover[..., None], y, x)[:, 0]
+    mine = c > 1e-3
+    part[ys[mine], xs[mine]] = np.clip(
+        _doubled_at(colour, y[mine], x[mine]) / c[mine, None], 0, 255)
+
+
+def _doubled_at(planes: np.ndarray, y: np.ndarray, x: np.ndarray) -> np.ndarray:
+    """(N, C) :func:`_double` of ``planes`` (h, w, C) at its pixels (``y``, ``x``), without
+    doubling the rest."""
+    h, w = planes.shape[:2]
+    i, j = y // 2, x // 2
+    ni = np.clip(i + np.where(y % 2 == 1, 1, -1), 0, h - 1)
+    nj = np.clip(j + np.where(x % 2 == 1, 1, -1), 0, w - 1)
+    p = np.asarray(planes, dtype=np.float32)
+    return (0.5625 * p[i, j] + 0.1875 * (p[i, nj] + p[ni, j]) + 0.0625 * p[ni, nj])
 
 
 _STILL: dict[bytes, tuple[np.ndarray, np.ndarray, tuple[int, int]]] = {}
