@@ -465,3 +465,18 @@ def test_no_line_where_the_face_meets_the_head(candide, landmarker_path, rendere
     dips = _border_dips(view, screen, list(border_loop(tri)))
     assert len(dips) > 60
     assert np.median(dips) < 2.5, np.median(dips)
+
+
+def test_the_head_layer_looked_up_as_doubled():
+    """The face's edge looks the head's layer up at its pixels as the view doubles it
+    (:func:`compose._doubled_at` against :func:`compose._double`), odd sizes included;
+    :func:`compose._grown` grows a mask by a square's reach."""
+    rng = np.random.default_rng(5)
+    planes = rng.uniform(0, 255, (7, 9, 3)).astype(np.float32)
+    y, x = np.mgrid[0:14, 0:18]
+    looked = compose._doubled_at(planes, y.ravel(), x.ravel())
+    assert np.allclose(looked, compose._double(planes).reshape(-1, 3), atol=1e-4)
+    mask = np.zeros((9, 9), bool)
+    mask[4, 4] = True
+    grown = compose._grown(mask, 2)
+    assert grown.sum() == 25 and grown[2:7, 2:7].all()
