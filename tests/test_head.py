@@ -470,7 +470,10 @@ def test_no_line_where_the_face_meets_the_head(candide, landmarker_path, rendere
 def test_the_head_layer_looked_up_as_doubled():
     """The face's edge looks the head's layer up at its pixels as the view doubles it
     (:func:`compose._doubled_at` against :func:`compose._double`), odd sizes included;
-    :func:`compose._grown` grows a mask by a square's reach."""
+    :func:`~facemime.render.cpu.grown_mask` grows a mask by a square's reach, or by
+    its 4 neighbours."""
+    from facemime.render.cpu import grown_mask
+
     rng = np.random.default_rng(5)
     planes = rng.uniform(0, 255, (7, 9, 3)).astype(np.float32)
     y, x = np.mgrid[0:14, 0:18]
@@ -478,5 +481,8 @@ def test_the_head_layer_looked_up_as_doubled():
     assert np.allclose(looked, compose._double(planes).reshape(-1, 3), atol=1e-4)
     mask = np.zeros((9, 9), bool)
     mask[4, 4] = True
-    grown = compose._grown(mask, 2)
+    grown = grown_mask(mask, 2, square=True)
     assert grown.sum() == 25 and grown[2:7, 2:7].all()
+    diamond = grown_mask(mask, 2)
+    assert diamond.sum() == 13 and diamond[4, 2:7].all() and diamond[2:7, 4].all()
+    assert not diamond[3, 2] and diamond[3, 3]

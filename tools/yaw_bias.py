@@ -39,10 +39,7 @@ PHOTOS = ("audrey.jpg", "obama4_crop.jpg", "SeanConnery.jpg", "cage.jpg", "walte
 
 
 def facemime(*args: str) -> None:
-    env = dict(os.environ)
-    env.setdefault("FACEMIME_CANDIDE", str(SHARED / "models" / "candide3.wfm"))
-    env.setdefault("FACEMIME_LANDMARKER", str(SHARED / "models" / "face_landmarker.task"))
-    subprocess.run([sys.executable, "-m", "facemime", *args, "--quiet"], env=env, check=True,
+    subprocess.run([sys.executable, "-m", "facemime", *args, "--quiet"], check=True,
                    stdout=subprocess.DEVNULL)
 
 
@@ -55,7 +52,7 @@ def render_sweep(photo: Path, folder: Path, yaws: np.ndarray) -> None:
     from facemime.render.compose import ViewSettings, profile_frame, profile_view
     from facemime.retarget.target import Target
 
-    model = load_candide(os.environ.get("FACEMIME_CANDIDE"))
+    model = load_candide()
     target = Target.from_photo(photo, model)
     rest = model.deform(sigma=target.shape_units, alpha=target.rest_alpha)
     triangles = model.oriented_triangles()
@@ -90,6 +87,10 @@ def main() -> int:
     args = parser.parse_args()
     from facemime.errors import InputError
 
+    # The shared models, for the renders here and the tracking and fits it runs.
+    os.environ.setdefault("FACEMIME_CANDIDE", str(SHARED / "models" / "candide3.wfm"))
+    os.environ.setdefault("FACEMIME_LANDMARKER",
+                          str(SHARED / "models" / "face_landmarker.task"))
     yaws = np.linspace(-args.yaw, args.yaw, args.steps)
     per_photo, gains, drifts = [], [], []
     with tempfile.TemporaryDirectory() as tmp:

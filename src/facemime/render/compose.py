@@ -34,7 +34,7 @@ from ..model.candide import model_to_image, rotation_matrix, vertex_normals
 from ..model.vertices import MOUTH_LOOP
 from ..retarget.target import Target
 from . import RENDERERS, Renderer, get_renderer
-from .cpu import Clip, box_blur, coverage_mask, mesh_window
+from .cpu import Clip, box_blur, coverage_mask, grown_mask, mesh_window
 from .eyes import (
     EyeLayers,
     eye_layers,
@@ -816,19 +816,6 @@ def _draw_behind(out: np.ndarray, renderer: Renderer, screen: np.ndarray, face: 
 HEAD_EDGE = 2
 
 
-def _grown(mask: np.ndarray, pixels: int) -> np.ndarray:
-    """``mask`` grown by ``pixels`` in each direction (a square's reach)."""
-    out = mask.copy()
-    for _ in range(pixels):
-        grown = out.copy()
-        grown[1:] |= out[:-1]
-        grown[:-1] |= out[1:]
-        grown[:, 1:] |= grown[:, :-1].copy()
-        grown[:, :-1] |= grown[:, 1:].copy()
-        out = grown
-    return out
-
-
 def _head_whole(part: np.ndarray, coverage: np.ndarray, at: tuple[int, int],
                 whole: tuple[int, int, np.ndarray, np.ndarray]) -> None:
     """Under the face's edge (pixels it partly covers and those :data:`HEAD_EDGE`
@@ -837,7 +824,7 @@ def _head_whole(part: np.ndarray, coverage: np.ndarray, at: tuple[int, int],
     resolution (its left and top in the view, its coverage and premultiplied colour),
     looked up as :func:`_double` doubles it."""
     bx0, by0, cover, colour = whole
-    near = _grown(coverage > 0, HEAD_EDGE) & (coverage < 1)
+    near = grown_mask(coverage > 0, HEAD_EDGE, square=True) & (coverage < 1)
     ys, xs = np.nonzero(near)
     y, x = ys + at[1] - by0, xs + at[0] - bx0  # in the doubled layer
     h, w = cover.shape

@@ -19,7 +19,7 @@ import numpy as np
 
 __all__ = ["Raster", "rasterize", "sample_bilinear", "render_textured", "render_window",
            "full_frame", "mesh_window", "coverage_mask", "coverage_fraction", "polygon_mask",
-           "box_blur", "owners_in_box", "Clip"]
+           "box_blur", "owners_in_box", "grown_mask", "Clip"]
 
 #: What a renderer may be told to clip: ``(first, polygon)``, the triangles from index
 #: ``first`` on drawn only inside ``polygon`` ((k, 2) float pixels, star-shaped: a fan
@@ -538,6 +538,21 @@ class CPURenderer:
                                                  supersample=supersample, clip=clip)
         part = colour + np.array(background, dtype=np.float32) * (1 - coverage[..., None])
         return np.clip(np.rint(part), 0, 255).astype(np.uint8), origin
+
+
+def grown_mask(mask: np.ndarray, pixels: int, *, square: bool = False) -> np.ndarray:
+    """A (h, w) bool ``mask`` grown by ``pixels`` each way: by its 4 neighbours a step, or
+    with ``square`` its 8 (a square's reach). A copy."""
+    out = np.array(mask, dtype=bool, copy=True)
+    for _ in range(pixels):
+        grown = out.copy()
+        grown[1:] |= out[:-1]
+        grown[:-1] |= out[1:]
+        across = grown if square else out
+        grown[:, 1:] |= across[:, :-1].copy()
+        grown[:, :-1] |= across[:, 1:].copy()
+        out = grown
+    return out
 
 
 def polygon_mask(polygon: np.ndarray, box: tuple[int, int, int, int]) -> np.ndarray:

@@ -65,7 +65,7 @@ __all__ = ["border_loop", "head_mesh", "split_ears", "ear_shading", "head_colour
 SKULL = ((0.0, 0.25, -0.55), (0.62, 1.2, 0.98))
 #: The neck: centre (x, z), radii (x, z), and the heights of its tube's rings: its top
 #: inside the skull, a ring below the jaw (the tube leaves the skull between the two,
-#: at about -0.65 at the sides to -0.85 at the front and back), its foot.
+#: at about -0.63 at the sides, -0.78 at the front and -0.84 at the back), its foot.
 NECK = ((0.0, -0.5), (0.42, 0.46), (-0.5, -1.2, -2.2))
 #: The neck's top ring is the skin darkened by this much: the neck under the jaw, in
 #: its shadow.

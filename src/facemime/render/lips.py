@@ -30,7 +30,7 @@ import numpy as np
 
 from ..model.vertices import INNER_LIP_LEFT, INNER_LIP_MIDLINE, INNER_LIP_RIGHT, MOUTH_LOOP
 from ..tracking.track import MOUTH_OPENING
-from .cpu import owners_in_box, polygon_mask
+from .cpu import grown_mask, owners_in_box, polygon_mask
 from .eyes import polyline_distance
 from .mouth import lip_gap
 
@@ -103,14 +103,7 @@ def closed_lips_image(image: np.ndarray, opening: np.ndarray, *, grow: int = GRO
     out = np.array(img, copy=True)
     if x1 <= x0 or y1 <= y0:
         return out
-    inside = polygon_mask(poly, (x0, y0, x1, y1))
-    for _ in range(grow):  # grown by one pixel each way, 4-connected
-        grown = inside.copy()
-        grown[1:] |= inside[:-1]
-        grown[:-1] |= inside[1:]
-        grown[:, 1:] |= inside[:, :-1]
-        grown[:, :-1] |= inside[:, 1:]
-        inside = grown
+    inside = grown_mask(polygon_mask(poly, (x0, y0, x1, y1)), grow)  # 4-connected
     patch = out[y0:y1, x0:x1].astype(np.float64)
     for j in np.flatnonzero(inside.any(axis=0)):
         rows = np.flatnonzero(inside[:, j])
