@@ -1,8 +1,8 @@
 """How closed a rendered target's eyes look, against the closure the driver asks for.
 
-For each photo, a driver that only closes its eyes (the photo's own rest mask with both
-upper lids lowered to a fraction ``c`` of its lid gap, nothing else) is carried onto the
-photo through the contacts (:func:`facemime.retarget.contacts.contact_alpha`, as
+For each photo, a driver that only closes its eyes (the photo's own rest mask with its
+lids closed by "Eyes closed", AUV6, to a fraction ``c`` of their gap, nothing else) is
+carried onto the photo through the contacts (:func:`facemime.retarget.contacts.contact_alpha`, as
 ``animate`` carries any driver), drawn by the front view (CPU renderer, 512 px) and read
 back by MediaPipe as the judge reads a rendered video: the mean of both eyes'
 ``1 - aperture / aperture at c = 0`` (:func:`facemime.judge.eye_aperture`). A faithful
@@ -29,17 +29,16 @@ PHOTOS = ("audrey.jpg", "obama4_crop.jpg", "SeanConnery.jpg", "walter2_crop.jpg"
 
 
 def closed_driver(model, rest: np.ndarray, closures: np.ndarray) -> np.ndarray:
-    """(n, V, 3) the rest mask ``rest`` with both upper lids lowered to each of
-    ``closures`` (n,) of its lid gap, by the lids' own units."""
-    from facemime.retarget.contacts import EYES, contact_geometry, eye_apertures
+    """(n, V, 3) the rest mask ``rest`` with its eyes closed to each of ``closures`` (n,)
+    of its lid gap (the mean of both eyes), by "Eyes closed" (AUV6), as the fit closes a
+    blinking driver's."""
+    from facemime.retarget.contacts import eye_apertures
 
-    geo = contact_geometry(model)
-    gap = eye_apertures(rest[None])[0]
-    out = np.repeat(rest[None], len(closures), axis=0)
-    for i, (uid, _) in enumerate(EYES):
-        unit = model.action_units[model.action_unit_index(uid)]
-        out += (-np.asarray(closures)[:, None, None] * gap[i] / geo.eye[i]) * unit[None]
-    return out
+    unit = model.action_units[model.action_unit_index("AUV6")]
+    gap = eye_apertures(rest[None])[0].mean()
+    per_unit = gap - eye_apertures((rest + unit)[None])[0].mean()
+    amounts = np.asarray(closures, dtype=np.float64) * gap / per_unit
+    return rest[None] + amounts[:, None, None] * unit[None]
 
 
 def response(photo: Path, closures: np.ndarray, landmarker) -> tuple[np.ndarray, np.ndarray]:
@@ -57,14 +56,14 @@ def response(photo: Path, closures: np.ndarray, landmarker) -> tuple[np.ndarray,
     target = Target.from_photo(photo, model)
     rest = model.deform(sigma=target.shape_units, alpha=target.rest_alpha)
     driver = closed_driver(model, rest, closures)
-    correction = contact_alpha(model, np.repeat(rest[None], len(closures), axis=0), rest,
-                               driver, rest, target_lids=target.lid_ratio,
-                               target_alpha=target.rest_alpha)
+    # The target is the driver's own face here: its masks are the driver's, before the
+    # contacts correct them.
+    correction = contact_alpha(model, driver, rest, driver, rest,
+                               target_lids=target.lid_ratio, target_alpha=target.rest_alpha)
     triangles = model.oriented_triangles()
     settings = ViewSettings(size=512, renderer="cpu")
     apertures = []
-    for alpha in target.rest_alpha + correction:
-        g = model.deform(sigma=target.shape_units, alpha=alpha)
+    for g in driver + np.einsum("nk,kvc->nvc", correction, model.action_units):
         faces = landmarker.detect(front_view(target, g, triangles, settings, rest=rest))
         if not faces:
             apertures.append(np.nan)
