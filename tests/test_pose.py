@@ -233,6 +233,34 @@ def test_warm_start_from_the_last_frame(candide, dense):
         solve_pose(following[:5], problem, first.rotation[:5], warm=first)
 
 
+def test_each_frame_is_solved_alone(candide, dense):
+    """Frames are batched for speed only: a clip of more frames than the solver steps
+    together (frames stopping early hand their place to later ones) fits each frame as
+    it fits alone or in another order, to rounding; the warm start given is not written."""
+    from facemime.fitting import pose
+
+    units = load_unit_set()
+    problem = PoseProblem.build(candide, dense.vertices, np.zeros(candide.n_shape_units), units)
+    n = 2 * pose._POOL + 17
+    observed, truth = synthetic(candide, dense, units, n, seed=31, noise=0.5)
+    start = rotate_small(np.radians(np.random.default_rng(32).normal(0, 3, (n, 3))),
+                         truth["rotation"])
+    whole = solve_pose(observed, problem, start)
+    assert len(set(whole.iterations)) > 1  # frames stop after different numbers of steps
+    order = np.random.default_rng(33).permutation(n)
+    shuffled = solve_pose(observed[order], problem, start[order])
+    alone = [solve_pose(observed[i:i + 1], problem, start[i:i + 1]) for i in (0, 70, n - 1)]
+    for got, rows in [(shuffled, order)] + [(a, [i]) for a, i in zip(alone, (0, 70, n - 1))]:
+        np.testing.assert_array_equal(got.iterations, whole.iterations[rows])
+        for name in ("rotation", "scale", "translation", "actions", "residual"):
+            np.testing.assert_allclose(getattr(got, name), getattr(whole, name)[rows],
+                                       rtol=1e-9, atol=1e-9)
+    kept = whole.actions.copy(), whole.scale.copy(), whole.translation.copy()
+    solve_pose(observed, problem, start, warm=whole)
+    for before, after in zip(kept, (whole.actions, whole.scale, whole.translation)):
+        np.testing.assert_array_equal(before, after)
+
+
 def test_bounds_are_kept(candide, dense):
     """A unit pushed past its bound by the data stops at the bound."""
     units = no_penalty(load_unit_set().subset(("AUV11", "AUV0")))

@@ -65,6 +65,8 @@ Z_WEIGHT = 0.1
 VISIBILITY_RAMP = 0.35
 MIN_VISIBILITY = 0.05
 _CHUNK = 64
+#: Frames stepped together by :func:`solve_pose` (a pool refilled as frames stop).
+_POOL = 64
 #: ``F`` of the camera: model axes (y up) to image axes (y down), depth kept.
 IMAGE_FLIP = np.array([1.0, -1.0, 1.0])
 _UNIT_KEYS = ("lower", "upper", "penalty", "why")
@@ -191,7 +193,9 @@ class PoseProblem:
     (nnz,) and ``nz_disp`` (nnz, 3), the nonzero (unit, point) displacements sorted by
     unit, with ``unit_starts`` and ``unit_rows`` (their runs and Hessian rows);
     ``pair_a``, ``pair_b`` (the nonzeros sharing a point), ``pair_starts`` and
-    ``pair_cells`` (their runs per (unit, unit) cell).
+    ``pair_cells`` (their runs per (unit, unit) cell), ``pair_point`` (their point) and
+    ``pair_dot`` (their displacements' dot product); ``nz_dot_base`` (nnz,) each
+    displacement's dot product with the mask's point.
     """
 
     base: np.ndarray
@@ -212,6 +216,9 @@ class PoseProblem:
     pair_b: np.ndarray = field(init=False, repr=False)
     pair_starts: np.ndarray = field(init=False, repr=False)
     pair_cells: np.ndarray = field(init=False, repr=False)
+    pair_point: np.ndarray = field(init=False, repr=False)
+    pair_dot: np.ndarray = field(init=False, repr=False)
+    nz_dot_base: np.ndarray = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         """The nonzero (unit, point) pairs, sorted by unit, and their same-point pairs."""
@@ -231,7 +238,10 @@ class PoseProblem:
         cell = unit[a] * self.n_units + unit[b]
         starts = np.flatnonzero(np.r_[True, cell[1:] != cell[:-1]]) if len(cell) \
             else np.zeros(0, dtype=np.int64)
-        sparse.update(pair_a=a, pair_b=b, pair_starts=starts, pair_cells=cell[starts])
+        disp = self.units[unit, point]
+        sparse.update(pair_a=a, pair_b=b, pair_starts=starts, pair_cells=cell[starts],
+                      pair_point=point[a], pair_dot=(disp[a] * disp[b]).sum(axis=1),
+                      nz_dot_base=(disp * self.base[point]).sum(axis=1))
         for name, value in sparse.items():
             object.__setattr__(self, name, value)
 
@@ -290,8 +300,7 @@ class PoseFit:
 class _State:
     """Parameters of a chunk of frames, with their prediction.
 
-    ``v = R (s m0 + A b)`` (n, P, 3); ``rd`` (n, nnz, 3) the rotated nonzero unit
-    displacements ``R a`` of :attr:`PoseProblem.nz_disp`.
+    ``v = R (s m0 + A b)`` (n, P, 3) and ``pred``, the image points (n, P, 3).
     """
 
     def __init__(self, problem: PoseProblem, rotation, scale, b, t) -> None:
@@ -301,8 +310,6 @@ class _State:
         u = (scale[:, None] * problem.base.reshape(-1)
              + b @ problem.units.reshape(problem.n_units, 3 * n_points))
         self.v = u.reshape(n, n_points, 3) @ rt
-        self.rm0 = problem.base @ rt
-        self.rd = problem.nz_disp @ rt
         self.pred = self.v * IMAGE_FLIP + t[:, None, :]
 
     def subset(self, where: np.ndarray) -> _State:
@@ -321,7 +328,7 @@ class _State:
                 getattr(self, name)[where[mask]] = value[mask]
 
 
-_STATE_ARRAYS = ("rotation", "scale", "b", "t", "v", "rm0", "rd", "pred")
+_STATE_ARRAYS = ("rotation", "scale", "b", "t", "v", "pred")
 
 
 def _cost(problem: PoseProblem, residual: np.ndarray, weight: np.ndarray,
@@ -351,15 +358,15 @@ def _initial_scale(problem: PoseProblem, observed: np.ndarray, rotation: np.ndar
     return scale, t
 
 
-def _dense_jacobian_t(state: _State) -> np.ndarray:
-    """(n, 7, P, 3) transposed Jacobian of the prediction in (omega, s, t)."""
-    v = state.v
+def _dense_jacobian_t(v: np.ndarray, rm0: np.ndarray) -> np.ndarray:
+    """(n, 7, P, 3) transposed Jacobian of the prediction in (omega, s, t), from the
+    state's ``v`` and the rotated mask ``R m0`` (both (n, P, 3))."""
     jt = np.zeros((len(v), 7) + v.shape[1:])
     # d(F exp([w]x) v)/dw at w = 0 is F (-[v]x); one row of jt per component of w.
     jt[:, 0, :, 1], jt[:, 0, :, 2] = v[..., 2], v[..., 1]
     jt[:, 1, :, 0], jt[:, 1, :, 2] = v[..., 2], -v[..., 0]
     jt[:, 2, :, 0], jt[:, 2, :, 1] = -v[..., 1], -v[..., 0]
-    jt[:, 3] = state.rm0 * IMAGE_FLIP
+    jt[:, 3] = rm0 * IMAGE_FLIP
     for axis in range(3):
         jt[:, 4 + axis, :, axis] = 1.0
     return jt
@@ -371,10 +378,13 @@ def _normal_equations(problem: PoseProblem, state: _State, observed: np.ndarray,
     ``(omega, s, t, b)``.
 
     The action-unit columns are sparse (a unit moves a few of the points), so their
-    blocks are summed over the nonzero (unit, point) pairs only.
+    blocks are summed over the nonzero (unit, point) pairs only. ``weight`` (n, P, 3)
+    must be as :func:`_weights` makes it: a point's weight times ``(1, 1, z_weight)``.
     """
     n, k = len(observed), problem.n_units
-    jt = _dense_jacobian_t(state)
+    rt = state.rotation.transpose(0, 2, 1)
+    rm0 = problem.base @ rt
+    jt = _dense_jacobian_t(state.v, rm0)
     dense = jt * weight[:, None]  # W-weighted
     residual = observed - state.pred
     hessian = np.zeros((n, 7 + k, 7 + k))
@@ -383,28 +393,39 @@ def _normal_equations(problem: PoseProblem, state: _State, observed: np.ndarray,
     hessian[:, :7, :7] = flat_w @ jt.reshape(n, 7, -1).transpose(0, 2, 1)
     gradient[:, :7] = (flat_w @ residual.reshape(n, -1, 1))[..., 0]
     if k:
-        jb = state.rd * IMAGE_FLIP  # (n, nnz, 3): d pred[point] / d b[unit]
-        wb = jb * weight[:, problem.nz_point]
+        # Each point's weight is c (1, 1, z_weight) (see _weights), so with z the depth of
+        # a rotated displacement R a, (F R a)' W (F R a') = c (a.a' - (1 - zw) z z'): the
+        # dot products a.a' are the problem's constants, and only scalars are gathered.
+        zw = problem.z_weight
+        c = weight[..., 0]
+        rd = problem.nz_disp @ rt  # (n, nnz, 3): R a of each nonzero (unit, point)
+        z = rd[..., 2]
+        cq = c[:, problem.nz_point]
+        cz = cq * z
         # b-b blocks: pairs of nonzeros on the same point, summed per (unit, unit).
-        products = np.einsum("nqi,nqi->nq", wb[:, problem.pair_a], jb[:, problem.pair_b])
+        products = (c[:, problem.pair_point] * problem.pair_dot
+                    - (1.0 - zw) * cz[:, problem.pair_a] * z[:, problem.pair_b])
         sums = np.add.reduceat(products, problem.pair_starts, axis=1)
         block = np.zeros((n, k * k))
         block[:, problem.pair_cells] = sums
         hessian[:, 7:, 7:] = block.reshape(n, k, k) + np.diag(
             problem.penalty * problem.size ** 2)
-        # dense-b blocks and the b gradient, summed per unit.
-        # wb . (column a of the dense Jacobian at the pair's point), written out.
-        v, rm0 = state.v[:, problem.nz_point], state.rm0[:, problem.nz_point] * IMAGE_FLIP
-        cross = np.empty(wb.shape[:2] + (7,))
-        cross[..., 0] = wb[..., 1] * v[..., 2] + wb[..., 2] * v[..., 1]
-        cross[..., 1] = wb[..., 0] * v[..., 2] - wb[..., 2] * v[..., 0]
-        cross[..., 2] = -wb[..., 0] * v[..., 1] - wb[..., 1] * v[..., 0]
-        cross[..., 3] = np.einsum("nqi,nqi->nq", wb, rm0)
-        cross[..., 4:] = wb
+        # b-pose blocks and the b gradient, summed per unit: c (F R a)' D (column of the
+        # pose's Jacobian), D = diag(1, 1, zw), written out.
+        v = state.v[:, problem.nz_point]
+        x, y = cq * rd[..., 0], cq * rd[..., 1]
+        zz = zw * cz
+        cross = np.empty(rd.shape[:2] + (7,))
+        cross[..., 0] = zz * v[..., 1] - y * v[..., 2]
+        cross[..., 1] = x * v[..., 2] - zz * v[..., 0]
+        cross[..., 2] = y * v[..., 0] - x * v[..., 1]
+        cross[..., 3] = (cq * problem.nz_dot_base
+                         - (1.0 - zw) * cz * rm0[:, problem.nz_point, 2])
+        cross[..., 4], cross[..., 5], cross[..., 6] = x, -y, zz
+        grad_b = np.einsum("nqi,nqi->nq", cross[..., 4:], residual[:, problem.nz_point])
         cross = np.add.reduceat(cross, problem.unit_starts, axis=1)  # (n, K', 7)
         hessian[:, problem.unit_rows, :7] = cross
         hessian[:, :7, problem.unit_rows] = cross.transpose(0, 2, 1)
-        grad_b = np.einsum("nqi,nqi->nq", wb, residual[:, problem.nz_point])
         gradient[:, problem.unit_rows] = np.add.reduceat(grad_b, problem.unit_starts, axis=1)
         gradient[:, 7:] -= problem.penalty * problem.size ** 2 * state.b
     return hessian, gradient
@@ -439,34 +460,66 @@ def _hold_bound_units(hessian: np.ndarray, gradient: np.ndarray, state: _State,
     gradient[rows[0], 7 + rows[1]] = 0.0
 
 
-def _solve_chunk(problem: PoseProblem, observed: np.ndarray, rotation: np.ndarray,
-                 point_weight: np.ndarray, iterations: int, tolerance: float,
-                 warm: tuple[np.ndarray, np.ndarray, np.ndarray] | None = None):
-    n, k = len(observed), problem.n_units
-    p = 7 + k
+def _start(problem: PoseProblem, observed: np.ndarray, rotation: np.ndarray,
+           warm: tuple[np.ndarray, np.ndarray, np.ndarray] | None) -> _State:
+    """The starting state of frames: scale and translation from the points' spread and
+    no action, or the warm start's."""
     if warm is None:
         scale, t = _initial_scale(problem, observed, rotation)
-        b = np.zeros((n, k))
-        settle = 2  # the head's pose is known from the third step: weigh the points by it
-    else:  # the last frame's fit: the pose after one step is near enough to weigh by
+        b = np.zeros((len(observed), problem.n_units))
+    else:
         scale, t, actions = warm
         b = actions * scale[:, None]
-        settle = 1
-    state = _State(problem, rotation.copy(), scale, b, t)
-    weight = _weights(problem, state.rotation, point_weight)
-    cost = _cost(problem, observed - state.pred, weight, state.b)
-    damping = np.full(n, 1e-3)
-    steps = np.zeros(n, dtype=np.int64)
-    active = np.arange(n)
+    return _State(problem, rotation.copy(), scale, b, t)
+
+
+def _solve_frames(problem: PoseProblem, observed: np.ndarray, rotation: np.ndarray,
+                  point_weight: np.ndarray, iterations: int, tolerance: float,
+                  warm: tuple[np.ndarray, np.ndarray, np.ndarray] | None,
+                  out: list[np.ndarray]) -> None:
+    """Levenberg-Marquardt on every frame, ``_POOL`` frames at a time, into ``out``.
+
+    Each frame is solved alone (its own damping and stopping), so the frames are batched
+    only for speed: a pool of slots steps together, and a frame that stops hands its
+    slot to the next frame of the clip, so every step but the last few is a full batch.
+    ``observed`` is read (as float64) only as its frames enter the pool.
+    """
+    n, p = len(observed), 7 + problem.n_units
+    # a cold start weighs the points by the pose after two steps, a warm start after one
+    settle = 2 if warm is None else 1
+    size = min(_POOL, n)
+
+    def load(first: int, count: int):
+        rows = slice(first, first + count)
+        obs = np.array(observed[rows], dtype=np.float64)
+        start = None if warm is None else (
+            np.array(warm[0][rows], dtype=np.float64), np.array(warm[1][rows], dtype=np.float64),
+            np.array(warm[2][rows], dtype=np.float64))
+        return (obs, _start(problem, obs, rotation[rows], start),
+                np.array(point_weight[rows], dtype=np.float64))
+
+    obs, state, pw = load(0, size)
+    frame = np.arange(size)
+    weight = _weights(problem, state.rotation, pw)
+    cost = _cost(problem, obs - state.pred, weight, state.b)
+    damping = np.full(size, 1e-3)
+    steps = np.zeros(size, dtype=np.int64)
+    age = np.zeros(size, dtype=np.int64)
+    following = size  # the next frame to enter the pool
     diagonal = np.arange(p)
-    for it in range(iterations):
-        if it == settle and settle:  # the head's pose is known now: weigh the points by it
-            weight = _weights(problem, state.rotation, point_weight)
-            cost = _cost(problem, observed - state.pred, weight, state.b)
-        everyone = len(active) == n  # (a live frame, or a chunk's first steps: no copies)
-        sub, obs, w = ((state, observed, weight) if everyone
-                       else (state.subset(active), observed[active], weight[active]))
-        hessian, gradient = _normal_equations(problem, sub, obs, w)
+    while True:
+        active = np.flatnonzero(frame >= 0)
+        if not len(active):
+            break
+        settling = active[age[active] == settle]
+        if len(settling):  # the head's pose is known now: weigh the points by it
+            sub = state.subset(settling)
+            weight[settling] = _weights(problem, sub.rotation, pw[settling])
+            cost[settling] = _cost(problem, obs[settling] - sub.pred, weight[settling], sub.b)
+        everyone = len(active) == size  # (a full pool, or a live frame: no copies)
+        sub, o, w = ((state, obs, weight) if everyone
+                     else (state.subset(active), obs[active], weight[active]))
+        hessian, gradient = _normal_equations(problem, sub, o, w)
         _hold_bound_units(hessian, gradient, sub, problem)
         hessian[:, diagonal, diagonal] *= 1.0 + damping[active, None]
         hessian[:, diagonal, diagonal] += 1e-9
@@ -476,7 +529,7 @@ def _solve_chunk(problem: PoseProblem, observed: np.ndarray, rotation: np.ndarra
                         new_s[:, None] * problem.upper)
         trial = _State(problem, rotate_small(delta[:, :3], sub.rotation), new_s, new_b,
                        sub.t + delta[:, 4:7])
-        new_cost = _cost(problem, obs - trial.pred, w, new_b)
+        new_cost = _cost(problem, o - trial.pred, w, new_b)
         old_cost = cost[active]
         better = new_cost <= old_cost
         gain = np.where(better, (old_cost - new_cost) / np.maximum(old_cost, 1e-300), 0.0)
@@ -488,13 +541,31 @@ def _solve_chunk(problem: PoseProblem, observed: np.ndarray, rotation: np.ndarra
         steps[active] += better
         damping[active] = np.where(better, np.maximum(damping[active] / 3.0, 1e-7),
                                    damping[active] * 4.0)
-        done = (better & (gain < tolerance)) | (damping[active] > 1e6)
-        if it >= settle:
-            active = active[~done]
-        if not len(active):
-            break
-    rms = _rms(observed - state.pred, weight)
-    return state.rotation, state.scale, state.t, state.b / state.scale[:, None], rms, steps
+        done = ((better & (gain < tolerance)) | (damping[active] > 1e6)) \
+            & (age[active] >= settle)
+        age[active] += 1
+        finished = active[done | (age[active] >= iterations)]
+        if not len(finished):
+            continue
+        rows = frame[finished]
+        for array, value in zip(out, (
+                state.rotation[finished], state.scale[finished], state.t[finished],
+                state.b[finished] / state.scale[finished, None],
+                _rms(obs[finished] - state.pred[finished], weight[finished]),
+                steps[finished]), strict=True):
+            array[rows] = value
+        frame[finished] = -1
+        count = min(len(finished), n - following)
+        if count:  # the next frames take the freed slots
+            slots = finished[:count]
+            o_new, s_new, pw_new = load(following, count)
+            obs[slots], pw[slots] = o_new, pw_new
+            state.put(slots, s_new)
+            weight[slots] = _weights(problem, s_new.rotation, pw_new)
+            cost[slots] = _cost(problem, o_new - s_new.pred, weight[slots], s_new.b)
+            damping[slots], steps[slots], age[slots] = 1e-3, 0, 0
+            frame[slots] = np.arange(following, following + count)
+            following += count
 
 
 def _rms(residual: np.ndarray, weight: np.ndarray) -> np.ndarray:
@@ -590,15 +661,6 @@ def solve_pose(
                          else np.asarray(point_weight, dtype=np.float64), (n, n_points))
     out = [np.empty((n, 3, 3)), np.empty(n), np.empty((n, 3)), np.empty((n, problem.n_units)),
            np.empty(n), np.empty(n, dtype=np.int64)]
-    for start in range(0, n, _CHUNK):
-        chunk = slice(start, start + _CHUNK)
-        points = np.asarray(obs[chunk], dtype=np.float64)
-        start_at = None if warm is None else (
-            np.asarray(warm.scale[chunk], dtype=np.float64),
-            np.asarray(warm.translation[chunk], dtype=np.float64),
-            np.asarray(warm.actions[chunk], dtype=np.float64))
-        for array, value in zip(out, _solve_chunk(problem, points, rot[chunk], pw[chunk],
-                                                  iterations, tolerance, start_at),
-                                strict=True):
-            array[chunk] = value
+    _solve_frames(problem, obs, rot, pw, iterations, tolerance,
+                  None if warm is None else parts, out)
     return PoseFit(*out)
