@@ -249,15 +249,15 @@ def test_each_frame_is_solved_alone(candide, dense):
     assert len(set(whole.iterations)) > 1  # frames stop after different numbers of steps
     order = np.random.default_rng(33).permutation(n)
     shuffled = solve_pose(observed[order], problem, start[order])
-    alone = [solve_pose(observed[i:i + 1], problem, start[i:i + 1]) for i in (0, 70, n - 1)]
-    for got, rows in [(shuffled, order)] + [(a, [i]) for a, i in zip(alone, (0, 70, n - 1))]:
+    alone = [(solve_pose(observed[i:i + 1], problem, start[i:i + 1]), [i]) for i in (0, 70, n - 1)]
+    for got, rows in [(shuffled, order), *alone]:
         np.testing.assert_array_equal(got.iterations, whole.iterations[rows])
         for name in ("rotation", "scale", "translation", "actions", "residual"):
             np.testing.assert_allclose(getattr(got, name), getattr(whole, name)[rows],
                                        rtol=1e-9, atol=1e-9)
     kept = whole.actions.copy(), whole.scale.copy(), whole.translation.copy()
     solve_pose(observed, problem, start, warm=whole)
-    for before, after in zip(kept, (whole.actions, whole.scale, whole.translation)):
+    for before, after in zip(kept, (whole.actions, whole.scale, whole.translation), strict=True):
         np.testing.assert_array_equal(before, after)
 
 
