@@ -180,7 +180,7 @@ def test_plain_import_keeps_blenders_rate(candide, performance, tmp_path):
 
 
 def test_real_fit_plays_exactly_in_blender(candide, tmp_path, landmarker_path):
-    """A real fit of a shared clip (23 units, a gaze, 72 frames at 30 fps): Blender plays
+    """A real fit of a shared clip (25 units, a gaze, 72 frames at 30 fps): Blender plays
     every unit and the gaze on every frame within 1e-3, and the head with it."""
     clip = shared_file("data", "videos", "single_face.mp4")
     perf = tmp_path / "single.json"

@@ -204,9 +204,11 @@ def test_noisy_pose_within_bounds(candide, dense):
 
 def test_warm_start_from_the_last_frame(candide, dense):
     """A warm start from the previous frame's fit (the live loop's) lands as near the
-    next frame's optimum as a cold start does (units within 3e-3, rotation within 0.01
-    degrees, on 0.5 px of noise) in fewer steps: at least two, where a cold start takes
-    three (measured means 2.8 and 3.2)."""
+    next frame's optimum as a cold start does (the fitted mask within 1e-3 model units,
+    rotation within 0.02 degrees, on 0.5 px of noise) in fewer steps: at least two, where
+    a cold start takes three (measured means 2.8 and 3.2). Masks, not units: "eyes
+    closed" is nearly the sum of the four lid units, so along that direction only the
+    penalties choose, and a stop short of the optimum there moves no vertex much."""
     units = load_unit_set()
     problem = PoseProblem.build(candide, dense.vertices, np.zeros(candide.n_shape_units), units)
     observed, truth = synthetic(candide, dense, units, 100, seed=21, noise=0.5)
@@ -222,10 +224,13 @@ def test_warm_start_from_the_last_frame(candide, dense):
     cold = solve_pose(following, problem, first.rotation)
     warm = solve_pose(following, problem, first.rotation, warm=first)
     best = solve_pose(following, problem, first.rotation, iterations=60, tolerance=1e-13)
-    for result in (warm, cold):  # measured: warm 7e-4 and 0.002 degrees, cold 0.002 and 0.004
-        np.testing.assert_allclose(result.actions, best.actions, atol=3e-3)
+    def mask(fit):
+        return candide.deform(alpha=candide.full_alpha(units.ids, fit.actions))
+
+    for result in (warm, cold):  # measured: warm 5.6e-4 and 0.009 degrees, cold 6.3e-4, 0.005
+        np.testing.assert_allclose(mask(result), mask(best), atol=1e-3)
         np.testing.assert_allclose(euler_degrees(result.rotation), euler_degrees(best.rotation),
-                                   atol=0.01)
+                                   atol=0.02)
     assert cold.iterations.min() >= 3 and warm.iterations.min() >= 2
     assert warm.iterations.mean() < cold.iterations.mean() - 0.3, \
         (warm.iterations.mean(), cold.iterations.mean())

@@ -43,7 +43,7 @@ def add_parsers(sub, common: argparse.ArgumentParser) -> None:
                         f"(default {defaults.neutral_count})")
     neutral_from_option(p)
     p.add_argument("--actions", metavar="IDS",
-                   help="comma-separated action unit ids (default: pose, the 23 units of "
+                   help="comma-separated action unit ids (default: pose, the 25 units of "
                         "docs/performance.md; paper, AUV0,AUV11,AUV2,AUV3,AUV14,AUV5)")
     p.add_argument("--smooth", choices=MODES, default=None,
                    help="pose method: offline zero-lag smoothing (default for video), causal "
