@@ -103,6 +103,31 @@ def test_relative_gaze_subtracts_the_rest_and_fills_gaps(candide):
     assert relative_gaze(dataclasses.replace(p, gaze=None)) is None
 
 
+def test_conjugate_gaze_turns_both_eyes_together():
+    """The eyes' turns from their rests become one, weighted to the eye the camera sees
+    more squarely (the near eye of a turned head); the rests stay; an eye without a value
+    takes the other's; a frame without either stays NaN."""
+    from facemime.performance.series import conjugate_gaze
+
+    rest = np.array([[4.0, -1.0], [-3.0, 1.0]])
+    turn = np.array([[[10.0, 2.0], [20.0, 4.0]]] * 4)
+    turn[2, 0] = np.nan
+    turn[3] = np.nan
+    rotation = np.array([[0.0, 0, 0], [30.0, 0, 0], [30.0, 0, 0], [0.0, 0, 0]])
+    got = conjugate_gaze(turn + rest, rotation, rest=rest)
+    np.testing.assert_allclose(got[0] - rest, [[15.0, 3.0], [15.0, 3.0]])  # frontal: mean
+    # turned to the subject's left, the left eye (0) is the far one: the right eye leads
+    seen = np.linalg.norm((rotation_matrix_degrees(rotation[1]) @ np.asarray(
+        MEAN_CORNER_AXES).T)[:2], axis=0)
+    assert seen[0] < 0.85 * seen[1]
+    w = seen ** 2 / (seen ** 2).sum()
+    np.testing.assert_allclose(got[1] - rest, [w @ turn[1]] * 2)
+    assert 15.0 < got[1, 0, 0] - rest[0, 0] < 20.0
+    np.testing.assert_allclose(got[2] - rest, [turn[2, 1]] * 2)
+    assert np.isnan(got[3]).all()
+    np.testing.assert_allclose(conjugate_gaze(turn[:1], rotation[:1]), [[[15.0, 3.0]] * 2])
+
+
 def test_iris_shift_directions():
     """Yaw to the subject's left moves the iris to the image's right, pitch up moves it up;
     on a turned head the shift turns with it; it never exceeds its bound."""

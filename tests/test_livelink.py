@@ -13,6 +13,7 @@ from facemime.export.livelink import (
     livelink_timecode,
     write_livelink,
 )
+from facemime.performance.series import conjugate_gaze, rest_gaze
 from factories import performance
 
 # The app's header as its takes have it, written out again here: Apple's order but for
@@ -78,10 +79,15 @@ def test_values_are_the_channels_under_their_names(candide, tmp_path):
     ok = p.success
     np.testing.assert_allclose(table["HeadYaw"][ok], np.radians(p.rotation[ok, 0]), atol=1e-6)
     np.testing.assert_allclose(table["HeadRoll"][ok], np.radians(p.rotation[ok, 2]), atol=1e-6)
-    np.testing.assert_allclose(table["LeftEyePitch"][ok], np.radians(p.gaze[ok, 0, 1]),
+    # the eyes turn together from their rests (conjugate_gaze)
+    rest = rest_gaze(p)
+    eyes = conjugate_gaze(p.gaze, p.rotation, rest=rest)
+    np.testing.assert_allclose(table["LeftEyePitch"][ok], np.radians(eyes[ok, 0, 1]),
                                atol=1e-6)
-    np.testing.assert_allclose(table["RightEyeYaw"][ok], np.radians(p.gaze[ok, 1, 0]),
+    np.testing.assert_allclose(table["RightEyeYaw"][ok], np.radians(eyes[ok, 1, 0]),
                                atol=1e-6)
+    np.testing.assert_allclose(table["LeftEyeYaw"] - np.radians(rest[0, 0]),
+                               table["RightEyeYaw"] - np.radians(rest[1, 0]), atol=1e-6)
     assert (table["LeftEyeRoll"] == 0).all()
     row = table.iloc[5]  # no face: held
     assert row["HeadYaw"] == pytest.approx(table["HeadYaw"][4], abs=1e-6)

@@ -41,7 +41,7 @@ import numpy as np
 from .data import as_number, as_table, as_text, check_keys, load_data
 from .errors import DataError, UsageError
 from .performance import Performance
-from .performance.series import fill_missing, rest_gaze
+from .performance.series import conjugate_gaze, fill_missing, rest_gaze
 
 __all__ = ["ARKIT_NAMES", "VRM_PRESETS", "CHANNEL_SOURCES", "Channels", "ChannelMap",
            "load_channel_map", "arkit_channels", "calibrate", "channel_rests", "apply_rests",
@@ -276,9 +276,11 @@ def fit_channels(performance: Performance, table: ChannelMap | None = None) -> n
 def performance_raw_channels(performance: Performance, table: ChannelMap | None = None
                              ) -> np.ndarray:
     """(n, 52) a performance's fit channels before calibration (:func:`raw_fit_channels`
-    of its units less their reference and its gaze less its rest); NaN on frames without
-    a face."""
-    gaze = None if performance.gaze is None else performance.gaze - rest_gaze(performance)
+    of its units less their reference and its gaze less its rest, the two eyes turned
+    together: :func:`~facemime.performance.series.conjugate_gaze`); NaN on frames
+    without a face."""
+    gaze = None if performance.gaze is None else conjugate_gaze(
+        performance.gaze - rest_gaze(performance), performance.rotation)
     values = raw_fit_channels(performance.actions - performance.reference_actions,
                               performance.action_unit_ids, gaze, table)
     values[~performance.success] = np.nan

@@ -35,7 +35,7 @@ import numpy as np
 from ..channels import ARKIT_NAMES, arkit_channels
 from ..io import atomic_output
 from ..performance import Performance
-from ..performance.series import fill_missing
+from ..performance.series import conjugate_gaze, fill_missing, rest_gaze
 
 __all__ = ["LIVELINK_NAMES", "LIVELINK_ANGLES", "livelink_table", "write_livelink",
            "livelink_timecode"]
@@ -73,10 +73,12 @@ def livelink_timecode(time: np.ndarray, fps: float) -> list[str]:
 
 
 def _angles(performance: Performance) -> np.ndarray:
-    """(n, 9) head and eye angles, radians, held over frames without a face."""
+    """(n, 9) head and eye angles, radians, held over frames without a face; the eyes
+    turned together from their rests (:func:`~facemime.performance.series.conjugate_gaze`)."""
     p = performance
     n = p.n_frames
-    gaze = np.zeros((n, 2, 2)) if p.gaze is None else np.asarray(p.gaze)
+    gaze = (np.zeros((n, 2, 2)) if p.gaze is None
+            else conjugate_gaze(p.gaze, p.rotation, rest=rest_gaze(p)))
     table = np.column_stack([p.rotation, gaze[:, 0, 0], gaze[:, 0, 1], np.zeros(n),
                              gaze[:, 1, 0], gaze[:, 1, 1], np.zeros(n)])
     ok = p.success & np.isfinite(table).all(axis=1)

@@ -49,7 +49,7 @@ from ..fitting.smoothing import OneEuro, channel_parameters
 from ..model import candide as rotations
 from ..model.candide import CandideModel
 from ..performance import Performance
-from ..performance.series import rest_gaze
+from ..performance.series import conjugate_gaze, rest_gaze
 
 __all__ = ["Calibration", "LiveFrame", "LiveFitter", "HOLD_S", "EASE_S"]
 
@@ -148,7 +148,8 @@ class LiveFrame:
         Smoothed action units.
     residual, eye_distance, confidence : float
     gaze : (2, 2) ndarray
-        Each eye's gaze relative to the head, degrees, smoothed.
+        Each eye's gaze relative to the head, degrees, smoothed, the two eyes turned
+        together from their rests (:func:`~facemime.performance.series.conjugate_gaze`).
     scores : (52,) ndarray
         MediaPipe's raw scores in ARKit's order (NaN without a face).
     channels : (52,) ndarray
@@ -247,6 +248,7 @@ class LiveFitter:
                 inside_fraction(obs[..., :2], *self.frame_size))[0])
         gaze = self._gaze.step(
             gaze_angles(landmarks, matrix[None], self.axes).reshape(4), time).reshape(2, 2)
+        gaze = conjugate_gaze(gaze[None], rotation[None], rest=c.gaze_rest)[0]
         names = self.blendshape_names
         scores = (scores_in_arkit_order(np.asarray(face.blendshapes)[None], names)[0]
                   if names else np.full(52, np.nan))

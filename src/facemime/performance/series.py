@@ -3,7 +3,8 @@
 Pure functions of a :class:`~.record.Performance` (or of its arrays):
 
 - :func:`relative_actions`, :func:`relative_gaze`: the driver's motion relative to its
-  rest (what a target adds to its own face; :func:`rest_gaze` is the gaze at rest);
+  rest (what a target adds to its own face; :func:`rest_gaze` is the gaze at rest), the
+  two eyes turned together (:func:`conjugate_gaze`);
 - :func:`ease_low_confidence`, :func:`ease_over`: frames the fit doubts replaced by a
   straight line between the good frames around them;
 - :func:`fill_missing`: frames without a face held a second, then eased to neutral.
@@ -18,7 +19,7 @@ import numpy as np
 from ..errors import UsageError
 from .record import Performance
 
-__all__ = ["relative_actions", "relative_gaze", "rest_gaze", "ease_over",
+__all__ = ["relative_actions", "relative_gaze", "rest_gaze", "conjugate_gaze", "ease_over",
            "ease_low_confidence", "fill_missing", "with_neutral_frame"]
 
 
@@ -66,14 +67,60 @@ def rest_gaze(performance: Performance) -> np.ndarray:
         return np.nanmedian(rows, axis=0)
 
 
+def conjugate_gaze(gaze: np.ndarray, rotation: np.ndarray,
+                   rest: np.ndarray | None = None) -> np.ndarray:
+    """Both eyes turned together: each eye's turn from ``rest`` replaced by the two eyes'
+    mean, weighted by how squarely the camera sees each eye.
+
+    Eyes move together (looking at anything farther than arm's length, the angle between
+    them changes by a degree or two), but the two eyes' tracked turns differ by far more:
+    5 to 22 degrees of yaw (95th percentile) on the shared clips, the two eyes' yaw even
+    anticorrelated on frontal GRID sentences (r -0.54 and -0.59), from the iris points'
+    noise. A target given each eye's own turn looks in two directions at once. The far
+    eye of a turned head is seen foreshortened (its corner-to-corner axis at ``f`` of its
+    length; MediaPipe's iris points on it are noisier by about ``1 / f``), so each eye
+    weighs ``f**2``, the inverse of its variance; an eye without a value takes the other's.
+
+    Parameters
+    ----------
+    gaze : (n, 2, 2) array_like
+        Degrees, ``[eye, (yaw, pitch)]``, eye 0 the subject's left
+        (:attr:`Performance.gaze` or relative to a rest).
+    rotation : (n, 3) array_like
+        The head's yaw, pitch and roll, degrees (:attr:`Performance.rotation`).
+    rest : (2, 2) array_like, optional
+        Each eye's rest (default 0): the turns are taken from it and the rest kept.
+
+    Returns
+    -------
+    (n, 2, 2) ndarray
+        The two eyes' turns equal (NaN where neither eye has one).
+    """
+    from ..fitting.gaze import MEAN_CORNER_AXES
+    from ..model.candide import rotation_matrix_degrees
+
+    g = np.asarray(gaze, dtype=np.float64)
+    base = np.zeros((2, 2)) if rest is None else np.nan_to_num(np.asarray(rest, float))
+    turn = g - base
+    r = rotation_matrix_degrees(np.nan_to_num(np.asarray(rotation, dtype=np.float64)))
+    seen = np.linalg.norm((r @ np.asarray(MEAN_CORNER_AXES).T)[:, :2, :], axis=1)  # (n, 2)
+    weight = np.where(np.isfinite(turn).all(axis=2), seen ** 2, 0.0)
+    total = weight.sum(axis=1)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        mean = (np.nan_to_num(turn) * weight[..., None]).sum(axis=1) / total[:, None]
+    mean[total == 0] = np.nan
+    return mean[:, None, :] + base
+
+
 def relative_gaze(performance: Performance) -> np.ndarray | None:
-    """(n, 2, 2) the driver's gaze relative to its rest (:func:`rest_gaze`), degrees, frames
-    without a face held a second and eased back (:func:`fill_missing`); None without
-    gaze."""
+    """(n, 2, 2) the driver's gaze relative to its rest (:func:`rest_gaze`), degrees, the
+    two eyes turned together (:func:`conjugate_gaze`), frames without a face held a
+    second and eased back (:func:`fill_missing`); None without gaze."""
     if performance.gaze is None:
         return None
     n = performance.n_frames
-    relative = (performance.gaze - rest_gaze(performance)).reshape(n, 4)
+    relative = conjugate_gaze(performance.gaze - rest_gaze(performance),
+                              performance.rotation).reshape(n, 4)
     ok = performance.success & np.isfinite(relative).all(axis=1)
     return fill_missing(relative, ok, performance.time).reshape(n, 2, 2)
 
