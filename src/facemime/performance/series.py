@@ -74,7 +74,7 @@ def conjugate_gaze(gaze: np.ndarray, rotation: np.ndarray,
 
     Eyes move together (looking at anything farther than arm's length, the angle between
     them changes by a degree or two), but the two eyes' tracked turns differ by far more:
-    5 to 22 degrees of yaw (95th percentile) on the shared clips, the two eyes' yaw even
+    3 to 22 degrees of yaw (95th percentile) on the shared clips, the two eyes' yaw even
     anticorrelated on frontal GRID sentences (r -0.54 and -0.59), from the iris points'
     noise. A target given each eye's own turn looks in two directions at once. The far
     eye of a turned head is seen foreshortened (its corner-to-corner axis at ``f`` of its
