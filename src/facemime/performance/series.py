@@ -72,8 +72,8 @@ def conjugate_gaze(gaze: np.ndarray, rotation: np.ndarray,
     """Both eyes turned together: each eye's turn from ``rest`` replaced by the two eyes'
     mean, weighted by how squarely the camera sees each eye.
 
-    Eyes move together (looking at anything farther than arm's length, the angle between
-    them changes by a degree or two), but the two eyes' tracked turns differ by far more:
+    Eyes move together (the angle between them changes by under 4 degrees from a thing a
+    metre away to the horizon), but the two eyes' tracked turns differ by far more:
     3 to 22 degrees of yaw (95th percentile) on the shared clips, the two eyes' yaw even
     anticorrelated on frontal GRID sentences (r -0.54 and -0.59), from the iris points'
     noise. A target given each eye's own turn looks in two directions at once. The far
