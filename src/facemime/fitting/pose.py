@@ -27,7 +27,8 @@ count less as the head turns) times the z weight for depth, ``size_k`` the large
 displacement of unit k, so each penalty acts on the unit's largest motion in pixels,
 independent of the face's size. Bounds ``lower <= alpha <= upper`` are kept by
 projection, each step accepted only if it lowers the cost (Levenberg-Marquardt).
-All frames are solved at once, in chunks of arrays.
+The frames are solved together, 64 at a time in a pool that a frame leaves when it
+stops and the next frame enters.
 """
 
 from __future__ import annotations
@@ -298,7 +299,7 @@ class PoseFit:
 
 
 class _State:
-    """Parameters of a chunk of frames, with their prediction.
+    """Parameters of a batch of frames, with their prediction.
 
     ``v = R (s m0 + A b)`` (n, P, 3) and ``pred``, the image points (n, P, 3).
     """
@@ -640,7 +641,7 @@ def solve_pose(
     ValueError
         If the shapes disagree, or a point or a starting rotation is not finite.
     """
-    obs = np.asarray(observed)  # read as float64 a chunk at a time
+    obs = np.asarray(observed)  # read as float64 as frames enter the pool
     rot = np.asarray(rotation, dtype=np.float64)
     n_points = len(problem.base)
     n = len(obs)
